@@ -1,0 +1,1 @@
+"""Robot agents, identical in centralized and distributed mode."""

@@ -1,0 +1,1 @@
+"""Global planning for robotic wireless energy transfer: pure computation, no I/O."""

@@ -1,0 +1,93 @@
+"""Dwell time per (anchor, beam): the linear program min sum(t) s.t. every harvester's energy."""
+
+from __future__ import annotations
+
+import os
+import sys
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import highspy
+import numpy as np
+from scipy import sparse
+
+
+class UnreachableHarvesterError(ValueError):
+    """Some harvester receives no power from any anchor and beam on offer."""
+
+    def __init__(self, indices: list[int]):
+        self.indices = indices
+        names = ", ".join(f"harvesters.positions[{i}]" for i in indices)
+        super().__init__(f"no anchor and beam on offer gives power to {names}")
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """LP result: dwell seconds per (anchor, beam), their sum, and the energy rows' duals."""
+
+    dwell_s: np.ndarray  # (M, N)
+    total_s: float
+    duals: np.ndarray  # (K,) seconds per unit of (energy / requirement)
+
+
+def allocate(power_w: np.ndarray, requirement_j: np.ndarray) -> Allocation:
+    """Least total dwell giving every harvester its requirement, from a (K, M, N) power table."""
+    k, m, n = power_w.shape
+    unreachable = np.nonzero(power_w.reshape(k, -1).max(axis=1, initial=0.0) <= 0)[0]
+    if len(unreachable):
+        raise UnreachableHarvesterError([int(i) for i in unreachable])
+    return allocate_normalised(power_w.reshape(k, m * n) / np.asarray(requirement_j)[:, None], (m, n))
+
+
+def allocate_normalised(rate: np.ndarray, shape: tuple[int, int]) -> Allocation:
+    """The same LP with rows already divided by the requirement (each harvester needs 1)."""
+    # Rows are scaled to a requirement of 1 so that HiGHS sees coefficients near one.
+    k, cols = rate.shape
+    csc = sparse.csc_matrix(rate)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = cols, k
+    lp.col_cost_ = np.ones(cols)
+    lp.col_lower_ = np.zeros(cols)
+    lp.col_upper_ = np.full(cols, highspy.kHighsInf)
+    lp.row_lower_ = np.ones(k)
+    lp.row_upper_ = np.full(k, highspy.kHighsInf)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = csc.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = csc.indices.astype(np.int32)
+    lp.a_matrix_.value_ = csc.data
+    solver = _solver()
+    solver.passModel(lp)
+    solver.run()
+    if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return Allocation(np.full(shape, np.nan), float("inf"), np.zeros(k))
+    solution = solver.getSolution()
+    dwell = np.maximum(np.asarray(solution.col_value), 0.0).reshape(shape)
+    return Allocation(dwell, float(solver.getInfo().objective_function_value),
+                      np.maximum(np.asarray(solution.row_dual), 0.0))
+
+
+_SOLVER: list[highspy.Highs] = []
+
+
+def _solver() -> highspy.Highs:
+    """One HiGHS instance per process, made without its start-up banner on stdout."""
+    if not _SOLVER:
+        with _quiet_stdout():
+            solver = highspy.Highs()
+        solver.setOptionValue("output_flag", False)
+        _SOLVER.append(solver)
+    return _SOLVER[0]
+
+
+@contextmanager
+def _quiet_stdout():
+    # HiGHS prints its banner from C++ straight to file descriptor 1.
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)

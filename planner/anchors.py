@@ -1,0 +1,176 @@
+"""Candidate anchors: DBSCAN clusters, their K-Chebyshev centres (beam-aware too), rings, a grid."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linprog
+from sklearn.cluster import DBSCAN
+
+from planner.problem import Problem
+
+# The min-max distance is linearised over this many directions: the radius it reports is
+# at most 1 - cos(pi / 64) = 0.12 % short of the true one.
+POLYGON_SIDES = 64
+EDGE_SLACK_DEG = 0.05
+_DIRECTIONS = np.stack(
+    [np.cos(np.linspace(0, 2 * np.pi, POLYGON_SIDES, endpoint=False)),
+     np.sin(np.linspace(0, 2 * np.pi, POLYGON_SIDES, endpoint=False))], axis=1)
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Candidate anchor points and where each came from (for figures and tests)."""
+
+    points: np.ndarray  # (M, 2)
+    kinds: tuple[str, ...]  # "chebyshev", "chebyshev-beam", "ring", "grid"
+    initial: tuple[tuple[int, ...], ...]  # per DBSCAN radius: indices of its cluster anchors
+
+
+def dbscan_clusters(points: np.ndarray, eps_m: float, min_samples: int = 2) -> list[np.ndarray]:
+    """DBSCAN clusters as index arrays; outliers become singleton clusters."""
+    labels = DBSCAN(eps=eps_m, min_samples=min_samples).fit(points).labels_
+    clusters = [np.nonzero(labels == label)[0] for label in sorted(set(labels) - {-1})]
+    return clusters + [np.array([i]) for i in np.nonzero(labels == -1)[0]]
+
+
+def chebyshev_centre(
+    points: np.ndarray,
+    *,
+    sector_deg: tuple[float, float] | None = None,
+    clearance_m: float = 0.0,
+    bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+) -> tuple[np.ndarray, float] | None:
+    """Point minimising the largest distance to `points` (the K-Chebyshev centre).
+
+    With a sector, every point must also lie inside it as seen from the centre, at least
+    `clearance_m` ahead along the sector's middle: the paper's beam-aware variant. Returns
+    (centre, true radius), or None when no such centre exists inside `bounds`.
+    """
+    points = np.asarray(points, float).reshape(-1, 2)
+    if sector_deg is not None and sector_deg[1] - sector_deg[0] > 180.0:
+        # A sector wider than a half-plane is not convex: use its better half, a sound inner bound.
+        lo, hi = sector_deg
+        mid = (lo + hi) / 2.0
+        halves = [chebyshev_centre(points, sector_deg=s, clearance_m=clearance_m, bounds=bounds)
+                  for s in ((lo, mid), (mid, hi))]
+        found = [h for h in halves if h is not None]
+        return min(found, key=lambda h: h[1]) if found else None
+    # Variables (a, b, r): for every point and direction u, u . (c - x) <= r.
+    dirs = np.tile(_DIRECTIONS, (len(points), 1))
+    rows = [np.column_stack([dirs, -np.ones(len(dirs))])]
+    rhs = [np.einsum("ij,ij->i", dirs, np.repeat(points, POLYGON_SIDES, axis=0))]
+    if sector_deg is not None:
+        # A hair inside the sector, so that no harvester sits exactly on its edge.
+        lo, hi = np.radians(sector_deg) + np.radians(EDGE_SLACK_DEG) * np.array([1.0, -1.0])
+        e_lo = np.array([np.cos(lo), np.sin(lo)])
+        e_hi = np.array([np.cos(hi), np.sin(hi)])
+        mid = (lo + hi) / 2.0
+        e_mid = np.array([np.cos(mid), np.sin(mid)])
+        for x in points:
+            # x - c counter-clockwise of e_lo, clockwise of e_hi, and clearance ahead along e_mid.
+            rows.append(np.array([[-e_lo[1], e_lo[0], 0.0], [e_hi[1], -e_hi[0], 0.0], [*e_mid, 0.0]]))
+            rhs.append(np.array([e_lo[0] * x[1] - e_lo[1] * x[0], x[0] * e_hi[1] - x[1] * e_hi[0],
+                                 e_mid.dot(x) - clearance_m]))
+    box = [(None, None), (None, None), (0, None)]
+    if bounds is not None:
+        box = [bounds[0], bounds[1], (0, None)]
+    res = linprog([0.0, 0.0, 1.0], A_ub=np.vstack(rows), b_ub=np.concatenate(rhs), bounds=box,
+                  method="highs")
+    if res.status != 0:
+        return None
+    centre = res.x[:2]
+    return centre, float(np.max(np.linalg.norm(points - centre, axis=1)))
+
+
+def repair_anchor(problem: Problem, point: np.ndarray, rounds: int = 12) -> np.ndarray | None:
+    """Nearby point that keeps the clearances from harvesters and walls, or None."""
+    p = np.asarray(point, float).copy()
+    c = problem.min_anchor_clearance_m
+    lo = np.full(2, problem.wall_clearance_m)
+    hi = np.asarray(problem.area_m, float) - problem.wall_clearance_m
+    for _ in range(rounds):
+        p = np.clip(p, lo, hi)
+        diff = p - problem.harvesters
+        d = np.linalg.norm(diff, axis=1)
+        k = int(np.argmin(d))
+        if d[k] >= c - 1e-9:
+            return p
+        direction = diff[k] / d[k] if d[k] > 1e-9 else np.array([1.0, 0.0])
+        p = problem.harvesters[k] + direction * (c + 1e-3)
+    p = np.clip(p, lo, hi)
+    return p if problem.anchor_is_allowed(p)[0] else None
+
+
+def cluster_anchors(problem: Problem, cluster: np.ndarray) -> list[tuple[np.ndarray, float, str]]:
+    """The omnidirectional and every beam-aware K-Chebyshev centre of one cluster."""
+    pts = problem.harvesters[cluster]
+    bounds = ((problem.wall_clearance_m, problem.area_m[0] - problem.wall_clearance_m),
+              (problem.wall_clearance_m, problem.area_m[1] - problem.wall_clearance_m))
+    found = []
+    omni = chebyshev_centre(pts, bounds=bounds)
+    if omni is not None:
+        fixed = repair_anchor(problem, omni[0])
+        if fixed is not None:
+            found.append((fixed, float(np.max(np.linalg.norm(pts - fixed, axis=1))), "chebyshev"))
+    for sector in problem.planning_energy.codebook.sectors_deg:
+        beam = chebyshev_centre(pts, sector_deg=sector, clearance_m=problem.min_anchor_clearance_m,
+                                bounds=bounds)
+        if beam is not None:
+            fixed = repair_anchor(problem, beam[0])
+            if fixed is not None:
+                found.append((fixed, float(np.max(np.linalg.norm(pts - fixed, axis=1))), "chebyshev-beam"))
+    return found
+
+
+def ring_points(problem: Problem) -> np.ndarray:
+    """Points beside every harvester, placed so it sits mid-beam or between two beams."""
+    c = problem.min_anchor_clearance_m
+    radii = (c + 0.05, c + 0.45) if len(problem.harvesters) <= 150 else (c + 0.15,)
+    middles = np.radians(problem.planning_energy.codebook.middles_deg())
+    angles = np.concatenate([middles, middles + np.pi / problem.energy.codebook.size])
+    offsets = np.concatenate([r * np.stack([np.cos(angles), np.sin(angles)], axis=1) for r in radii])
+    # The robot sits behind the harvester as seen along the beam, hence the minus.
+    return (problem.harvesters[:, None, :] - offsets[None, :, :]).reshape(-1, 2)
+
+
+def grid_points(problem: Problem) -> np.ndarray:
+    """A coarse grid over the floor inside the wall clearance."""
+    w, s = problem.wall_clearance_m, problem.grid_spacing_m
+    xs = np.arange(w, problem.area_m[0] - w + 1e-9, s)
+    ys = np.arange(w, problem.area_m[1] - w + 1e-9, s)
+    return np.array([(x, y) for x in xs for y in ys]).reshape(-1, 2)
+
+
+def candidate_anchors(problem: Problem) -> Candidates:
+    """Candidate anchors from several DBSCAN radii, enriched by rings around harvesters and a grid."""
+    points: list[np.ndarray] = []
+    kinds: list[str] = []
+    initial = []
+    for eps in problem.dbscan_eps_m:
+        chosen = []
+        for cluster in dbscan_clusters(problem.harvesters, eps):
+            found = cluster_anchors(problem, cluster)
+            for i, (p, _, kind) in enumerate(found):
+                points.append(p)
+                kinds.append(kind)
+            if found:
+                # The cluster's initial anchor: the centre with the smallest worst-case distance.
+                best = min(range(len(found)), key=lambda i: found[i][1])
+                chosen.append(len(points) - len(found) + best)
+        initial.append(chosen)
+    extra = [(ring_points(problem), "ring"), (grid_points(problem), "grid")]
+    for pts, kind in extra:
+        ok = pts[problem.anchor_is_allowed(pts)]
+        points.extend(ok)
+        kinds.extend([kind] * len(ok))
+    pts = np.array(points).reshape(-1, 2)
+    # Merge near-duplicates (within 2 cm) keeping the first, so cluster centres keep their kind.
+    keys = np.round(pts / 0.02).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    keep = np.sort(first)
+    remap = {old: new for new, old in enumerate(keep)}
+    index_of = np.array([remap[first[inverse[i]]] for i in range(len(pts))])
+    init = tuple(tuple(sorted({int(index_of[i]) for i in chosen})) for chosen in initial)
+    return Candidates(pts[keep], tuple(kinds[i] for i in keep), init)

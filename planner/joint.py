@@ -1,0 +1,295 @@
+"""Joint anchor selection, route and dwell: iterated local search around route + allocation.
+
+Moves: relocate (a step down the gradient that the LP's duals give, so anchors leave the
+candidate list and settle where motion and charging balance), drop, add and swap (ranked by
+the LP's reduced costs, so only promising candidates are solved). Kicks from the best plan so
+far make it an iterated local search. Every random choice comes from the problem's seed and
+every budget is a count, so a seed fixes the plan.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from planner.allocation import allocate, allocate_normalised
+from planner.anchors import Candidates, candidate_anchors, repair_anchor
+from planner.models import motion_times
+from planner.plan import Plan, make_plan
+from planner.problem import Problem
+from planner.route import cheapest_insertion, solve_tour, tour_cost
+
+# During the search, power below this fraction of a harvester's best candidate power counts as
+# zero: the LP gets sparse and conservative; the final allocation uses the full table.
+TRUNCATE_FRACTION = 0.005
+RELOCATE_EVALUATIONS = 30
+# A move must gain at least this fraction of the mission time to be taken.
+GAIN = 1e-4
+
+
+@dataclass(frozen=True)
+class _State:
+    """Anchors in tour order with their evaluation."""
+
+    points: np.ndarray  # (S, 2)
+    cost: float
+    tour_s: float
+    dwell: np.ndarray  # (S, N)
+    duals: np.ndarray  # (K,)
+
+
+class _Search:
+    """Evaluation machinery shared by all moves: cached LPs over normalised power tables."""
+
+    def __init__(self, problem: Problem, candidates: Candidates):
+        self.problem = problem
+        self.energy = problem.planning_energy
+        self.req = np.asarray(problem.requirement_j, float)
+        self.cands = candidates.points
+        rate = self.energy.power_table(problem.harvesters, self.cands) / self.req[:, None, None]
+        self.floor = TRUNCATE_FRACTION * rate.max(axis=(1, 2))
+        self.cand_rate = self._truncate(rate)
+        self.cand_key = {self._key(p): i for i, p in enumerate(self.cands)}
+        self.start = np.asarray(problem.start, float)
+        self.lp_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
+        self.evaluations = 0
+        self.rng = np.random.default_rng(problem.seed)
+
+    @staticmethod
+    def _key(p: np.ndarray) -> tuple:
+        # Exact coordinates: a point a micrometre away may see a harvester on the other side of
+        # a beam edge.
+        return (float(p[0]), float(p[1]))
+
+    def _truncate(self, rate: np.ndarray) -> np.ndarray:
+        return np.where(rate >= self.floor[:, None, None], rate, 0.0)
+
+    def rate_of(self, points: np.ndarray) -> np.ndarray:
+        """Normalised, truncated power table (K, S, N) for arbitrary anchor points."""
+        cols = []
+        for p in points:
+            i = self.cand_key.get(self._key(p))
+            if i is not None:
+                cols.append(self.cand_rate[:, i, :])
+            else:
+                table = self.energy.power_table(self.problem.harvesters, p[None, :])[:, 0, :]
+                cols.append(self._truncate((table / self.req[:, None])[:, None, :])[:, 0, :])
+        return np.stack(cols, axis=1)
+
+    def times(self, points: np.ndarray) -> np.ndarray:
+        nodes = np.vstack([self.start, points])
+        return motion_times(self.problem.motion, nodes, nodes)
+
+    def lp(self, points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """LP value, dwell (in the given order) and duals for a set of anchors, cached by set."""
+        keys = [self._key(p) for p in points]
+        order = sorted(range(len(points)), key=lambda i: keys[i])
+        key = tuple(keys[i] for i in order)
+        hit = self.lp_cache.get(key)
+        if hit is None:
+            self.evaluations += 1
+            rate = self.rate_of(points[order])
+            k, s, n = rate.shape
+            if np.any(rate.reshape(k, -1).max(axis=1, initial=0.0) <= 0):
+                hit = (float("inf"), np.zeros((s, n)), np.zeros(k))
+            else:
+                alloc = allocate_normalised(rate.reshape(k, s * n), (s, n))
+                hit = (alloc.total_s, alloc.dwell_s, alloc.duals)
+            self.lp_cache[key] = hit
+        total, dwell_sorted, duals = hit
+        dwell = np.empty_like(dwell_sorted)
+        dwell[order] = dwell_sorted
+        return total, dwell, duals
+
+    def state(self, points: np.ndarray, *, reorder: bool = False) -> _State:
+        """Evaluate anchors in the given order (or in the best order, with `reorder`)."""
+        points = np.asarray(points, float).reshape(-1, 2)
+        times = self.times(points)
+        if reorder and len(points) > 1:
+            order, tour = solve_tour(times, list(range(1, len(points) + 1)))
+            points = points[np.array(order) - 1]
+        else:
+            tour = tour_cost(times, list(range(1, len(points) + 1)))
+        total, dwell, duals = self.lp(points) if len(points) else (float("inf"), np.zeros((0, 0)), None)
+        return _State(points, tour + total, tour, dwell, duals)
+
+    # Moves -------------------------------------------------------------------------------
+
+    def reduced_costs(self, s: _State) -> np.ndarray:
+        """Best reduced cost over beams of every candidate: negative means it would help the LP."""
+        return 1.0 - np.einsum("kmn,k->mn", self.cand_rate, s.duals).max(axis=1)
+
+    def gradients(self, s: _State) -> np.ndarray:
+        """d(tour time + LP value)/d(anchor position) for every anchor, beams held fixed: (S, 2)."""
+        motion = self.problem.motion
+        nodes = np.vstack([self.start, s.points, self.start])
+        grads = np.zeros_like(s.points)
+        for i, p in enumerate(s.points):
+            for q in (nodes[i], nodes[i + 2]):
+                d = np.linalg.norm(p - q)
+                if d > 1e-9:
+                    grads[i] += (p - q) / d / motion.velocity_mps * motion.scale
+            grad_rate = self.energy.power_gradient(self.problem.harvesters, p) / self.req[:, None, None]
+            # Envelope theorem: d(LP)/d(rate[k, j]) = -duals[k] * dwell[j].
+            grads[i] -= np.einsum("k,n,knc->c", s.duals, s.dwell[i], grad_rate)
+        return grads
+
+    def relocate(self, s: _State) -> _State:
+        """Move every anchor at once by L-BFGS-B on tour time + LP value, the LP's duals giving
+        the gradient; anchors are projected back to their clearances before each evaluation."""
+        lo = self.problem.wall_clearance_m
+        hi = np.asarray(self.problem.area_m, float) - lo
+        best = [s]
+
+        def cost(x: np.ndarray) -> tuple[float, np.ndarray]:
+            pts = self._projected(x.reshape(-1, 2))
+            cand = None if pts is None else self.state(pts)
+            if cand is None or not np.isfinite(cand.cost):
+                return s.cost * 10.0, np.zeros_like(x)
+            if cand.cost < best[0].cost:
+                best[0] = cand
+            return cand.cost, self.gradients(cand).ravel()
+
+        bounds = [(lo, hi[0]), (lo, hi[1])] * len(s.points)
+        minimize(cost, s.points.ravel(), jac=True, method="L-BFGS-B", bounds=bounds,
+                 options={"maxfun": RELOCATE_EVALUATIONS, "ftol": GAIN * 0.1})
+        s2 = best[0]
+        # Then one anchor at a time, where the joint gradient is blunted by beam edges.
+        for i in range(len(s2.points)):
+            g = self.gradients(s2)[i]
+            norm = np.linalg.norm(g)
+            if norm < 1e-9:
+                continue
+            for step in (0.3, 0.1, 0.03):
+                pts = s2.points.copy()
+                q = repair_anchor(self.problem, pts[i] - step * g / norm)
+                if q is None:
+                    continue
+                pts[i] = q
+                cand = self.state(pts)
+                if cand.cost < s2.cost * (1 - GAIN):
+                    s2 = cand
+                    break
+        return s2 if s2.cost < s.cost * (1 - GAIN) else s
+
+    def _projected(self, points: np.ndarray) -> np.ndarray | None:
+        moved = [repair_anchor(self.problem, p) for p in points]
+        return None if any(q is None for q in moved) else np.array(moved)
+
+    def drops(self, s: _State, limit: int) -> list[np.ndarray]:
+        """Anchors removed, most promising first (travel saved against dwell they carry)."""
+        if len(s.points) <= 1:
+            return []
+        times = self.times(s.points)
+        path = [0, *range(1, len(s.points) + 1), 0]
+        saved = [times[path[i], path[i + 1]] + times[path[i + 1], path[i + 2]] - times[path[i], path[i + 2]]
+                 - s.dwell[i].sum() for i in range(len(s.points))]
+        return [np.delete(s.points, i, axis=0) for i in np.argsort(saved)[::-1][:limit]]
+
+    def additions(self, s: _State, limit: int) -> list[np.ndarray]:
+        """Candidates inserted where they cost least, ranked by insertion time + LP promise."""
+        rc = self.reduced_costs(s)
+        useful = np.nonzero(rc < -1e-9)[0]
+        if not len(useful):
+            return []
+        scale = s.dwell.sum() / max(1, np.count_nonzero(s.dwell > 0))
+        nodes = np.vstack([self.start, s.points, self.cands[useful]])
+        times = motion_times(self.problem.motion, nodes, nodes)
+        order = list(range(1, len(s.points) + 1))
+        scored = []
+        for j, c in enumerate(useful):
+            pos, added = cheapest_insertion(times, order, len(s.points) + 1 + j)
+            scored.append((added + rc[c] * scale, pos, c))
+        scored.sort()
+        return [np.insert(s.points, pos, self.cands[c], axis=0) for _, pos, c in scored[:limit]]
+
+    def swaps(self, s: _State, limit: int) -> list[np.ndarray]:
+        """An anchor replaced in place by a promising candidate near it."""
+        rc = self.reduced_costs(s)
+        moves = []
+        for i, p in enumerate(s.points):
+            d = np.linalg.norm(self.cands - p, axis=1)
+            near = np.nonzero((d < 2.0) & (d > 1e-3))[0]
+            if not len(near):
+                continue
+            best = near[np.argsort(rc[near] + d[near] / self.problem.motion.velocity_mps / 50.0)[:2]]
+            for c in best:
+                pts = s.points.copy()
+                pts[i] = self.cands[c]
+                moves.append(pts)
+        self.rng.shuffle(moves)
+        return moves[: 2 * limit]
+
+    def descend(self, s: _State, limit: int, deadline: float | None) -> _State:
+        """Local search: drop, add or swap while one improves; then relocate, and again."""
+        while deadline is None or time.monotonic() < deadline:
+            moved = self._first_improvement(s, limit)
+            if moved is None:
+                moved = self.relocate(s)
+                if moved is s:
+                    return s
+            s = moved
+        return s
+
+    def _first_improvement(self, s: _State, limit: int) -> _State | None:
+        # Moves are evaluated in the order they keep (drop, cheapest insertion, in place), which
+        # is cheap; the tour is re-solved only for the move taken.
+        for kind in (self.drops, self.additions, self.swaps):
+            for pts in kind(s, limit):
+                cand = self.state(pts)
+                if cand.cost < s.cost * (1 - GAIN):
+                    better = self.state(cand.points, reorder=True)
+                    return better if better.cost < cand.cost else cand
+        return None
+
+    def kick(self, s: _State) -> np.ndarray:
+        """A random perturbation of a good plan: drop one anchor, add one or two candidates."""
+        pts = s.points.copy()
+        if len(pts) > 1 and self.rng.random() < 0.7:
+            pts = np.delete(pts, self.rng.integers(len(pts)), axis=0)
+        rc = self.reduced_costs(s)
+        pool = np.argsort(rc)[: max(10, len(self.cands) // 20)]
+        for c in self.rng.choice(pool, size=1 + int(self.rng.random() < 0.4), replace=False):
+            pts = np.vstack([pts, self.cands[c]])
+        return pts
+
+
+def plan_joint(problem: Problem, candidates: Candidates | None = None) -> Plan:
+    """The joint plan: anchors, order, beams and dwell minimising motion + charging time."""
+    t0 = time.perf_counter()
+    candidates = candidates or candidate_anchors(problem)
+    search = _Search(problem, candidates)
+    budget = problem.budget
+    deadline = None if budget.time_limit_s is None else time.monotonic() + budget.time_limit_s
+    starts = sorted((search.state(candidates.points[list(init)], reorder=True)
+                     for init in set(candidates.initial) if init), key=lambda s: s.cost)
+    best = None
+    for s in starts[:3]:
+        s = search.descend(s, budget.moves_per_pass, deadline)
+        if best is None or s.cost < best.cost:
+            best = s
+    for _ in range(budget.kicks):
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        s = search.descend(search.state(search.kick(best), reorder=True), budget.moves_per_pass, deadline)
+        if s.cost < best.cost - 1e-9:
+            best = s
+    return finish(problem, "joint", best.points, candidates=candidates.points, t0=t0,
+                  extra={"evaluations": search.evaluations})
+
+
+def finish(problem: Problem, scheme: str, anchors: np.ndarray, *, candidates: np.ndarray | None = None,
+           t0: float | None = None, extra: dict | None = None) -> Plan:
+    """Best order and exact (untruncated) dwell for a chosen anchor set, as a Plan."""
+    anchors = np.asarray(anchors, float).reshape(-1, 2)
+    nodes = np.vstack([problem.start, anchors])
+    order, _ = solve_tour(motion_times(problem.motion, nodes, nodes), list(range(1, len(anchors) + 1)))
+    anchors = anchors[np.array(order, dtype=int) - 1] if order else anchors
+    table = problem.planning_energy.power_table(problem.harvesters, anchors)
+    alloc = allocate(table, problem.requirement_j)
+    solve_s = 0.0 if t0 is None else time.perf_counter() - t0
+    return make_plan(problem, scheme, anchors, alloc.dwell_s, candidates=candidates, solve_s=solve_s,
+                     extra=extra)

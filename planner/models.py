@@ -1,0 +1,172 @@
+"""The paper's models (Appendix A): motion time, channel, beam codebook, energy harvesting curve."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+# Distances are clipped here so that a transmitter on top of a harvester saturates it
+# instead of dividing by zero.
+MIN_DISTANCE_M = 1e-3
+
+
+@dataclass(frozen=True)
+class Channel:
+    """Log-distance pathloss: PL(d) = pathloss_1m_db + 10 * exponent * log10(d)."""
+
+    pathloss_1m_db: float = 31.6284
+    exponent: float = 1.73
+    rx_gain_dbi: float = 6.0
+
+
+@dataclass(frozen=True)
+class HarvesterCurve:
+    """Sensitivity-based logistic energy harvesting model (Powercast P2110 fit)."""
+
+    p_max_w: float = 4.927e-3
+    p0_w: float = 6.4e-5
+    tau: float = 274.0
+    nu: float = 0.29
+
+
+@dataclass(frozen=True)
+class Codebook:
+    """Beam sectors in degrees, world frame, counter-clockwise from +x: rows of [lo, hi]."""
+
+    sectors_deg: tuple[tuple[float, float], ...] = ((-65.0, 65.0), (55.0, 185.0), (175.0, 305.0))
+
+    @property
+    def size(self) -> int:
+        """Number of beams."""
+        return len(self.sectors_deg)
+
+    def narrowed(self, margin_deg: float) -> Codebook:
+        """The same beams, each `margin_deg` narrower on both sides."""
+        return Codebook(tuple((lo + margin_deg, hi - margin_deg) for lo, hi in self.sectors_deg))
+
+    def middles_deg(self) -> np.ndarray:
+        """Direction the robot faces to realise each beam."""
+        return np.array([(lo + hi) / 2.0 for lo, hi in self.sectors_deg])
+
+
+@dataclass(frozen=True)
+class MotionModel:
+    """Motion time: distance over velocity times `scale`, with measured edges overriding it.
+
+    `edges` holds ((from_x, from_y), (to_x, to_y), seconds): a time measured for one directed
+    edge, which HIL rounds feed back; the matrix may then be asymmetric.
+    """
+
+    velocity_mps: float
+    scale: float = 1.0
+    edges: tuple[tuple[tuple[float, float], tuple[float, float], float], ...] = field(default=())
+
+    def with_velocity(self, velocity_mps: float) -> MotionModel:
+        """The same model at another speed (measured edges scale with it)."""
+        ratio = self.velocity_mps / velocity_mps
+        edges = tuple((a, b, s * ratio) for a, b, s in self.edges)
+        return replace(self, velocity_mps=velocity_mps, edges=edges)
+
+
+def pathloss_db(channel: Channel, distance_m: np.ndarray | float) -> np.ndarray:
+    """Pathloss in dB at the given distances."""
+    d = np.maximum(np.asarray(distance_m, dtype=float), MIN_DISTANCE_M)
+    return channel.pathloss_1m_db + 10.0 * channel.exponent * np.log10(d)
+
+
+def received_power_w(power_w: float, channel: Channel, distance_m: np.ndarray | float) -> np.ndarray:
+    """RF power at a harvester inside the active beam."""
+    gain = 10.0 ** (channel.rx_gain_dbi / 10.0)
+    return power_w * gain * 10.0 ** (-pathloss_db(channel, distance_m) / 10.0)
+
+
+def harvested_power_w(curve: HarvesterCurve, p_in_w: np.ndarray | float) -> np.ndarray:
+    """DC power Y(P_in) of the sensitivity-based logistic model, zero below sensitivity."""
+    p = np.asarray(p_in_w, dtype=float)
+    e0 = math.exp(-curve.tau * curve.p0_w + curve.nu)
+    y = curve.p_max_w / e0 * ((1.0 + e0) / (1.0 + np.exp(-curve.tau * p + curve.nu)) - 1.0)
+    return np.maximum(y, 0.0)
+
+
+def harvested_power_slope(curve: HarvesterCurve, p_in_w: np.ndarray) -> np.ndarray:
+    """dY/dP_in (zero where Y is clipped at zero)."""
+    p = np.asarray(p_in_w, dtype=float)
+    e0 = math.exp(-curve.tau * curve.p0_w + curve.nu)
+    z = np.exp(-curve.tau * p + curve.nu)
+    slope = curve.p_max_w / e0 * (1.0 + e0) * curve.tau * z / (1.0 + z) ** 2
+    return np.where(p > curve.p0_w, slope, 0.0)
+
+
+def bearings_deg(origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Bearing from every origin (M, 2) to every target (K, 2), degrees in [0, 360): shape (K, M)."""
+    diff = np.asarray(targets, float)[:, None, :] - np.asarray(origins, float)[None, :, :]
+    return np.degrees(np.arctan2(diff[..., 1], diff[..., 0])) % 360.0
+
+
+def in_sector(bearing_deg: np.ndarray, lo_deg: float, hi_deg: float) -> np.ndarray:
+    """Whether bearings lie in the sector [lo, hi], edges included."""
+    return (np.asarray(bearing_deg) - lo_deg) % 360.0 <= (hi_deg - lo_deg) + 1e-9
+
+
+def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances between rows of a (P, 2) and rows of b (Q, 2): shape (P, Q)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    return np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+
+
+def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Planned travel time from each origin to each target, shape (P, Q)."""
+    times = distances(origins, targets) / model.velocity_mps * model.scale
+    if model.edges:
+        origins = np.asarray(origins, float)
+        targets = np.asarray(targets, float)
+        for start, end, seconds in model.edges:
+            rows = np.nonzero(np.all(np.abs(origins - start) < 1e-6, axis=1))[0]
+            cols = np.nonzero(np.all(np.abs(targets - end) < 1e-6, axis=1))[0]
+            times[np.ix_(rows, cols)] = seconds
+    return times
+
+
+@dataclass(frozen=True)
+class EnergyModel:
+    """Everything that turns a transmitter pose and a dwell into harvested power."""
+
+    power_w: float
+    channel: Channel
+    curve: HarvesterCurve
+    codebook: Codebook
+
+    def power_table(self, harvesters: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        """Harvested DC power at each harvester from each anchor and beam: shape (K, M, N)."""
+        harvesters = np.asarray(harvesters, float).reshape(-1, 2)
+        anchors = np.asarray(anchors, float).reshape(-1, 2)
+        d = distances(harvesters, anchors)
+        y = harvested_power_w(self.curve, received_power_w(self.power_w, self.channel, d))
+        bearing = bearings_deg(anchors, harvesters)
+        inside = np.stack([in_sector(bearing, lo, hi) for lo, hi in self.codebook.sectors_deg], axis=-1)
+        return y[:, :, None] * inside
+
+    def power_gradient(self, harvesters: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+        """d(harvested power)/d(anchor position) for one anchor, beams held fixed: shape (K, N, 2)."""
+        harvesters = np.asarray(harvesters, float).reshape(-1, 2)
+        anchor = np.asarray(anchor, float).reshape(1, 2)
+        diff = anchor - harvesters
+        d = np.maximum(np.linalg.norm(diff, axis=1), MIN_DISTANCE_M)
+        p = received_power_w(self.power_w, self.channel, d)
+        # P = c * d^-n, so dP/dd = -n P / d.
+        dp_dd = -self.channel.exponent * p / d
+        dy_da = (harvested_power_slope(self.curve, p) * dp_dd / d)[:, None] * diff
+        bearing = bearings_deg(anchor, harvesters)[:, 0]
+        inside = np.stack([in_sector(bearing, lo, hi) for lo, hi in self.codebook.sectors_deg], axis=-1)
+        return inside[:, :, None] * dy_da[:, None, :]
+
+
+def harvested_energy_j(
+    energy: EnergyModel, harvesters: np.ndarray, anchors: np.ndarray, dwell_s: np.ndarray
+) -> np.ndarray:
+    """Energy each harvester receives from dwelling dwell_s[m, n] at anchor m with beam n."""
+    table = energy.power_table(harvesters, anchors)
+    return np.einsum("kmn,mn->k", table, np.asarray(dwell_s, float).reshape(table.shape[1:]))

@@ -1,0 +1,107 @@
+"""A charging policy: stops in visiting order, dwell per beam, and what the models predict of it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.models import MotionModel, harvested_energy_j, motion_times
+from planner.problem import Problem
+
+PLAN_FORMAT = "wetbed.plan/1"
+
+# Dwell below this is solver noise, not a beam worth turning to.
+MIN_DWELL_S = 1e-6
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Anchors in visiting order (start excluded), dwell seconds per (stop, beam), predictions."""
+
+    scheme: str
+    start: np.ndarray  # (2,)
+    anchors: np.ndarray  # (S, 2)
+    dwell_s: np.ndarray  # (S, N)
+    legs_s: np.ndarray  # (S + 1,)
+    energy_j: np.ndarray  # (K,)
+    velocity_mps: float
+    candidates: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    solve_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def motion_s(self) -> float:
+        """Planned time in motion."""
+        return float(np.sum(self.legs_s))
+
+    @property
+    def charging_s(self) -> float:
+        """Planned time dwelling."""
+        return float(np.sum(self.dwell_s))
+
+    @property
+    def total_s(self) -> float:
+        """Planned mission time."""
+        return self.motion_s + self.charging_s
+
+
+def route_legs_s(motion: MotionModel, start: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+    """Planned time of each leg of start -> anchors... -> start."""
+    stops = np.vstack([start, np.asarray(anchors, float).reshape(-1, 2), start])
+    times = motion_times(motion, stops[:-1], stops[1:])
+    return np.diag(times).copy()
+
+
+def make_plan(
+    problem: Problem,
+    scheme: str,
+    anchors: np.ndarray,
+    dwell_s: np.ndarray,
+    *,
+    motion: MotionModel | None = None,
+    candidates: np.ndarray | None = None,
+    solve_s: float = 0.0,
+    extra: dict | None = None,
+) -> Plan:
+    """Assemble a plan, dropping stops with no dwell and recomputing legs and energy."""
+    anchors = np.asarray(anchors, float).reshape(-1, 2)
+    dwell = np.where(np.asarray(dwell_s, float) > MIN_DWELL_S, dwell_s, 0.0).reshape(len(anchors), -1)
+    keep = dwell.sum(axis=1) > 0
+    anchors, dwell = anchors[keep], dwell[keep]
+    motion = motion or problem.motion
+    return Plan(
+        scheme=scheme,
+        start=np.asarray(problem.start, float),
+        anchors=anchors,
+        dwell_s=dwell,
+        legs_s=route_legs_s(motion, problem.start, anchors),
+        energy_j=harvested_energy_j(problem.planning_energy, problem.harvesters, anchors, dwell),
+        velocity_mps=motion.velocity_mps,
+        candidates=np.zeros((0, 2)) if candidates is None else np.asarray(candidates, float),
+        solve_s=solve_s,
+        extra=dict(extra or {}),
+    )
+
+
+def plan_to_json(plan: Plan, scenario: str) -> dict:
+    """The plan in the `wetbed.plan/1` format of CONTRACTS.md."""
+    stops = []
+    for anchor, dwell in zip(plan.anchors, plan.dwell_s):
+        beams = [{"beam": int(n), "seconds": float(s)} for n, s in enumerate(dwell) if s > 0]
+        stops.append({"anchor": [float(anchor[0]), float(anchor[1])], "dwell": beams})
+    return {
+        "format": PLAN_FORMAT,
+        "scenario": scenario,
+        "scheme": plan.scheme,
+        "start": [float(plan.start[0]), float(plan.start[1])],
+        "velocity_mps": float(plan.velocity_mps),
+        "stops": stops,
+        "predicted": {
+            "motion_s": plan.motion_s,
+            "charging_s": plan.charging_s,
+            "total_s": plan.total_s,
+            "legs_s": [float(x) for x in plan.legs_s],
+            "energy_j": [float(x) for x in plan.energy_j],
+        },
+    }

@@ -1,0 +1,101 @@
+"""Visiting order: a closed tour from node 0 (the start) through every other node of a time matrix."""
+
+from __future__ import annotations
+
+import itertools
+from functools import cache
+
+import numpy as np
+from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+HELD_KARP_MAX = 12  # exact dynamic programming up to this many stops; OR-Tools beyond
+
+
+def tour_cost(times: np.ndarray, order: list[int]) -> float:
+    """Time of the closed tour 0 -> order... -> 0."""
+    path = [0, *order, 0]
+    return float(sum(times[a, b] for a, b in itertools.pairwise(path)))
+
+
+def solve_tour(times: np.ndarray, initial: list[int] | None = None) -> tuple[list[int], float]:
+    """Best visiting order of nodes 1..n: exact up to HELD_KARP_MAX stops, OR-Tools beyond."""
+    n = times.shape[0] - 1
+    if n <= HELD_KARP_MAX:
+        return held_karp(times)
+    return ortools_tour(times, initial)
+
+
+@cache
+def _masks_by_size(n: int) -> tuple[np.ndarray, ...]:
+    masks = np.arange(1 << n, dtype=np.int64)
+    sizes = np.array([(m).bit_count() for m in range(1 << n)])
+    return tuple(masks[sizes == s] for s in range(n + 1))
+
+
+def held_karp(times: np.ndarray) -> tuple[list[int], float]:
+    """Exact shortest closed tour by Held-Karp dynamic programming (asymmetric times allowed)."""
+    n = times.shape[0] - 1
+    if n == 0:
+        return [], 0.0
+    inner = times[1:, 1:]
+    dp = np.full((1 << n, n), np.inf)
+    parent = np.full((1 << n, n), -1, dtype=np.int64)
+    for j in range(n):
+        dp[1 << j, j] = times[0, j + 1]
+    by_size = _masks_by_size(n)
+    for size in range(2, n + 1):
+        masks = by_size[size]
+        for j in range(n):
+            mj = masks[(masks >> j) & 1 == 1]
+            cand = dp[mj ^ (1 << j)] + inner[:, j]
+            best = np.argmin(cand, axis=1)
+            dp[mj, j] = cand[np.arange(len(mj)), best]
+            parent[mj, j] = best
+    full = (1 << n) - 1
+    closing = dp[full] + times[1:, 0]
+    last = int(np.argmin(closing))
+    order, mask = [], full
+    while last >= 0:
+        order.append(last + 1)
+        prev = int(parent[mask, last])
+        mask ^= 1 << last
+        last = prev
+    return order[::-1], float(closing.min())
+
+
+def ortools_tour(times: np.ndarray, initial: list[int] | None = None) -> tuple[list[int], float]:
+    """Closed tour by OR-Tools' routing solver: cheapest arc, then greedy descent (deterministic)."""
+    size = times.shape[0]
+    manager = pywrapcp.RoutingIndexManager(size, 1, 0)
+    routing = pywrapcp.RoutingModel(manager)
+    # Integer milliseconds: the routing solver works on integer arc costs.
+    ms = np.rint(np.asarray(times) * 1000.0).astype(np.int64).tolist()
+    callback = routing.RegisterTransitMatrix(ms)
+    routing.SetArcCostEvaluatorOfAllVehicles(callback)
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT
+    if initial is not None:
+        routing.CloseModelWithParameters(params)
+        start = routing.ReadAssignmentFromRoutes([list(initial)], True)
+        solution = routing.SolveFromAssignmentWithParameters(start, params)
+    else:
+        solution = routing.SolveWithParameters(params)
+    index = routing.Start(0)
+    order = []
+    index = solution.Value(routing.NextVar(index))
+    while not routing.IsEnd(index):
+        order.append(manager.IndexToNode(index))
+        index = solution.Value(routing.NextVar(index))
+    order_cost = tour_cost(times, order)
+    if initial is not None and tour_cost(times, list(initial)) < order_cost:
+        return list(initial), tour_cost(times, list(initial))
+    return order, order_cost
+
+
+def cheapest_insertion(times: np.ndarray, order: list[int], node: int) -> tuple[int, float]:
+    """Position in `order` at which inserting `node` adds least time, and that added time."""
+    path = np.array([0, *order, 0])
+    added = times[path[:-1], node] + times[node, path[1:]] - times[path[:-1], path[1:]]
+    pos = int(np.argmin(added))
+    return pos, float(added[pos])

@@ -1,0 +1,327 @@
+"""Scenario files: defaults, strict validation with one-line errors, and the planner's input."""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from planner.models import Channel, Codebook, HarvesterCurve
+from testbed.scenario import (
+    ScenarioError,
+    free_space_pathloss_1m_db,
+    load,
+    scenario_from_dict,
+    to_toml,
+)
+
+MINIMAL = """\
+name = "mini"
+
+[area]
+size_m = [10.0, 8.0]
+
+[wet_robot]
+start = [0.5, 0.5]
+
+[harvesters]
+positions = [[1.0, 2.0], [1.3, 2.4], [5, 5], [9.0, 7.5]]
+"""
+
+BASE: dict[str, Any] = {
+    "name": "mini",
+    "area": {"size_m": [10.0, 8.0]},
+    "wet_robot": {"start": [0.5, 0.5]},
+    "harvesters": {"positions": [[1.0, 2.0], [1.3, 2.4], [5, 5], [9.0, 7.5]]},
+}
+
+DELETE = object()
+
+
+def write(tmp_path: Path, text: str, name: str = "scen.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def changed(changes: dict[str, Any]) -> dict[str, Any]:
+    """BASE with dotted keys set (or removed with DELETE)."""
+    data = copy.deepcopy(BASE)
+    for dotted, value in changes.items():
+        *tables, key = dotted.split(".")
+        table = data
+        for t in tables:
+            table = table.setdefault(t, {})
+        if value is DELETE:
+            del table[key]
+        else:
+            table[key] = value
+    return data
+
+
+def test_minimal_file_has_every_default(tmp_path: Path) -> None:
+    path = write(tmp_path, MINIMAL)
+    s = load(path)
+    assert s.name == "mini" and s.seed == 1
+    assert s.path == str(path) and s.text == MINIMAL
+    assert s.area.size_m == (10.0, 8.0)
+    assert s.wet_robot.start == (0.5, 0.5)
+    assert (s.wet_robot.max_speed_mps, s.wet_robot.motion_power_w) == (0.2, 9.3)
+    assert (s.transmitter.power_w, s.transmitter.frequency_hz) == (3.0, 915e6)
+    assert s.transmitter.codebook == Codebook(((-65.0, 65.0), (55.0, 185.0), (175.0, 305.0)))
+    assert s.channel.pathloss_1m_db == pytest.approx(31.6284, abs=1e-3)
+    assert (s.channel.exponent, s.channel.rx_gain_dbi) == (1.73, 6.0)
+    assert s.harvesters.requirement_j == 0.02
+    assert s.harvesters.positions == ((1.0, 2.0), (1.3, 2.4), (5.0, 5.0), (9.0, 7.5))
+    assert s.harvesters.model == HarvesterCurve(4.927e-3, 6.4e-5, 274.0, 0.29)
+    n = s.noncooperative
+    assert (n.count, n.max_speed_mps, n.behaviour) == (5, 0.2, "reciprocal")
+    p = s.planner
+    assert (p.beam_margin_deg, p.min_anchor_clearance_m, p.wall_clearance_m) == (5.0, 0.35, 0.3)
+    assert p.dbscan_eps_m == (0.6, 1.0, 1.5, 2.2, 3.0) and p.grid_spacing_m == 1.0
+    assert (p.search_kicks, p.search_moves_per_pass, p.time_limit_s) == (12, 6, None)
+    t = s.testbed
+    assert (t.physics_hz, t.control_hz, t.arrival_tolerance_m, t.max_round_s) == (240, 10, 0.1, 1800)
+    assert isinstance(t.physics_hz, int) and isinstance(t.max_round_s, float)
+    u = s.uwb
+    assert (u.rate_hz, u.sigma_m, u.outlier_probability, u.outlier_bias_m, u.dropout_probability) == (
+        10, 0.10, 0.02, 0.5, 0.02)
+    assert (s.clocks.offset_ms_max, s.clocks.drift_ppm_max, s.clocks.jitter_ms) == (50.0, 100.0, 2.0)
+    assert (s.network.latency_ms, s.network.drop_probability) == (10.0, 0.01)
+    assert s.world.channel is None and s.world.harvester_model is None
+    assert (s.uav.speed_mps, s.uav.power_w) == (5.0, 100.0)
+    hash(s)  # frozen all the way down
+
+
+def test_pathloss_default_follows_frequency_unless_given() -> None:
+    s = scenario_from_dict(changed({"transmitter.frequency_hz": 2.4e9}))
+    assert s.channel.pathloss_1m_db == pytest.approx(32.4 + 20 * math.log10(2.4))
+    assert free_space_pathloss_1m_db(1e9) == pytest.approx(32.4)
+    s = scenario_from_dict(changed({"transmitter.frequency_hz": 2.4e9, "channel.pathloss_1m_db": 40}))
+    assert s.channel.pathloss_1m_db == 40.0
+
+
+def test_every_table_is_read() -> None:
+    s = scenario_from_dict(changed({
+        "seed": 7,
+        "transmitter.beams_deg": [[0, 360]],
+        "harvesters.model.tau": 300,
+        "noncooperative.behaviour": "oblivious",
+        "noncooperative.count": 0,
+        "planner.time_limit_s": 2.5,
+        "planner.dbscan_eps_m": [1, 2],
+        "testbed.physics_hz": 120,
+        "uwb.sigma_m": 0,
+        "clocks.jitter_ms": 0.5,
+        "network.drop_probability": 1,
+        "uav.speed_mps": 8,
+        "world.channel": {"exponent": 2.0},
+        "world.harvester_model": {"p_max_w": 0.01},
+    }))
+    assert s.seed == 7 and s.transmitter.codebook.sectors_deg == ((0.0, 360.0),)
+    assert s.harvesters.model.tau == 300.0 and s.noncooperative.behaviour == "oblivious"
+    assert s.planner.time_limit_s == 2.5 and s.planner.dbscan_eps_m == (1.0, 2.0)
+    assert s.testbed.physics_hz == 120 and s.uwb.sigma_m == 0.0 and s.clocks.jitter_ms == 0.5
+    assert s.network.drop_probability == 1.0 and s.uav.speed_mps == 8.0
+    # Partial [world] tables take the rest from the planner's models.
+    assert s.world.channel == Channel(s.channel.pathloss_1m_db, 2.0, 6.0)
+    assert s.world.harvester_model == HarvesterCurve(0.01, 6.4e-5, 300.0, 0.29)
+    world = s.world_energy()
+    assert world.channel.exponent == 2.0 and world.curve.p_max_w == 0.01
+    assert s.problem().energy.channel.exponent == 1.73
+
+
+def test_world_energy_defaults_to_the_planners_models() -> None:
+    s = scenario_from_dict(BASE)
+    assert s.world_energy() == s.problem().energy
+
+
+def test_edges_of_the_area_are_allowed() -> None:
+    s = scenario_from_dict(changed({
+        "wet_robot.start": [0, 0], "harvesters.positions": [[10, 8], [0, 8], [10, 0]]}))
+    assert s.harvester_array().shape == (3, 2)
+
+
+def test_problem_is_consistent() -> None:
+    s = scenario_from_dict(changed({"planner.search_kicks": 3, "planner.time_limit_s": 4}))
+    p = s.problem()
+    assert p.name == "mini" and p.seed == 1
+    assert p.harvesters.shape == (4, 2) and p.harvesters.dtype == float
+    np.testing.assert_array_equal(p.harvesters, s.harvester_array())
+    np.testing.assert_array_equal(p.requirement_j, np.full(4, 0.02))
+    np.testing.assert_array_equal(p.start, [0.5, 0.5])
+    assert p.area_m == (10.0, 8.0)
+    assert p.energy.power_w == 3.0 and p.energy.codebook == s.transmitter.codebook
+    assert p.energy.channel == s.channel and p.energy.curve == s.harvesters.model
+    assert p.motion.velocity_mps == 0.2
+    assert (p.beam_margin_deg, p.min_anchor_clearance_m, p.wall_clearance_m) == (5.0, 0.35, 0.3)
+    assert p.dbscan_eps_m == (0.6, 1.0, 1.5, 2.2, 3.0) and p.grid_spacing_m == 1.0
+    assert (p.budget.kicks, p.budget.moves_per_pass, p.budget.time_limit_s) == (3, 6, 4.0)
+    assert (p.motion_power_w, p.uav_speed_mps, p.uav_power_w) == (9.3, 5.0, 100.0)
+    assert p.energy.power_table(p.harvesters, p.start).shape == (4, 1, 3)
+
+
+def test_to_toml_round_trips(tmp_path: Path) -> None:
+    data = changed({"world.channel": {"exponent": 2.0}, "planner.dbscan_eps_m": (0.5, 1e-05)})
+    s = scenario_from_dict(data)
+    assert load(write(tmp_path, s.text)) == s
+
+
+BAD = [
+    # unknown keys, in every kind of table
+    ({"wet_robot.max_sped_mps": 0.2}, "wet_robot.max_sped_mps"),
+    ({"colour": "red"}, "colour"),
+    ({"robots.count": 3}, "robots"),
+    ({"harvesters.model.q": 1}, "harvesters.model.q"),
+    ({"world.channel": {"exponent": 2, "gain": 1}}, "world.channel.gain"),
+    ({"world.weather": "rain"}, "world.weather"),
+    ({"uav.altitude_m": 3}, "uav.altitude_m"),
+    # required keys and tables
+    ({"name": DELETE}, "name"),
+    ({"area": DELETE}, "area"),
+    ({"wet_robot.start": DELETE}, "wet_robot.start"),
+    ({"harvesters.positions": DELETE}, "harvesters.positions"),
+    # wrong types
+    ({"name": 3}, "name"),
+    ({"name": ""}, "name"),
+    ({"area": 5}, "area"),
+    ({"world.channel": 2.0}, "world.channel"),
+    ({"wet_robot.max_speed_mps": True}, "wet_robot.max_speed_mps"),
+    ({"wet_robot.max_speed_mps": "fast"}, "wet_robot.max_speed_mps"),
+    ({"testbed.physics_hz": 240.0}, "testbed.physics_hz"),
+    ({"noncooperative.count": 2.5}, "noncooperative.count"),
+    ({"seed": 1.5}, "seed"),
+    ({"seed": True}, "seed"),
+    ({"channel.exponent": float("nan")}, "channel.exponent"),
+    ({"channel.rx_gain_dbi": float("inf")}, "channel.rx_gain_dbi"),
+    # non-positive where positive is needed
+    ({"wet_robot.max_speed_mps": 0}, "wet_robot.max_speed_mps"),
+    ({"wet_robot.motion_power_w": -1}, "wet_robot.motion_power_w"),
+    ({"transmitter.power_w": 0}, "transmitter.power_w"),
+    ({"transmitter.frequency_hz": -915e6}, "transmitter.frequency_hz"),
+    ({"harvesters.requirement_j": 0}, "harvesters.requirement_j"),
+    ({"harvesters.model.p_max_w": 0}, "harvesters.model.p_max_w"),
+    ({"noncooperative.max_speed_mps": 0}, "noncooperative.max_speed_mps"),
+    ({"testbed.physics_hz": 0}, "testbed.physics_hz"),
+    ({"testbed.max_round_s": -5}, "testbed.max_round_s"),
+    ({"uwb.rate_hz": 0}, "uwb.rate_hz"),
+    ({"area.size_m": [10, 0]}, "area.size_m"),
+    ({"planner.grid_spacing_m": 0}, "planner.grid_spacing_m"),
+    ({"planner.dbscan_eps_m": []}, "planner.dbscan_eps_m"),
+    ({"planner.dbscan_eps_m": [0.5, -1]}, "planner.dbscan_eps_m[1]"),
+    ({"planner.search_kicks": -1}, "planner.search_kicks"),
+    ({"planner.search_moves_per_pass": 0}, "planner.search_moves_per_pass"),
+    ({"planner.time_limit_s": 0}, "planner.time_limit_s"),
+    ({"uav.speed_mps": 0}, "uav.speed_mps"),
+    ({"uav.power_w": -100}, "uav.power_w"),
+    # negative where >= 0 is needed, probabilities outside [0, 1]
+    ({"planner.beam_margin_deg": -1}, "planner.beam_margin_deg"),
+    ({"planner.min_anchor_clearance_m": -0.1}, "planner.min_anchor_clearance_m"),
+    ({"planner.wall_clearance_m": -0.1}, "planner.wall_clearance_m"),
+    ({"planner.wall_clearance_m": 4}, "planner.wall_clearance_m"),
+    ({"uwb.sigma_m": -0.1}, "uwb.sigma_m"),
+    ({"uwb.outlier_probability": 1.5}, "uwb.outlier_probability"),
+    ({"uwb.dropout_probability": -0.01}, "uwb.dropout_probability"),
+    ({"clocks.drift_ppm_max": -1}, "clocks.drift_ppm_max"),
+    ({"network.latency_ms": -1}, "network.latency_ms"),
+    ({"network.drop_probability": 2}, "network.drop_probability"),
+    ({"noncooperative.count": -1}, "noncooperative.count"),
+    # points
+    ({"wet_robot.start": [1, 2, 3]}, "wet_robot.start"),
+    ({"wet_robot.start": [1]}, "wet_robot.start"),
+    ({"wet_robot.start": [1, "2"]}, "wet_robot.start"),
+    ({"wet_robot.start": 1}, "wet_robot.start"),
+    ({"wet_robot.start": [11, 1]}, "wet_robot.start"),
+    ({"harvesters.positions": [[1, 1], [2, 2], [3, 3], [10.5, 2]]}, "harvesters.positions[3]"),
+    ({"harvesters.positions": [[1, 1], [2, -0.1]]}, "harvesters.positions[1]"),
+    ({"harvesters.positions": [[1, 1], [2, 2, 2]]}, "harvesters.positions[1]"),
+    ({"harvesters.positions": []}, "harvesters.positions"),
+    # beams
+    ({"transmitter.beams_deg": [[0, 90], [90, 90]]}, "transmitter.beams_deg[1]"),
+    ({"transmitter.beams_deg": [[10, -10]]}, "transmitter.beams_deg[0]"),
+    ({"transmitter.beams_deg": [[0, 361]]}, "transmitter.beams_deg[0]"),
+    ({"transmitter.beams_deg": []}, "transmitter.beams_deg"),
+    ({"planner.beam_margin_deg": 65}, "planner.beam_margin_deg"),
+    ({"transmitter.beams_deg": [[0, 20]], "planner.beam_margin_deg": 10}, "planner.beam_margin_deg"),
+    # choices
+    ({"noncooperative.behaviour": "chaotic"}, "noncooperative.behaviour"),
+]
+
+
+@pytest.mark.parametrize(("changes", "key"), BAD, ids=[key for _, key in BAD])
+def test_invalid_scenarios_name_file_and_key(tmp_path: Path, changes: dict, key: str) -> None:
+    data = changed(changes)
+    with pytest.raises(ScenarioError) as dict_error:
+        scenario_from_dict(data, file="gen.toml")
+    assert dict_error.value.key == key and dict_error.value.file == "gen.toml"
+
+    path = write(tmp_path, to_toml(data), name="broken_scenario.toml")
+    with pytest.raises(ScenarioError) as info:
+        load(path)
+    err = info.value
+    message = str(err)
+    assert err.key == key and err.file == str(path) and err.expected
+    assert message.startswith(f"{path}: {key}: expected ")
+    assert "broken_scenario.toml" in message and ", got " in message
+    assert "\n" not in message and len(message) < 400
+
+
+def test_error_message_shape() -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"wet_robot.max_speed_mps": -0.5}), file="s.toml")
+    assert str(info.value) == "s.toml: wet_robot.max_speed_mps: expected a number > 0, got -0.5"
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"wet_robot.start": DELETE}), file="s.toml")
+    assert str(info.value).endswith("got nothing")
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"area.size_m": [10, 0]}), file="s.toml")
+    assert str(info.value) == "s.toml: area.size_m: expected a list of 2 positive numbers, got [10, 0]"
+
+
+def test_unknown_key_error_lists_the_known_keys() -> None:
+    with pytest.raises(ScenarioError, match=r"start, max_speed_mps, motion_power_w"):
+        scenario_from_dict(changed({"wet_robot.speed": 1}))
+
+
+def test_malformed_toml(tmp_path: Path) -> None:
+    path = write(tmp_path, MINIMAL + "\n[uwb\nrate_hz = 10\n", name="bad_syntax.toml")
+    with pytest.raises(ScenarioError) as info:
+        load(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: not valid TOML: ") and "\n" not in message
+
+
+def test_duplicate_key_is_malformed(tmp_path: Path) -> None:
+    path = write(tmp_path, MINIMAL + "\n[area]\nsize_m = [1, 1]\n")
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load(path)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    path = tmp_path / "nowhere.toml"
+    with pytest.raises(ScenarioError) as info:
+        load(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: cannot read: ") and "\n" not in message
+    assert info.value.file == str(path) and info.value.key is None
+
+
+def test_not_utf8(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load(path)
+
+
+def test_long_values_are_shortened_in_messages() -> None:
+    many = [[1.0, 1.0]] * 200 + [[20.0, 1.0]]
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"harvesters.positions": many, "oops": many}))
+    assert info.value.key == "harvesters.positions[200]"
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"oops": many}))
+    assert info.value.key == "oops" and len(str(info.value)) < 400
