@@ -174,3 +174,13 @@ def candidate_anchors(problem: Problem) -> Candidates:
     index_of = np.array([remap[first[inverse[i]]] for i in range(len(pts))])
     init = tuple(tuple(sorted({int(index_of[i]) for i in chosen})) for chosen in initial)
     return Candidates(pts[keep], tuple(kinds[i] for i in keep), init)
+
+
+def exact_candidates(candidates: Candidates, limit: int = 25) -> np.ndarray:
+    """The K-Chebyshev anchors of every DBSCAN radius (coarsest first), at most `limit` of them."""
+    chosen: list[int] = []
+    for init in reversed(candidates.initial):
+        for i in init:
+            if i not in chosen and len(chosen) < limit:
+                chosen.append(i)
+    return candidates.points[chosen]

@@ -25,7 +25,8 @@ from planner.route import cheapest_insertion, solve_tour, tour_cost
 # During the search, power below this fraction of a harvester's best candidate power counts as
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
 TRUNCATE_FRACTION = 0.005
-RELOCATE_EVALUATIONS = 30
+RELOCATE_EVALUATIONS = 10
+STARTS = 1  # local searches from the best DBSCAN radii's cluster anchors
 # A move must gain at least this fraction of the mission time to be taken.
 GAIN = 1e-4
 
@@ -52,7 +53,8 @@ class _Search:
         rate = self.energy.power_table(problem.harvesters, self.cands) / self.req[:, None, None]
         self.floor = TRUNCATE_FRACTION * rate.max(axis=(1, 2))
         self.cand_rate = self._truncate(rate)
-        self.cand_key = {self._key(p): i for i, p in enumerate(self.cands)}
+        # Power columns of every point seen so far, candidates first.
+        self.columns = {self._key(p): self.cand_rate[:, i, :] for i, p in enumerate(self.cands)}
         self.start = np.asarray(problem.start, float)
         self.lp_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
         self.evaluations = 0
@@ -69,15 +71,14 @@ class _Search:
 
     def rate_of(self, points: np.ndarray) -> np.ndarray:
         """Normalised, truncated power table (K, S, N) for arbitrary anchor points."""
-        cols = []
-        for p in points:
-            i = self.cand_key.get(self._key(p))
-            if i is not None:
-                cols.append(self.cand_rate[:, i, :])
-            else:
-                table = self.energy.power_table(self.problem.harvesters, p[None, :])[:, 0, :]
-                cols.append(self._truncate((table / self.req[:, None])[:, None, :])[:, 0, :])
-        return np.stack(cols, axis=1)
+        keys = [self._key(p) for p in points]
+        new = [i for i, key in enumerate(keys) if key not in self.columns]
+        if new:
+            table = self.energy.power_table(self.problem.harvesters, points[new]) / self.req[:, None, None]
+            table = self._truncate(table)
+            for j, i in enumerate(new):
+                self.columns[keys[i]] = table[:, j, :]
+        return np.stack([self.columns[key] for key in keys], axis=1)
 
     def times(self, points: np.ndarray) -> np.ndarray:
         nodes = np.vstack([self.start, points])
@@ -156,10 +157,13 @@ class _Search:
         bounds = [(lo, hi[0]), (lo, hi[1])] * len(s.points)
         minimize(cost, s.points.ravel(), jac=True, method="L-BFGS-B", bounds=bounds,
                  options={"maxfun": RELOCATE_EVALUATIONS, "ftol": GAIN * 0.1})
-        s2 = best[0]
+        if best[0].cost < s.cost * (1 - GAIN):
+            return best[0]
+        s2 = s
         # Then one anchor at a time, where the joint gradient is blunted by beam edges.
+        grads = self.gradients(s2)
         for i in range(len(s2.points)):
-            g = self.gradients(s2)[i]
+            g = grads[i]
             norm = np.linalg.norm(g)
             if norm < 1e-9:
                 continue
@@ -172,6 +176,7 @@ class _Search:
                 cand = self.state(pts)
                 if cand.cost < s2.cost * (1 - GAIN):
                     s2 = cand
+                    grads = self.gradients(s2)
                     break
         return s2 if s2.cost < s.cost * (1 - GAIN) else s
 
@@ -267,7 +272,7 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None) -> Plan:
     starts = sorted((search.state(candidates.points[list(init)], reorder=True)
                      for init in set(candidates.initial) if init), key=lambda s: s.cost)
     best = None
-    for s in starts[:3]:
+    for s in starts[:STARTS]:
         s = search.descend(s, budget.moves_per_pass, deadline)
         if best is None or s.cost < best.cost:
             best = s
@@ -290,6 +295,9 @@ def finish(problem: Problem, scheme: str, anchors: np.ndarray, *, candidates: np
     anchors = anchors[np.array(order, dtype=int) - 1] if order else anchors
     table = problem.planning_energy.power_table(problem.harvesters, anchors)
     alloc = allocate(table, problem.requirement_j)
+    # The LP meets requirements to its tolerance; stretch dwell so no harvester is a hair short.
+    delivered = np.einsum("kmn,mn->k", table, alloc.dwell_s) / problem.requirement_j
+    dwell = alloc.dwell_s * max(1.0, 1.0 / delivered.min())
     solve_s = 0.0 if t0 is None else time.perf_counter() - t0
-    return make_plan(problem, scheme, anchors, alloc.dwell_s, candidates=candidates, solve_s=solve_s,
+    return make_plan(problem, scheme, anchors, dwell, candidates=candidates, solve_s=solve_s,
                      extra=extra)

@@ -66,7 +66,8 @@ def make_plan(
 ) -> Plan:
     """Assemble a plan, dropping stops with no dwell and recomputing legs and energy."""
     anchors = np.asarray(anchors, float).reshape(-1, 2)
-    dwell = np.where(np.asarray(dwell_s, float) > MIN_DWELL_S, dwell_s, 0.0).reshape(len(anchors), -1)
+    dwell = np.asarray(dwell_s, float).reshape(len(anchors), problem.energy.codebook.size)
+    dwell = np.where(dwell > MIN_DWELL_S, dwell, 0.0)
     keep = dwell.sum(axis=1) > 0
     anchors, dwell = anchors[keep], dwell[keep]
     motion = motion or problem.motion

@@ -13,8 +13,8 @@ from planner.models import EnergyModel, MotionModel
 class SearchBudget:
     """How hard the joint local search works; counted in iterations so a seed fixes the plan."""
 
-    kicks: int = 6
-    moves_per_pass: int = 6
+    kicks: int = 4
+    moves_per_pass: int = 4
     time_limit_s: float | None = None
 
 

@@ -1,0 +1,224 @@
+"""Figures of plans (the paper's Fig. 3b) and of scheme comparisons, rendered off-screen to PNG."""
+
+from __future__ import annotations
+
+from itertools import pairwise
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle, Wedge
+from matplotlib.text import Text
+from matplotlib.transforms import Bbox
+
+from planner.plan import Plan
+from planner.problem import Problem
+
+DPI = 120
+WEDGE_RADIUS_M = 1.2
+# Beams are told apart by colour; green and blue are taken by harvesters and anchors.
+BEAM_COLOURS = ("tab:orange", "tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+AXES_WIDTH_IN = 7.0
+# Where along a beam's sector its dwell label may go: fractions of the radius and of the half-width.
+LABEL_RADII = (0.72, 0.55, 0.88, 0.4, 1.0)
+LABEL_TURNS = (0.0, -0.4, 0.4, -0.75, 0.75)
+LABEL_BOX = {"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.75}
+HARVESTER_LABEL_OFFSETS_PT = ((5, 5), (5, -5), (-5, 5), (-5, -5), (0, 7), (0, -7), (7, 0), (-7, 0))
+
+
+def _seconds(s: float) -> str:
+    """A duration short enough to print on a figure."""
+    return f"{s:.0f} s" if s >= 10 else f"{s:.1f} s"
+
+
+class _Labels:
+    """Puts each label at the first spot that covers nothing already drawn, else the least covering."""
+
+    def __init__(self, fig: plt.Figure, ax: plt.Axes):
+        """Fix the axes' layout so that display-space boxes are final."""
+        ax.apply_aspect()
+        self.ax = ax
+        self.renderer = fig.canvas.get_renderer()
+        self.px_per_pt = fig.dpi / 72.0
+        self.frame = ax.get_window_extent(self.renderer)
+        self.boxes = np.zeros((0, 4))  # display x0, y0, x1, y1
+        self.weights = np.zeros(0)
+
+    def _take(self, boxes: np.ndarray, weight: float) -> None:
+        """Add display-space boxes that labels should not cover, with how much covering them costs."""
+        self.boxes = np.vstack([self.boxes, boxes.reshape(-1, 4)])
+        self.weights = np.concatenate([self.weights, np.full(len(boxes.reshape(-1, 4)), weight)])
+
+    def block(self, x: float, y: float, size_pt: float) -> None:
+        """Mark a marker of `size_pt` points at data (x, y) as not to be covered."""
+        cx, cy = self.ax.transData.transform((x, y))
+        half = size_pt * self.px_per_pt / 2.0
+        self._take(np.array([cx - half, cy - half, cx + half, cy + half]), 1.0)
+
+    def block_line(self, a: np.ndarray, b: np.ndarray, step_pt: float = 4.0) -> None:
+        """Mark the segment between data points a and b as better not covered."""
+        pa, pb = self.ax.transData.transform(np.vstack([a, b]))
+        step = step_pt * self.px_per_pt
+        n = max(2, int(np.linalg.norm(pb - pa) / step) + 1)
+        pts = pa + np.linspace(0.0, 1.0, n)[:, None] * (pb - pa)
+        self._take(np.hstack([pts - step / 2.0, pts + step / 2.0]), 0.3)
+
+    def _cost(self, box: Bbox) -> float:
+        """Weighted display area the box covers of what is taken, plus what sticks out of the axes."""
+        b = self.boxes
+        w = np.clip(np.minimum(b[:, 2], box.x1) - np.maximum(b[:, 0], box.x0), 0.0, None)
+        h = np.clip(np.minimum(b[:, 3], box.y1) - np.maximum(b[:, 1], box.y0), 0.0, None)
+        inside = Bbox.intersection(box, self.frame)
+        outside = box.width * box.height - (inside.width * inside.height if inside is not None else 0.0)
+        return float(np.sum(self.weights * w * h)) + 4.0 * outside
+
+    def place(self, text: Text, spots: list[tuple[float, float]]) -> None:
+        """Move the text to the best of the data-space spots and mark its box taken."""
+        best, best_cost = spots[0], float("inf")
+        for spot in spots:
+            text.set_position(spot)
+            cost = self._cost(text.get_window_extent(self.renderer))
+            if cost < best_cost:
+                best, best_cost = spot, cost
+            if cost <= 0.0:
+                break
+        text.set_position(best)
+        self._take(np.array(text.get_window_extent(self.renderer).extents), 1.0)
+
+    def near(self, x: float, y: float, offsets_pt: tuple[tuple[float, float], ...]) -> list[tuple[float, float]]:
+        """Data-space spots at the given point offsets from data (x, y)."""
+        cx, cy = self.ax.transData.transform((x, y))
+        inverse = self.ax.transData.inverted()
+        return [tuple(inverse.transform((cx + dx * self.px_per_pt, cy + dy * self.px_per_pt)))
+                for dx, dy in offsets_pt]
+
+
+def _save(fig: plt.Figure, path: str | Path) -> Path:
+    """Write the figure as PNG, creating parent directories, and close it."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        fig.savefig(out, format="png", dpi=DPI, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return out
+
+
+def plot_plan(problem: Problem, plan: Plan, path: str | Path, *, title: str | None = None) -> Path:
+    """Draw the plan's route, anchors, beams and dwell over the area and harvesters; save PNG."""
+    width, height = (float(v) for v in problem.area_m)
+    axes_h = float(np.clip(AXES_WIDTH_IN * height / width, 3.5, 9.0))
+    fig, ax = plt.subplots(figsize=(AXES_WIDTH_IN + 2.4, axes_h + 0.9))
+    sectors = problem.planning_energy.codebook.sectors_deg
+    radius = WEDGE_RADIUS_M
+    anchors = np.asarray(plan.anchors, float).reshape(-1, 2)
+    dwell_s = np.asarray(plan.dwell_s, float)
+    start = np.asarray(plan.start, float)
+    harvesters = np.asarray(problem.harvesters, float).reshape(-1, 2)
+
+    margin = 0.4
+    ax.set_xlim(-margin, width + margin)
+    ax.set_ylim(-margin, height + margin)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+    stats = (f"{plan.scheme}: {len(anchors)} stops, motion {plan.motion_s:.1f} s, "
+             f"charging {plan.charging_s:.1f} s, total {plan.total_s:.1f} s")
+    ax.set_title(stats if title is None else f"{title}\n{stats}", fontsize=10)
+    ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0, zorder=1))
+
+    if len(plan.candidates):
+        cand = np.asarray(plan.candidates, float).reshape(-1, 2)
+        ax.scatter(cand[:, 0], cand[:, 1], s=6, color="lightgrey", zorder=3)
+
+    route = np.vstack([start, anchors, start])
+    for a, b in pairwise(route):
+        if np.allclose(a, b):
+            continue
+        ax.annotate("", xy=tuple(b), xytext=tuple(a), zorder=4,
+                    arrowprops={"arrowstyle": "-|>", "color": "dimgrey", "linewidth": 1.2, "alpha": 0.85,
+                                "shrinkA": 7, "shrinkB": 7, "mutation_scale": 12})
+
+    ax.scatter(harvesters[:, 0], harvesters[:, 1], s=22, color="tab:green", edgecolor="darkgreen",
+               linewidth=0.5, zorder=5)
+    for s, (x, y) in enumerate(anchors, start=1):
+        ax.plot(x, y, marker="s", markersize=11, color="tab:blue", markeredgecolor="navy", zorder=7)
+        ax.text(x, y, str(s), fontsize=7, color="white", fontweight="bold", ha="center", va="center",
+                zorder=8)
+    ax.plot(start[0], start[1], marker="*", markersize=15, color="black", zorder=8)
+
+    labels = _Labels(fig, ax)
+    for x, y in anchors:
+        labels.block(x, y, 13)
+    labels.block(start[0], start[1], 15)
+    for x, y in harvesters:
+        labels.block(x, y, 6)
+    for a, b in pairwise(route):
+        labels.block_line(a, b)
+
+    used_beams: set[int] = set()
+    for anchor, dwell in zip(anchors, dwell_s, strict=True):
+        for n, seconds in enumerate(dwell):
+            if seconds <= 0:
+                continue
+            lo, hi = sectors[n]
+            colour = BEAM_COLOURS[n % len(BEAM_COLOURS)]
+            used_beams.add(n)
+            ax.add_patch(Wedge(tuple(anchor), radius, lo, hi, facecolor=colour, edgecolor=colour,
+                               alpha=0.22, linewidth=0.8, zorder=2))
+            mid, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+            spots = []
+            for rf in LABEL_RADII:
+                for tf in LABEL_TURNS:
+                    angle = np.radians(mid + tf * half)
+                    spots.append(tuple(anchor + rf * radius * np.array([np.cos(angle), np.sin(angle)])))
+            text = ax.text(*spots[0], _seconds(float(seconds)), fontsize=7, color=colour, ha="center",
+                           va="center", zorder=6, fontweight="bold",
+                           bbox=LABEL_BOX)
+            labels.place(text, spots)
+
+    for k, (x, y) in enumerate(harvesters):
+        spots = labels.near(x, y, HARVESTER_LABEL_OFFSETS_PT)
+        text = ax.text(*spots[0], str(k), fontsize=6, color="darkgreen", ha="center", va="center", zorder=6)
+        labels.place(text, spots)
+
+    handles = [
+        Line2D([], [], color="black", linewidth=2.0, label="walls"),
+        Line2D([], [], linestyle="", marker="o", color="tab:green", label="harvester"),
+        Line2D([], [], linestyle="", marker="o", markersize=4, color="lightgrey", label="candidate anchor"),
+        Line2D([], [], linestyle="", marker="s", color="tab:blue", label="chosen anchor (visit order)"),
+        Line2D([], [], linestyle="", marker="*", markersize=12, color="black", label="start"),
+        Line2D([], [], color="dimgrey", marker=">", markersize=5, label="route"),
+    ]
+    handles += [Patch(facecolor=BEAM_COLOURS[n % len(BEAM_COLOURS)], alpha=0.35, label=f"beam {n} (dwell s)")
+                for n in sorted(used_beams)]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+def plot_comparison(rows: list[tuple[str, float, float]], path: str | Path) -> Path:
+    """Stacked bars of motion and charging seconds per (scheme, motion_s, charging_s) row; save PNG."""
+    names = [str(r[0]) for r in rows]
+    motion = np.array([float(r[1]) for r in rows])
+    charging = np.array([float(r[2]) for r in rows])
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(max(4.5, 1.2 * len(rows) + 2.0), 4.5))
+    ax.bar(x, motion, width=0.6, color="tab:blue", label="motion")
+    ax.bar(x, charging, width=0.6, bottom=motion, color="tab:orange", label="charging")
+    totals = motion + charging
+    for xi, total in zip(x, totals, strict=True):
+        ax.annotate(f"{total:.0f} s", (xi, total), xytext=(0, 3), textcoords="offset points",
+                    ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(x, names, rotation=20 if len(rows) > 4 else 0)
+    ax.set_ylabel("mission time (s)")
+    ax.set_ylim(0, (totals.max() if len(rows) else 1.0) * 1.12 or 1.0)
+    ax.set_title("Mission time by scheme", fontsize=10)
+    ax.legend(fontsize=8, frameon=False)
+    ax.grid(True, axis="y", linewidth=0.3, alpha=0.5)
+    return _save(fig, path)
