@@ -100,7 +100,18 @@ def repair_anchor(problem: Problem, point: np.ndarray, rounds: int = 12) -> np.n
         direction = diff[k] / d[k] if d[k] > 1e-9 else np.array([1.0, 0.0])
         p = problem.harvesters[k] + direction * (c + 1e-3)
     p = np.clip(p, lo, hi)
-    return p if problem.anchor_is_allowed(p)[0] else None
+    if problem.anchor_is_allowed(p)[0]:
+        return p
+    # Pushing oscillates inside a dense cluster: take the nearest allowed point on growing rings.
+    angles = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    origin = np.asarray(point, float)
+    for radius in np.arange(0.05, max(problem.area_m), 0.05):
+        around = origin + radius * ring
+        ok = problem.anchor_is_allowed(around)
+        if ok.any():
+            return around[np.argmax(ok)]
+    return None
 
 
 def cluster_anchors(problem: Problem, cluster: np.ndarray) -> list[tuple[np.ndarray, float, str]]:

@@ -19,6 +19,7 @@ with 12 candidates they were alike. Without the cuts, HiGHS took 35-115 s and SC
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -84,7 +85,9 @@ class _Lp:
 
     def solve(self, *, relax: bool, time_limit_s: float) -> tuple[np.ndarray | None, float, float, int]:
         """HiGHS: (solution or None, objective, lower bound, status)."""
-        matrix = sparse.csr_matrix((self.vals, (self.rows, self.cols)), shape=(len(self.row_lo), len(self.cost)))
+        matrix = sparse.csr_matrix(
+            (self.vals, (self.rows, self.cols)), shape=(len(self.row_lo), len(self.cost))
+        )
         res = milp(
             np.array(self.cost),
             constraints=LinearConstraint(matrix, np.array(self.row_lo), np.array(self.row_hi)),
@@ -113,7 +116,7 @@ class _Model:
 def _tour_time(times: np.ndarray, order: list[int]) -> float:
     """Motion time of 0 -> nodes in order -> 0."""
     path = [0, *order, 0]
-    return float(sum(times[a, b] for a, b in zip(path[:-1], path[1:])))
+    return float(sum(times[a, b] for a, b in itertools.pairwise(path)))
 
 
 def _repair(rate: np.ndarray, dwell: np.ndarray) -> np.ndarray:
@@ -123,10 +126,12 @@ def _repair(rate: np.ndarray, dwell: np.ndarray) -> np.ndarray:
     return dwell * max(1.0, float(np.max(1.0 / np.maximum(got, 1e-300))))
 
 
-def _heuristic(times: np.ndarray, rate: np.ndarray) -> tuple[list[int], np.ndarray, float]:
-    """A feasible solution: LP dwell over all candidates, visited in nearest-neighbour order."""
+def _heuristic(times: np.ndarray, rate: np.ndarray) -> tuple[list[int], np.ndarray, float, float]:
+    """A feasible solution (order, dwell, objective) from the dwell LP over all candidates, its
+    anchors visited in nearest-neighbour order; and that LP's optimum, a lower bound on P."""
     k, m, n = rate.shape
-    dwell = _repair(rate, allocate_normalised(rate.reshape(k, m * n), (m, n)).dwell_s)
+    alloc = allocate_normalised(rate.reshape(k, m * n), (m, n))
+    dwell = _repair(rate, alloc.dwell_s)
     left = {int(a) + 1 for a in np.nonzero(dwell.sum(axis=1) > 0)[0]}
     order, here = [], 0
     while left:
@@ -134,7 +139,7 @@ def _heuristic(times: np.ndarray, rate: np.ndarray) -> tuple[list[int], np.ndarr
         order.append(here)
         left.remove(here)
         dwell[here - 1, int(np.argmax(dwell[here - 1]))] += max(0.0, DWELL_FLOOR_S - dwell[here - 1].sum())
-    return [o - 1 for o in order], dwell, _tour_time(times, order) + float(dwell.sum())
+    return [o - 1 for o in order], dwell, _tour_time(times, order) + float(dwell.sum()), alloc.total_s
 
 
 def _build(times: np.ndarray, rate: np.ndarray, upper_s: float) -> _Model:
@@ -158,6 +163,16 @@ def _build(times: np.ndarray, rate: np.ndarray, upper_s: float) -> _Model:
         rhs = 1.0 if node == 0 else 0.0
         lp.row([*out, *visit], rhs, rhs)
         lp.row([*inn, *visit], rhs, rhs)
+    if np.allclose(times, times.T, rtol=0.0, atol=1e-12):
+        # A tour and its reverse cost the same: keep the one whose first anchor has the lower index.
+        lp.row(
+            [
+                *((arc[(0, j)], float(j)) for j in range(1, nodes)),
+                *((arc[(j, 0)], -float(j)) for j in range(1, nodes)),
+            ],
+            -np.inf,
+            0.0,
+        )
     # No 2-cycles between anchors (the flow forbids them too; this tightens the relaxation).
     for i in range(1, nodes):
         for j in range(i + 1, nodes):
@@ -187,7 +202,11 @@ def _build(times: np.ndarray, rate: np.ndarray, upper_s: float) -> _Model:
         for b in range(n):
             col = int(t_cols[a, b])
             reach = rate[:, a, b] > 0
-            cap = min(max(float(np.max(1.0 / rate[reach, a, b])), DWELL_FLOOR_S), anchor_cap[a]) if reach.any() else 0.0
+            cap = (
+                min(max(float(np.max(1.0 / rate[reach, a, b])), DWELL_FLOOR_S), anchor_cap[a])
+                if reach.any()
+                else 0.0
+            )
             lp.ub[col] = max(cap, 0.0)
             if cap > 0:
                 useful.append((col, 1.0))
@@ -289,8 +308,13 @@ def solve_exact(problem: Problem, candidates: np.ndarray, *, time_limit_s: float
     if len(needy) == 0:
         # Nothing to deliver: the best mission is to stay at the start.
         return make_plan(
-            problem, "exact", np.zeros((0, 2)), np.zeros((0, energy.codebook.size)), candidates=candidates,
-            solve_s=time.perf_counter() - began, extra={"mip_gap": 0.0, "optimal": True, "objective_s": 0.0},
+            problem,
+            "exact",
+            np.zeros((0, 2)),
+            np.zeros((0, energy.codebook.size)),
+            candidates=candidates,
+            solve_s=time.perf_counter() - began,
+            extra={"mip_gap": 0.0, "optimal": True, "objective_s": 0.0},
         )
     reached = power[needy].reshape(len(needy), -1).max(axis=1, initial=0.0) > 0
     if not reached.all():
@@ -299,17 +323,23 @@ def solve_exact(problem: Problem, candidates: np.ndarray, *, time_limit_s: float
     rate = power[needy] / requirement[needy, None, None]
     nodes = np.vstack([np.asarray(problem.start, float).reshape(1, 2), candidates])
     times = motion_times(problem.motion, nodes, nodes)
-    order, dwell, objective = _heuristic(times, rate)
+    order, dwell, objective, bound = _heuristic(times, rate)
     model = _build(times, rate, objective)
-    bound = _strengthen(model, began + CUT_TIME_SHARE * time_limit_s)
-    x, mip_objective, mip_bound, status = model.lp.solve(relax=False, time_limit_s=deadline - time.perf_counter())
+    bound = max(bound, _strengthen(model, began + CUT_TIME_SHARE * time_limit_s))
+    x, mip_objective, mip_bound, status = model.lp.solve(
+        relax=False, time_limit_s=deadline - time.perf_counter()
+    )
     bound = max(bound, mip_bound)
     if x is not None and mip_objective <= objective:
         order, dwell, objective = _tour(model, x), _repair(rate, x[model.t_cols]), mip_objective
     bound = min(bound, objective)
     gap = max(0.0, (objective - bound) / objective) if objective > 0 else 0.0
     return make_plan(
-        problem, "exact", candidates[order], dwell[order], candidates=candidates,
+        problem,
+        "exact",
+        candidates[order],
+        dwell[order],
+        candidates=candidates,
         solve_s=time.perf_counter() - began,
         extra={"mip_gap": gap, "optimal": status == 0 or gap <= MIP_REL_GAP, "objective_s": objective},
     )

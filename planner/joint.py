@@ -26,7 +26,7 @@ from planner.route import cheapest_insertion, solve_tour, tour_cost
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
 TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
-STARTS = 1  # local searches from the best DBSCAN radii's cluster anchors
+STARTS = 6  # local searches from the best DBSCAN radii's cluster anchors
 # A move must gain at least this fraction of the mission time to be taken.
 GAIN = 1e-4
 
@@ -45,8 +45,9 @@ class _State:
 class _Search:
     """Evaluation machinery shared by all moves: cached LPs over normalised power tables."""
 
-    def __init__(self, problem: Problem, candidates: Candidates):
+    def __init__(self, problem: Problem, candidates: Candidates, relocate: bool = True):
         self.problem = problem
+        self.relocating = relocate
         self.energy = problem.planning_energy
         self.req = np.asarray(problem.requirement_j, float)
         self.cands = candidates.points
@@ -233,7 +234,7 @@ class _Search:
         while deadline is None or time.monotonic() < deadline:
             moved = self._first_improvement(s, limit)
             if moved is None:
-                moved = self.relocate(s)
+                moved = self.relocate(s) if self.relocating else s
                 if moved is s:
                     return s
             s = moved
@@ -262,11 +263,14 @@ class _Search:
         return pts
 
 
-def plan_joint(problem: Problem, candidates: Candidates | None = None) -> Plan:
-    """The joint plan: anchors, order, beams and dwell minimising motion + charging time."""
+def plan_joint(problem: Problem, candidates: Candidates | None = None, *, relocate: bool = True) -> Plan:
+    """The joint plan: anchors, order, beams and dwell minimising motion + charging time.
+
+    Without `relocate`, anchors stay on the candidate list (a pure selection search).
+    """
     t0 = time.perf_counter()
     candidates = candidates or candidate_anchors(problem)
-    search = _Search(problem, candidates)
+    search = _Search(problem, candidates, relocate)
     budget = problem.budget
     deadline = None if budget.time_limit_s is None else time.monotonic() + budget.time_limit_s
     starts = sorted((search.state(candidates.points[list(init)], reorder=True)

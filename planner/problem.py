@@ -13,7 +13,7 @@ from planner.models import EnergyModel, MotionModel
 class SearchBudget:
     """How hard the joint local search works; counted in iterations so a seed fixes the plan."""
 
-    kicks: int = 4
+    kicks: int = 8
     moves_per_pass: int = 4
     time_limit_s: float | None = None
 

@@ -1,0 +1,27 @@
+# The two commands of the README: `make demo` runs the paper scenario, `make test` the tests.
+# Each creates the virtual environment and installs the project first, when needed.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "wetbed needs Python 3.11 (pybullet wheels)"'
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/wetbed plan scenarios/paper20.toml --out out/paper20-plan.json --plot out/paper20-route.png
+
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/python -m pytest -q
+
+bench: $(STAMP)
+	$(VENV)/bin/python benchmarks/planner.py
+
+clean:
+	rm -rf $(VENV) out

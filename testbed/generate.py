@@ -1,0 +1,31 @@
+"""Seeded random scenarios, for tests and benchmarks: clustered harvesters on a square floor."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from testbed.scenario import Scenario, scenario_from_dict
+
+# paper20's density: 20 harvesters on 100 square metres.
+HARVESTERS_PER_M2 = 0.2
+
+
+def random_scenario(harvesters: int, seed: int, *, size_m: float | None = None,
+                    cluster_size: int = 4, spread_m: float = 0.5, **tables: dict) -> Scenario:
+    """A scenario of `harvesters` in clusters of about `cluster_size`, at paper20's density."""
+    rng = np.random.default_rng(seed)
+    size = size_m or max(4.0, float(np.sqrt(harvesters / HARVESTERS_PER_M2)))
+    clusters = max(1, harvesters // cluster_size)
+    centres = rng.uniform(1.0, size - 1.0, (clusters, 2))
+    points = centres[rng.integers(clusters, size=harvesters)] + rng.normal(0.0, spread_m, (harvesters, 2))
+    points = np.clip(points, 0.2, size - 0.2)
+    data = {
+        "name": f"random{harvesters}-{seed}",
+        "seed": seed,
+        "area": {"size_m": [size, size]},
+        "wet_robot": {"start": [0.5, 0.5]},
+        "harvesters": {"positions": np.round(points, 3).tolist()},
+    }
+    for table, values in tables.items():
+        data.setdefault(table, {}).update(values)
+    return scenario_from_dict(data, file=f"<random {harvesters} seed {seed}>")

@@ -1,0 +1,25 @@
+"""Shared fixtures: the contract schemas and the paper scenario."""
+
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCHEMAS = ROOT.parent / "shared" / "schemas"
+
+
+@pytest.fixture(scope="session")
+def plan_validator():
+    """A validator for wetbed.plan/1 from ../shared/schemas."""
+    schema = json.loads((SCHEMAS / "plan.schema.json").read_text())
+    return jsonschema.Draft202012Validator(schema)
+
+
+@pytest.fixture(scope="session")
+def paper20():
+    """The paper scenario, loaded from scenarios/paper20.toml."""
+    from testbed.scenario import load
+
+    return load(ROOT / "scenarios" / "paper20.toml")

@@ -1,0 +1,72 @@
+"""Route and anchor building blocks against brute force and geometry."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from planner.anchors import candidate_anchors, chebyshev_centre, dbscan_clusters
+from planner.models import bearings_deg, in_sector
+from planner.route import held_karp, ortools_tour, solve_tour, tour_cost
+from testbed.generate import random_scenario
+
+
+def _times(n, seed, asymmetric=True):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0, 10, (n + 1, 2))
+    t = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    if asymmetric:
+        t = t + rng.uniform(0, 2, t.shape) * (1 - np.eye(n + 1))
+    return t
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 7])
+def test_held_karp_matches_brute_force(n):
+    t = _times(n, n)
+    order, cost = held_karp(t)
+    best = min(tour_cost(t, list(p)) for p in itertools.permutations(range(1, n + 1)))
+    assert sorted(order) == list(range(1, n + 1))
+    assert cost == pytest.approx(best) and tour_cost(t, order) == pytest.approx(best)
+
+
+def test_ortools_tour_visits_everything_and_is_near_exact():
+    t = _times(12, 3, asymmetric=False)
+    _exact, best = held_karp(t)
+    order, cost = ortools_tour(t)
+    assert sorted(order) == list(range(1, 13))
+    assert cost <= best * 1.05
+    big = _times(30, 4, asymmetric=False)
+    order, cost = solve_tour(big)
+    assert sorted(order) == list(range(1, 31)) and cost == pytest.approx(tour_cost(big, order))
+
+
+def test_chebyshev_centre_is_the_minimum_enclosing_circle():
+    centre, radius = chebyshev_centre(np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 1.5]]))
+    assert np.allclose(centre, [1.0, 5 / 12], atol=2e-3)
+    assert radius == pytest.approx(13 / 12, rel=2e-3)
+
+
+def test_beam_aware_centre_keeps_cluster_in_one_sector_with_clearance():
+    pts = np.array([[3.0, 3.0], [3.4, 3.3], [3.1, 3.8], [2.7, 3.5]])
+    for sector in [(-60.0, 60.0), (60.0, 180.0), (180.0, 300.0)]:
+        centre, radius = chebyshev_centre(pts, sector_deg=sector, clearance_m=0.35)
+        assert in_sector(bearings_deg(centre[None], pts)[:, 0], *sector).all()
+        assert np.linalg.norm(pts - centre, axis=1).min() >= 0.35 - 1e-6
+        omni = chebyshev_centre(pts)[1]
+        assert radius >= omni - 1e-6
+
+
+def test_dbscan_outliers_become_singletons():
+    pts = np.array([[0, 0], [0.2, 0], [0.1, 0.2], [5, 5], [9, 1]], float)
+    clusters = dbscan_clusters(pts, 0.5)
+    assert sorted(len(c) for c in clusters) == [1, 1, 3]
+    assert sorted(int(i) for c in clusters for i in c) == [0, 1, 2, 3, 4]
+
+
+def test_candidates_are_reachable_and_rich():
+    problem = random_scenario(12, 5).problem()
+    cands = candidate_anchors(problem)
+    assert problem.anchor_is_allowed(cands.points).all()
+    assert {"chebyshev-beam", "ring", "grid"} <= set(cands.kinds)
+    assert len(cands.points) > 5 * len(problem.harvesters)
+    assert all(init for init in cands.initial)
