@@ -21,7 +21,7 @@ test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
 
 bench: $(STAMP)
-	$(VENV)/bin/python benchmarks/planner.py
+	$(VENV)/bin/python -m benchmarks.planner
 
 clean:
 	rm -rf $(VENV) out

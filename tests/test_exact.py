@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+from planner import exact
 from planner.exact import DWELL_FLOOR_S, solve_exact
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel, motion_times
 from planner.problem import Problem
@@ -26,7 +27,7 @@ def make_problem(
     problem = Problem(
         f"tiny{seed}",
         harvesters,
-        rng.uniform(0.01, 0.03, k),
+        rng.uniform(0.03, 0.09, k),
         np.array([0.4, 0.4]),
         (size_m, size_m),
         energy=ENERGY,
@@ -75,7 +76,7 @@ def assert_feasible(problem: Problem, plan) -> None:
     assert plan.dwell_s.shape == (len(plan.anchors), ENERGY.codebook.size)
 
 
-@pytest.mark.parametrize(("seed", "k", "m"), [(1, 4, 5), (2, 5, 6), (3, 5, 6)])
+@pytest.mark.parametrize(("seed", "k", "m"), [(1, 4, 5), (5, 5, 6), (8, 5, 6)])
 def test_matches_brute_force(seed: int, k: int, m: int) -> None:
     problem, candidates = make_problem(seed, k, m)
     plan = solve_exact(problem, candidates)
@@ -88,19 +89,18 @@ def test_matches_brute_force(seed: int, k: int, m: int) -> None:
 
 
 def test_matches_brute_force_with_asymmetric_measured_edges() -> None:
-    problem, candidates = make_problem(4, 5, 6)
+    problem, candidates = make_problem(6, 5, 6)
     nodes = np.vstack([problem.start, candidates])
-    rng = np.random.default_rng(4)
-    # Detours measured on some directed edges only: the travel times become asymmetric.
-    pairs = [(i, j) for i in range(len(nodes)) for j in range(len(nodes)) if i != j]
-    chosen = [pairs[p] for p in rng.choice(len(pairs), 12, replace=False)]
+    rng = np.random.default_rng(6)
+    # Detours measured on every edge towards a higher-numbered node, one way only.
     edges = tuple(
         (
             tuple(nodes[i]),
             tuple(nodes[j]),
             float(np.linalg.norm(nodes[i] - nodes[j]) / 0.2 * rng.uniform(1.5, 3)),
         )
-        for i, j in chosen
+        for i in range(len(nodes))
+        for j in range(i + 1, len(nodes))
     )
     problem = Problem(
         problem.name,
@@ -118,6 +118,23 @@ def test_matches_brute_force_with_asymmetric_measured_edges() -> None:
     # The MILP dwells a little at every stop it drives through (planner.exact.DWELL_FLOOR_S).
     assert plan.total_s == pytest.approx(brute_force_s(problem, candidates, DWELL_FLOOR_S), rel=1e-6)
     assert_feasible(problem, plan)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 7])
+def test_route_rows_alone_forbid_subtours(seed: int) -> None:
+    # Without the cuts added before branching, the flow rows alone must keep the route one cycle
+    # through the start (on these seeds dropping them lets the MILP close subtours).
+    problem, candidates = make_problem(seed, 5, 6)
+    rate = problem.planning_energy.power_table(problem.harvesters, candidates)
+    rate = rate / problem.requirement_j[:, None, None]
+    nodes = np.vstack([problem.start, candidates])
+    times = motion_times(problem.motion, nodes, nodes)
+    model = exact._build(times, rate, exact._heuristic(times, rate)[2])
+    x, objective, _, status = model.lp.solve(relax=False, time_limit_s=30.0)
+    assert status == 0
+    visited = np.nonzero(x[model.v_cols] > 0.5)[0]
+    assert sorted(exact._tour(model, x)) == sorted(visited)
+    assert objective == pytest.approx(brute_force_s(problem, candidates, DWELL_FLOOR_S), rel=1e-6)
 
 
 def test_unreachable_harvester_raises_naming_it() -> None:
