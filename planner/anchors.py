@@ -14,6 +14,7 @@ from planner.problem import Problem
 # at most 1 - cos(pi / 64) = 0.12 % short of the true one.
 POLYGON_SIDES = 64
 EDGE_SLACK_DEG = 0.05
+MAX_GRID_POINTS = 1500
 _DIRECTIONS = np.stack(
     [np.cos(np.linspace(0, 2 * np.pi, POLYGON_SIDES, endpoint=False)),
      np.sin(np.linspace(0, 2 * np.pi, POLYGON_SIDES, endpoint=False))], axis=1)
@@ -25,7 +26,7 @@ class Candidates:
 
     points: np.ndarray  # (M, 2)
     kinds: tuple[str, ...]  # "chebyshev", "chebyshev-beam", "ring", "grid"
-    initial: tuple[tuple[int, ...], ...]  # per DBSCAN radius: indices of its cluster anchors
+    initial: tuple[tuple[int, ...], ...]  # per clustering: indices of its cluster anchors
 
 
 def dbscan_clusters(points: np.ndarray, eps_m: float, min_samples: int = 2) -> list[np.ndarray]:
@@ -148,7 +149,9 @@ def ring_points(problem: Problem) -> np.ndarray:
 
 def grid_points(problem: Problem) -> np.ndarray:
     """A coarse grid over the floor inside the wall clearance."""
-    w, s = problem.wall_clearance_m, problem.grid_spacing_m
+    w = problem.wall_clearance_m
+    # Never more than about MAX_GRID_POINTS: on large floors the grid coarsens.
+    s = max(problem.grid_spacing_m, float(np.sqrt(problem.area_m[0] * problem.area_m[1] / MAX_GRID_POINTS)))
     xs = np.arange(w, problem.area_m[0] - w + 1e-9, s)
     ys = np.arange(w, problem.area_m[1] - w + 1e-9, s)
     return np.array([(x, y) for x in xs for y in ys]).reshape(-1, 2)
@@ -159,9 +162,11 @@ def candidate_anchors(problem: Problem) -> Candidates:
     points: list[np.ndarray] = []
     kinds: list[str] = []
     initial = []
-    for eps in problem.dbscan_eps_m:
+    everything = [np.arange(len(problem.harvesters))]
+    # Each DBSCAN radius gives a clustering; so does the whole floor as one cluster (one stop).
+    for clusters in [dbscan_clusters(problem.harvesters, eps) for eps in problem.dbscan_eps_m] + [everything]:
         chosen = []
-        for cluster in dbscan_clusters(problem.harvesters, eps):
+        for cluster in clusters:
             found = cluster_anchors(problem, cluster)
             for i, (p, _, kind) in enumerate(found):
                 points.append(p)

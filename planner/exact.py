@@ -12,9 +12,10 @@ fraction of the drive), so two things tighten it without changing its integer so
   carry every harvester's credit, and every visit, from the start across any cut (min cuts of a
   max flow). This closes most of the gap and is what makes 20-25 candidates tractable.
 
-Solver: scipy's HiGHS. Measured on 10 harvesters in a 10 x 10 m room at 0.2 m/s: with 20
-candidates HiGHS took 8-17 s against SCIP (OR-Tools pywraplp, the same model and cuts) 17-26 s;
-with 12 candidates they were alike. Without the cuts, HiGHS took 35-115 s and SCIP hit 120 s.
+Solver: scipy's HiGHS, the faster of the two tried. On three instances of 10 harvesters and 20
+candidates in a 10 x 10 m room at 0.2 m/s (2 shared cores), branching on this model and its cuts
+took HiGHS 8-17 s and SCIP (OR-Tools pywraplp) 17-26 s; on the plain model (no credits, no cuts)
+HiGHS took 35-115 s and SCIP ran out of 120 s on two of three.
 """
 
 from __future__ import annotations
@@ -139,7 +140,8 @@ def _heuristic(times: np.ndarray, rate: np.ndarray) -> tuple[list[int], np.ndarr
         order.append(here)
         left.remove(here)
         dwell[here - 1, int(np.argmax(dwell[here - 1]))] += max(0.0, DWELL_FLOOR_S - dwell[here - 1].sum())
-    return [o - 1 for o in order], dwell, _tour_time(times, order) + float(dwell.sum()), alloc.total_s
+    bound = alloc.total_s if math.isfinite(alloc.total_s) else -math.inf
+    return [o - 1 for o in order], dwell, _tour_time(times, order) + float(dwell.sum()), bound
 
 
 def _build(times: np.ndarray, rate: np.ndarray, upper_s: float) -> _Model:
@@ -276,8 +278,8 @@ def _strengthen(model: _Model, deadline: float) -> float:
     seen: set = set()
     history: list[float] = []
     for _ in range(CUT_ROUNDS):
-        x, bound, _, _ = model.lp.solve(relax=True, time_limit_s=deadline - time.perf_counter())
-        if x is None:
+        x, bound, _, status = model.lp.solve(relax=True, time_limit_s=deadline - time.perf_counter())
+        if x is None or status != 0:  # a relaxation cut short bounds nothing
             break
         history.append(bound)
         stalled = len(history) > 3 and history[-1] - history[-4] <= CUT_STALL * abs(history[-1])
@@ -330,8 +332,10 @@ def solve_exact(problem: Problem, candidates: np.ndarray, *, time_limit_s: float
         relax=False, time_limit_s=deadline - time.perf_counter()
     )
     bound = max(bound, mip_bound)
+    proven = False
     if x is not None and mip_objective <= objective:
         order, dwell, objective = _tour(model, x), _repair(rate, x[model.t_cols]), mip_objective
+        proven = status == 0
     bound = min(bound, objective)
     gap = max(0.0, (objective - bound) / objective) if objective > 0 else 0.0
     return make_plan(
@@ -341,5 +345,5 @@ def solve_exact(problem: Problem, candidates: np.ndarray, *, time_limit_s: float
         dwell[order],
         candidates=candidates,
         solve_s=time.perf_counter() - began,
-        extra={"mip_gap": gap, "optimal": status == 0 or gap <= MIP_REL_GAP, "objective_s": objective},
+        extra={"mip_gap": gap, "optimal": proven or gap <= 1e-6, "objective_s": objective},
     )

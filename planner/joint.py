@@ -27,6 +27,7 @@ from planner.route import cheapest_insertion, solve_tour, tour_cost
 TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
 STARTS = 6  # local searches from the best DBSCAN radii's cluster anchors
+DENSE_START_MAX = 40  # up to this many harvesters, also start from a stop beside each
 # A move must gain at least this fraction of the mission time to be taken.
 GAIN = 1e-4
 
@@ -213,28 +214,40 @@ class _Search:
         return [np.insert(s.points, pos, self.cands[c], axis=0) for _, pos, c in scored[:limit]]
 
     def swaps(self, s: _State, limit: int) -> list[np.ndarray]:
-        """An anchor replaced in place by a promising candidate near it."""
+        """An anchor replaced in place by a candidate, ranked by travel change + LP promise."""
         rc = self.reduced_costs(s)
-        moves = []
-        for i, p in enumerate(s.points):
-            d = np.linalg.norm(self.cands - p, axis=1)
-            near = np.nonzero((d < 2.0) & (d > 1e-3))[0]
-            if not len(near):
-                continue
-            best = near[np.argsort(rc[near] + d[near] / self.problem.motion.velocity_mps / 50.0)[:2]]
-            for c in best:
-                pts = s.points.copy()
-                pts[i] = self.cands[c]
-                moves.append(pts)
-        self.rng.shuffle(moves)
-        return moves[: 2 * limit]
+        nodes = np.vstack([self.start, s.points, self.start])
+        to_cand = motion_times(self.problem.motion, nodes, self.cands)
+        from_cand = motion_times(self.problem.motion, self.cands, nodes)
+        rate = self.rate_of(s.points)
+        scored: tuple[list, list] = ([], [])
+        for i in range(len(s.points)):
+            here = self.times(nodes[i:i + 3])
+            travel = to_cand[i] + from_cand[:, i + 2] - here[0, 1] - here[1, 2]
+            # Two estimates of the LP's change: the reduced cost times the dwell moved, and the
+            # time the candidate needs to deliver what anchor i delivered (its best beam).
+            delivered = rate[:, i, :] @ s.dwell[i]
+            served = delivered > 0.05 * delivered.max(initial=0.0)
+            need = delivered[served][:, None, None] / np.maximum(self.cand_rate[served], 1e-12)
+            replace = need.max(axis=0, initial=0.0).min(axis=1) - s.dwell[i].sum()
+            for ranked, estimate in zip(scored, (travel + rc * s.dwell[i].sum(), travel + replace), strict=True):
+                ranked.extend((estimate[c], i, c) for c in np.argsort(estimate)[:limit])
+        moves, seen = [], set()
+        for ranked in scored:
+            for _, i, c in sorted(ranked)[:limit]:
+                if (i, c) not in seen:
+                    seen.add((i, c))
+                    pts = s.points.copy()
+                    pts[i] = self.cands[c]
+                    moves.append(pts)
+        return moves
 
-    def descend(self, s: _State, limit: int, deadline: float | None) -> _State:
-        """Local search: drop, add or swap while one improves; then relocate, and again."""
+    def descend(self, s: _State, limit: int, deadline: float | None, relocate: bool = False) -> _State:
+        """Local search: drop, add or swap while one improves; then (if asked) relocate, and again."""
         while deadline is None or time.monotonic() < deadline:
             moved = self._first_improvement(s, limit)
             if moved is None:
-                moved = self.relocate(s) if self.relocating else s
+                moved = self.relocate(s) if relocate and self.relocating else s
                 if moved is s:
                     return s
             s = moved
@@ -273,8 +286,13 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
     search = _Search(problem, candidates, relocate)
     budget = problem.budget
     deadline = None if budget.time_limit_s is None else time.monotonic() + budget.time_limit_s
-    starts = sorted((search.state(candidates.points[list(init)], reorder=True)
-                     for init in set(candidates.initial) if init), key=lambda s: s.cost)
+    inits = {init for init in candidates.initial if init}
+    if len(problem.harvesters) <= DENSE_START_MAX:
+        # Also start from the candidate nearest each harvester and prune: another basin.
+        d = np.linalg.norm(problem.harvesters[:, None, :] - candidates.points[None, :, :], axis=-1)
+        inits.add(tuple(sorted({int(i) for i in np.argmin(d, axis=1)})))
+    starts = sorted((search.state(candidates.points[list(init)], reorder=True) for init in sorted(inits)),
+                    key=lambda s: s.cost)
     best = None
     for s in starts[:STARTS]:
         s = search.descend(s, budget.moves_per_pass, deadline)
@@ -286,6 +304,14 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
         s = search.descend(search.state(search.kick(best), reorder=True), budget.moves_per_pass, deadline)
         if s.cost < best.cost - 1e-9:
             best = s
+    # Deep drops: an anchor removed and the rest searched again, which escapes optima where
+    # one stop fewer only pays once the others have moved.
+    for pts in search.drops(best, budget.moves_per_pass):
+        s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass, deadline)
+        if s.cost < best.cost - 1e-9:
+            best = s
+    # Relocation is dear (an LP per step): it polishes the best selection, not every one.
+    best = search.descend(best, budget.moves_per_pass, deadline, relocate=True)
     return finish(problem, "joint", best.points, candidates=candidates.points, t0=t0,
                   extra={"evaluations": search.evaluations})
 

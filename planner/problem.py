@@ -33,7 +33,7 @@ class Problem:
     min_anchor_clearance_m: float = 0.35
     wall_clearance_m: float = 0.3
     dbscan_eps_m: tuple[float, ...] = (0.6, 1.0, 1.5, 2.2, 3.0)
-    grid_spacing_m: float = 1.0
+    grid_spacing_m: float = 0.5
     seed: int = 1
     budget: SearchBudget = field(default_factory=SearchBudget)
     motion_power_w: float = 9.3

@@ -11,7 +11,7 @@ from testbed.scenario import to_toml
 
 def run(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=120)
+                          cwd=cwd, timeout=120, check=False)
 
 
 SMALL = {

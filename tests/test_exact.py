@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import os
 import time
 
 import numpy as np
@@ -70,7 +69,7 @@ def brute_force_s(problem: Problem, candidates: np.ndarray, floor_s: float = 0.0
 
 
 def assert_feasible(problem: Problem, plan) -> None:
-    """Every harvester gets its requirement; the plan's stops are candidates."""
+    """Every harvester gets its requirement from the plan, with nonnegative dwell per beam."""
     assert np.all(plan.energy_j >= problem.requirement_j * (1 - 1e-9))
     assert np.all(plan.dwell_s >= 0)
     assert plan.dwell_s.shape == (len(plan.anchors), ENERGY.codebook.size)
@@ -164,11 +163,3 @@ def test_time_limit_still_returns_a_feasible_plan() -> None:
     assert_feasible(problem, plan)
     assert 0.0 <= plan.extra["mip_gap"] < np.inf
     assert plan.total_s == pytest.approx(plan.extra["objective_s"], rel=1e-6)
-
-
-@pytest.mark.skipif(not os.environ.get("WETBED_BENCH"), reason="timing only: set WETBED_BENCH=1")
-@pytest.mark.parametrize("m", [20, 25])
-def test_solve_time_ten_harvesters(m: int) -> None:
-    problem, candidates = make_problem(0, 10, m, size_m=10.0)
-    plan = solve_exact(problem, candidates)
-    print(f"\n{m} candidates: {plan.solve_s:.1f} s, {len(plan.anchors)} stops, {plan.extra}")

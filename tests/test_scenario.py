@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from planner.models import Channel, Codebook, HarvesterCurve
-from planner.problem import SearchBudget
+from planner.problem import Problem, SearchBudget
 from testbed.scenario import (
     ScenarioError,
     free_space_pathloss_1m_db,
@@ -83,7 +83,7 @@ def test_minimal_file_has_every_default(tmp_path: Path) -> None:
     assert (n.count, n.max_speed_mps, n.behaviour) == (5, 0.2, "reciprocal")
     p = s.planner
     assert (p.beam_margin_deg, p.min_anchor_clearance_m, p.wall_clearance_m) == (5.0, 0.35, 0.3)
-    assert p.dbscan_eps_m == (0.6, 1.0, 1.5, 2.2, 3.0) and p.grid_spacing_m == 1.0
+    assert p.dbscan_eps_m == (0.6, 1.0, 1.5, 2.2, 3.0) and p.grid_spacing_m == Problem.grid_spacing_m
     assert (p.search_kicks, p.search_moves_per_pass, p.time_limit_s) == (SearchBudget.kicks, SearchBudget.moves_per_pass, None)
     t = s.testbed
     assert (t.physics_hz, t.control_hz, t.arrival_tolerance_m, t.max_round_s) == (240, 10, 0.1, 1800)
@@ -160,7 +160,7 @@ def test_problem_is_consistent() -> None:
     assert p.energy.channel == s.channel and p.energy.curve == s.harvesters.model
     assert p.motion.velocity_mps == 0.2
     assert (p.beam_margin_deg, p.min_anchor_clearance_m, p.wall_clearance_m) == (5.0, 0.35, 0.3)
-    assert p.dbscan_eps_m == (0.6, 1.0, 1.5, 2.2, 3.0) and p.grid_spacing_m == 1.0
+    assert p.dbscan_eps_m == (0.6, 1.0, 1.5, 2.2, 3.0) and p.grid_spacing_m == Problem.grid_spacing_m
     assert (p.budget.kicks, p.budget.moves_per_pass, p.budget.time_limit_s) == (3, SearchBudget.moves_per_pass, 4.0)
     assert (p.motion_power_w, p.uav_speed_mps, p.uav_power_w) == (9.3, 5.0, 100.0)
     assert p.energy.power_table(p.harvesters, p.start).shape == (4, 1, 3)
