@@ -20,7 +20,6 @@ HiGHS took 35-115 s and SCIP ran out of 120 s on two of three.
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from planner.allocation import UnreachableHarvesterError, allocate_normalised
 from planner.models import motion_times
 from planner.plan import MIN_DWELL_S, Plan, make_plan
 from planner.problem import Problem
+from planner.route import tour_cost
 
 # Every visited anchor dwells at least this long in total, so that make_plan (which drops stops
 # whose dwell is below MIN_DWELL_S on every beam) keeps the route the MILP priced. It matters only
@@ -114,12 +114,6 @@ class _Model:
     s_cols: np.ndarray  # (K, M): credit column, -1 where the anchor cannot reach the harvester
 
 
-def _tour_time(times: np.ndarray, order: list[int]) -> float:
-    """Motion time of 0 -> nodes in order -> 0."""
-    path = [0, *order, 0]
-    return float(sum(times[a, b] for a, b in itertools.pairwise(path)))
-
-
 def _repair(rate: np.ndarray, dwell: np.ndarray) -> np.ndarray:
     """Dwell with solver noise zeroed, scaled up so every requirement is met in full."""
     dwell = np.where(dwell > MIN_DWELL_S, dwell, 0.0)
@@ -141,7 +135,7 @@ def _heuristic(times: np.ndarray, rate: np.ndarray) -> tuple[list[int], np.ndarr
         left.remove(here)
         dwell[here - 1, int(np.argmax(dwell[here - 1]))] += max(0.0, DWELL_FLOOR_S - dwell[here - 1].sum())
     bound = alloc.total_s if math.isfinite(alloc.total_s) else -math.inf
-    return [o - 1 for o in order], dwell, _tour_time(times, order) + float(dwell.sum()), bound
+    return [o - 1 for o in order], dwell, tour_cost(times, order) + float(dwell.sum()), bound
 
 
 def _build(times: np.ndarray, rate: np.ndarray, upper_s: float) -> _Model:
