@@ -91,6 +91,7 @@ def _plan(scenario: Scenario, args: argparse.Namespace) -> int:
 def summary(problem: Problem, plan: Plan) -> str:
     """A short human-readable table of one plan."""
     margin = np.min(plan.energy_j / problem.requirement_j) - 1.0
+    margin = 0.0 if abs(margin) < 5e-5 else margin  # solver tolerance, not a shortfall
     title = f"{problem.name}: scheme {plan.scheme}, {len(plan.anchors)} stops, {len(problem.harvesters)} harvesters"
     lines = [title]
     lines.append(f"  {'stop':>4}  {'anchor (m)':>14}  dwell per beam (s)")
