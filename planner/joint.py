@@ -1,11 +1,12 @@
 """Joint anchor selection, route and dwell: iterated local search around route + allocation.
 
-Moves: relocate (a step down the gradient that the LP's duals give, so anchors leave the
-candidate list and settle where motion and charging balance), drop, add and swap (ranked by
-the LP's reduced costs, so only promising candidates are solved). Kicks from the best plan so
-far make it an iterated local search. Every random choice comes from the problem's seed and
-every budget is a count, so a seed fixes the plan.
-"""
+Drop, add and swap moves over the candidate anchors, ranked by the LP's reduced costs and
+travel estimates so that only promising ones are solved, descend from several starts (each
+DBSCAN radius's K-Chebyshev anchors, one stop for all, a stop beside each harvester); kicks
+from the best plan so far make it an iterated local search; deep drops re-search without one
+anchor; finally relocation (L-BFGS-B on the gradient the LP's duals give) moves anchors off the
+candidate list to where motion and charging balance. Every random choice comes from the
+problem's seed and every budget is a count, so a seed fixes the plan."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from planner.route import cheapest_insertion, solve_tour, tour_cost
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
 TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
-STARTS = 6  # local searches from the best DBSCAN radii's cluster anchors
+STARTS = 6  # descents from the best of the starting selections
 DENSE_START_MAX = 40  # up to this many harvesters, also start from a stop beside each
 # A move must gain at least this fraction of the mission time to be taken.
 GAIN = 1e-4
