@@ -1,0 +1,63 @@
+"""What an agent sees and what it commands: the interface both runners drive."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+Vec = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """Another robot as this robot perceives it (true state centralized, estimate distributed)."""
+
+    id: str
+    position: Vec
+    velocity: Vec
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One control tick's view of the world from one robot."""
+
+    position: Vec
+    yaw_rad: float
+    velocity: Vec
+    neighbours: tuple[Neighbour, ...] = ()
+
+
+@dataclass(frozen=True)
+class Command:
+    """Body velocity for a differential drive: forward speed and yaw rate."""
+
+    v_mps: float = 0.0
+    omega_rps: float = 0.0
+
+
+@dataclass(frozen=True)
+class Disc:
+    """A static round obstacle (a harvester)."""
+
+    position: Vec
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class Floor:
+    """The static map every agent knows from the scenario: walls on the border and fixed discs."""
+
+    size_m: Vec
+    obstacles: tuple[Disc, ...] = field(default=())
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """A robot brain: a plain object stepped at the control rate by either runner."""
+
+    id: str
+
+    def step(self, observation: Observation, local_time_s: float) -> Command:
+        """The command for this tick, given the observation and the robot's own clock."""
+        ...
