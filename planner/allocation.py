@@ -91,3 +91,58 @@ def _quiet_stdout():
     finally:
         os.dup2(saved, 1)
         os.close(saved)
+
+
+class DwellLp:
+    """The dwell LP over a growing pool of columns, solved for any subset with a warm start.
+
+    Local search solves thousands of LPs that differ by one anchor; keeping one HiGHS model and
+    switching columns on and off by their bounds lets the dual simplex start from the last basis.
+    """
+
+    def __init__(self, rows: int):
+        with _quiet_stdout():
+            self._highs = highspy.Highs()
+        self._highs.setOptionValue("output_flag", False)
+        # Presolve would redo its work on the whole pool at every solve.
+        self._highs.setOptionValue("presolve", "off")
+        self._highs.addRows(rows, np.ones(rows), np.full(rows, highspy.kHighsInf), 0,
+                            np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))
+        self._rows = rows
+        self._active = np.zeros(0, dtype=bool)
+
+    @property
+    def columns(self) -> int:
+        """Columns in the pool."""
+        return len(self._active)
+
+    def add(self, rate: np.ndarray) -> np.ndarray:
+        """Add columns (rows already divided by the requirement), switched off; their indices."""
+        rate = np.asarray(rate, float).reshape(self._rows, -1)
+        csc = sparse.csc_matrix(rate)
+        count = rate.shape[1]
+        self._highs.addCols(count, np.ones(count), np.zeros(count), np.zeros(count), csc.nnz,
+                            csc.indptr[:-1].astype(np.int32), csc.indices.astype(np.int32), csc.data)
+        first = len(self._active)
+        self._active = np.concatenate([self._active, np.zeros(count, dtype=bool)])
+        return np.arange(first, first + count)
+
+    def solve(self, columns: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """LP value, the given columns' values and the rows' duals with only `columns` switched on."""
+        columns = np.asarray(columns, dtype=np.int32)
+        wanted = np.zeros_like(self._active)
+        wanted[columns] = True
+        on = np.nonzero(wanted & ~self._active)[0].astype(np.int32)
+        off = np.nonzero(self._active & ~wanted)[0].astype(np.int32)
+        if len(on):
+            self._highs.changeColsBounds(len(on), on, np.zeros(len(on)), np.full(len(on), highspy.kHighsInf))
+        if len(off):
+            self._highs.changeColsBounds(len(off), off, np.zeros(len(off)), np.zeros(len(off)))
+        self._active = wanted
+        self._highs.run()
+        if self._highs.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return float("inf"), np.full(len(columns), np.nan), np.zeros(self._rows)
+        solution = self._highs.getSolution()
+        values = np.maximum(np.asarray(solution.col_value)[columns], 0.0)
+        duals = np.maximum(np.asarray(solution.row_dual), 0.0)
+        return float(self._highs.getInfo().objective_function_value), values, duals

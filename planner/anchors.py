@@ -50,6 +50,15 @@ def chebyshev_centre(
     (centre, true radius), or None when no such centre exists inside `bounds`.
     """
     points = np.asarray(points, float).reshape(-1, 2)
+    if len(points) == 1:
+        # One point: the centre is the point itself, or straight behind it along the sector's middle.
+        centre = points[0].copy()
+        if sector_deg is not None:
+            mid = np.radians((sector_deg[0] + sector_deg[1]) / 2.0)
+            centre -= clearance_m * np.array([np.cos(mid), np.sin(mid)])
+        inside = bounds is None or all(lo <= v <= hi for v, (lo, hi) in zip(centre, bounds, strict=True))
+        if inside:
+            return centre, float(np.linalg.norm(points[0] - centre))
     if sector_deg is not None and sector_deg[1] - sector_deg[0] > 180.0:
         # A sector wider than a half-plane is not convex: use its better half, a sound inner bound.
         lo, hi = sector_deg
@@ -163,11 +172,16 @@ def candidate_anchors(problem: Problem) -> Candidates:
     kinds: list[str] = []
     initial = []
     everything = [np.arange(len(problem.harvesters))]
+    # Most clusters recur across radii: their centres are computed once.
+    centres: dict[tuple[int, ...], list[tuple[np.ndarray, float, str]]] = {}
     # Each DBSCAN radius gives a clustering; so does the whole floor as one cluster (one stop).
     for clusters in [dbscan_clusters(problem.harvesters, eps) for eps in problem.dbscan_eps_m] + [everything]:
         chosen = []
         for cluster in clusters:
-            found = cluster_anchors(problem, cluster)
+            key = tuple(int(i) for i in cluster)
+            if key not in centres:
+                centres[key] = cluster_anchors(problem, cluster)
+            found = centres[key]
             for i, (p, _, kind) in enumerate(found):
                 points.append(p)
                 kinds.append(kind)

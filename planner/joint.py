@@ -16,12 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from planner.allocation import allocate, allocate_normalised
+from planner.allocation import DwellLp, allocate
 from planner.anchors import Candidates, candidate_anchors, repair_anchor
 from planner.models import motion_times
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
-from planner.route import cheapest_insertion, solve_tour, tour_cost
+from planner.route import HELD_KARP_MAX, solve_tour, tour_cost
 
 # During the search, power below this fraction of a harvester's best candidate power counts as
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
@@ -29,6 +29,8 @@ TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
 STARTS = 6  # descents from the best of the starting selections
 DENSE_START_MAX = 40  # up to this many harvesters, also start from a stop beside each
+POOL_MIN = 400  # columns the LP pool may hold before it is rebuilt ...
+POOL_FACTOR = 4  # ... or this many times the columns of the LP at hand
 # A move must gain at least this fraction of the mission time to be taken.
 GAIN = 1e-4
 
@@ -60,6 +62,9 @@ class _Search:
         self.columns = {self._key(p): self.cand_rate[:, i, :] for i, p in enumerate(self.cands)}
         self.start = np.asarray(problem.start, float)
         self.lp_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
+        self.pool = DwellLp(len(self.req))
+        self.pool_cols: dict[tuple, int] = {}
+        self.tour_cache: dict[tuple, tuple[list[int], float]] = {}
         self.evaluations = 0
         self.rng = np.random.default_rng(problem.seed)
 
@@ -83,6 +88,20 @@ class _Search:
                 self.columns[keys[i]] = table[:, j, :]
         return np.stack([self.columns[key] for key in keys], axis=1)
 
+    def _pool_columns(self, keys: tuple, rate: np.ndarray) -> np.ndarray:
+        """The LP pool's columns for these anchors (keys and rate in the same order), added if new."""
+        if self.pool.columns > max(POOL_MIN, POOL_FACTOR * rate.shape[1] * rate.shape[2]):
+            # The warm start pays for itself only while the pool stays small next to one LP.
+            self.pool = DwellLp(len(self.req))
+            self.pool_cols = {}
+        n = rate.shape[2]
+        new = [i for i, key in enumerate(keys) if key not in self.pool_cols]
+        if new:
+            first = self.pool.add(rate[:, new, :].reshape(rate.shape[0], -1))[0]
+            for j, i in enumerate(new):
+                self.pool_cols[keys[i]] = first + j * n
+        return np.concatenate([np.arange(self.pool_cols[key], self.pool_cols[key] + n) for key in keys])
+
     def times(self, points: np.ndarray) -> np.ndarray:
         nodes = np.vstack([self.start, points])
         return motion_times(self.problem.motion, nodes, nodes)
@@ -100,8 +119,9 @@ class _Search:
             if np.any(rate.reshape(k, -1).max(axis=1, initial=0.0) <= 0):
                 hit = (float("inf"), np.zeros((s, n)), np.zeros(k))
             else:
-                alloc = allocate_normalised(rate.reshape(k, s * n), (s, n))
-                hit = (alloc.total_s, alloc.dwell_s, alloc.duals)
+                columns = self._pool_columns(key, rate)  # may replace the pool: before the solve
+                value, dwell, duals = self.pool.solve(columns)
+                hit = (value, dwell.reshape(s, n), duals)
             self.lp_cache[key] = hit
         total, dwell_sorted, duals = hit
         dwell = np.empty_like(dwell_sorted)
@@ -111,11 +131,16 @@ class _Search:
     def state(self, points: np.ndarray, *, reorder: bool = False) -> _State:
         """Evaluate anchors in the given order (or in the best order, with `reorder`)."""
         points = np.asarray(points, float).reshape(-1, 2)
-        times = self.times(points)
         if reorder and len(points) > 1:
-            order, tour = solve_tour(times, list(range(1, len(points) + 1)))
+            # The best tour depends on the set alone: solved once per set, in sorted order.
+            points = points[np.lexsort(points.T[::-1])]
+            key = tuple(self._key(p) for p in points)
+            if key not in self.tour_cache:
+                self.tour_cache[key] = solve_tour(self.times(points), list(range(1, len(points) + 1)))
+            order, tour = self.tour_cache[key]
             points = points[np.array(order) - 1]
         else:
+            times = self.times(points)
             tour = tour_cost(times, list(range(1, len(points) + 1)))
         total, dwell, duals = self.lp(points) if len(points) else (float("inf"), np.zeros((0, 0)), None)
         return _State(points, tour + total, tour, dwell, duals)
@@ -136,9 +161,9 @@ class _Search:
                 d = np.linalg.norm(p - q)
                 if d > 1e-9:
                     grads[i] += (p - q) / d / motion.velocity_mps * motion.scale
-            grad_rate = self.energy.power_gradient(self.problem.harvesters, p) / self.req[:, None, None]
-            # Envelope theorem: d(LP)/d(rate[k, j]) = -duals[k] * dwell[j].
-            grads[i] -= np.einsum("k,n,knc->c", s.duals, s.dwell[i], grad_rate)
+        grad_rate = self.energy.power_gradient(self.problem.harvesters, s.points) / self.req[:, None, None, None]
+        # Envelope theorem: d(LP)/d(rate[k, j]) = -duals[k] * dwell[j].
+        grads -= np.einsum("k,mn,kmnc->mc", s.duals, s.dwell, grad_rate)
         return grads
 
     def relocate(self, s: _State) -> _State:
@@ -204,15 +229,15 @@ class _Search:
         if not len(useful):
             return []
         scale = s.dwell.sum() / max(1, np.count_nonzero(s.dwell > 0))
-        nodes = np.vstack([self.start, s.points, self.cands[useful]])
-        times = motion_times(self.problem.motion, nodes, nodes)
-        order = list(range(1, len(s.points) + 1))
-        scored = []
-        for j, c in enumerate(useful):
-            pos, added = cheapest_insertion(times, order, len(s.points) + 1 + j)
-            scored.append((added + rc[c] * scale, pos, c))
-        scored.sort()
-        return [np.insert(s.points, pos, self.cands[c], axis=0) for _, pos, c in scored[:limit]]
+        path = np.vstack([self.start, s.points, self.start])
+        legs = np.diagonal(motion_times(self.problem.motion, path[:-1], path[1:]))
+        # added[c, i]: the detour through candidate c on leg i, for every candidate at once.
+        added = (motion_times(self.problem.motion, path[:-1], self.cands[useful]).T
+                 + motion_times(self.problem.motion, self.cands[useful], path[1:]) - legs[None, :])
+        pos = np.argmin(added, axis=1)
+        score = added[np.arange(len(useful)), pos] + rc[useful] * scale
+        best = np.argsort(score, kind="stable")[:limit]
+        return [np.insert(s.points, pos[j], self.cands[useful[j]], axis=0) for j in best]
 
     def swaps(self, s: _State, limit: int) -> list[np.ndarray]:
         """An anchor replaced in place by a candidate, ranked by travel change + LP promise."""
@@ -247,6 +272,10 @@ class _Search:
         """Local search: drop, add or swap while one improves; then (if asked) relocate, and again."""
         while deadline is None or time.monotonic() < deadline:
             moved = self._first_improvement(s, limit)
+            if moved is None and len(s.points) > HELD_KARP_MAX:
+                # Long tours are re-solved (by OR-Tools) only once the moves run out.
+                better = self.state(s.points, reorder=True)
+                moved = better if better.cost < s.cost * (1 - GAIN) else None
             if moved is None:
                 moved = self.relocate(s) if relocate and self.relocating else s
                 if moved is s:
@@ -261,6 +290,8 @@ class _Search:
             for pts in kind(s, limit):
                 cand = self.state(pts)
                 if cand.cost < s.cost * (1 - GAIN):
+                    if len(pts) > HELD_KARP_MAX:
+                        return cand
                     better = self.state(cand.points, reorder=True)
                     return better if better.cost < cand.cost else cand
         return None

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 # Distances are clipped here so that a transmitter on top of a harvester saturates it
 # instead of dividing by zero.
@@ -112,9 +113,7 @@ def in_sector(bearing_deg: np.ndarray, lo_deg: float, hi_deg: float) -> np.ndarr
 
 def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Euclidean distances between rows of a (P, 2) and rows of b (Q, 2): shape (P, Q)."""
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
-    return np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+    return cdist(np.asarray(a, float).reshape(-1, 2), np.asarray(b, float).reshape(-1, 2))
 
 
 def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -149,19 +148,19 @@ class EnergyModel:
         inside = np.stack([in_sector(bearing, lo, hi) for lo, hi in self.codebook.sectors_deg], axis=-1)
         return y[:, :, None] * inside
 
-    def power_gradient(self, harvesters: np.ndarray, anchor: np.ndarray) -> np.ndarray:
-        """d(harvested power)/d(anchor position) for one anchor, beams held fixed: shape (K, N, 2)."""
+    def power_gradient(self, harvesters: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        """d(harvested power)/d(anchor position) per anchor, beams held fixed: shape (K, M, N, 2)."""
         harvesters = np.asarray(harvesters, float).reshape(-1, 2)
-        anchor = np.asarray(anchor, float).reshape(1, 2)
-        diff = anchor - harvesters
-        d = np.maximum(np.linalg.norm(diff, axis=1), MIN_DISTANCE_M)
+        anchors = np.asarray(anchors, float).reshape(-1, 2)
+        diff = anchors[None, :, :] - harvesters[:, None, :]  # (K, M, 2)
+        d = np.maximum(np.linalg.norm(diff, axis=-1), MIN_DISTANCE_M)
         p = received_power_w(self.power_w, self.channel, d)
         # P = c * d^-n, so dP/dd = -n P / d.
         dp_dd = -self.channel.exponent * p / d
-        dy_da = (harvested_power_slope(self.curve, p) * dp_dd / d)[:, None] * diff
-        bearing = bearings_deg(anchor, harvesters)[:, 0]
+        dy_da = (harvested_power_slope(self.curve, p) * dp_dd / d)[..., None] * diff
+        bearing = bearings_deg(anchors, harvesters)
         inside = np.stack([in_sector(bearing, lo, hi) for lo, hi in self.codebook.sectors_deg], axis=-1)
-        return inside[:, :, None] * dy_da[:, None, :]
+        return inside[..., None] * dy_da[:, :, None, :]
 
 
 def harvested_energy_j(

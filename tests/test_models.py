@@ -80,7 +80,7 @@ def test_power_gradient_matches_finite_difference():
         step[c] = h
         numeric = (ENERGY.power_table(harvesters, anchor + step)[:, 0] -
                    ENERGY.power_table(harvesters, anchor - step)[:, 0]) / (2 * h)
-        assert np.allclose(grad[:, :, c], numeric, rtol=1e-4, atol=1e-10)
+        assert np.allclose(grad[:, 0, :, c], numeric, rtol=1e-4, atol=1e-10)
 
 
 def test_energy_is_dwell_times_power():
