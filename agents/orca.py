@@ -1,0 +1,265 @@
+"""ORCA (optimal reciprocal collision avoidance) after RVO2, with a share of responsibility per neighbour.
+
+One call computes one robot's new velocity from its own state, the robots it perceives and the static
+floor, exactly as RVO2's `Agent::computeNewVelocity` does for one agent: an ORCA half-plane per obstacle
+and per neighbour, then the closest velocity to the preferred one inside all of them and the max-speed
+disc (linear programs 1 and 2), or, when the robots' half-planes cannot all be met, the velocity that
+minimises the largest penetration of them while still meeting every static one (linear program 3).
+
+Differences from RVO2, on purpose:
+- Each neighbour's half-plane is moved by `responsibility` times the escape vector u instead of u/2
+  (RECIPROCAL, the default for ids not in the mapping), so a robot can take the whole avoidance (1.0)
+  against a robot that does not avoid.
+- Harvesters are discs, not polygons: a disc is the exact velocity obstacle of a round static body, built
+  like an agent's with zero velocity, the obstacle horizon and full responsibility.
+- Walls are the limit of RVO2's obstacle segment when the segment is infinitely long: its velocity
+  obstacle within the obstacle horizon is the half-plane v.n > c/tau (n the outward normal, c the
+  clearance left once the radius is taken off), which is exactly the cut-off line RVO2 builds for a
+  segment seen from the front (tests/test_orca.py checks it against RVO2 with the floor as a boundary
+  polygon). Inside the radius margin (c < 0) the wall is resolved within one time step, as RVO2 resolves
+  a collision between agents, rather than merely not made worse; when that needs more than max speed,
+  the fallback below backs off at max speed.
+- If the static half-planes alone cannot be met inside the speed disc (pressed into a corner or against
+  a harvester faster than max speed can undo), every half-plane is relaxed alike by linear program 3
+  instead of keeping RVO2's unmet-constraint result.
+
+The arithmetic is on plain floats: there are at most a few walls and discs and max_neighbours robots, and
+at that size numpy's per-call overhead costs more than it saves (a numpy version took 4x longer).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.interface import Floor, Neighbour
+
+RECIPROCAL = 0.5
+_EPSILON = 1e-5  # RVO_EPSILON: below this two lines count as parallel
+
+# An ORCA line: a point on it and its unit direction (px, py, dx, dy); allowed velocities lie to its left.
+Line = tuple[float, float, float, float]
+Vec2 = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class OrcaParams:
+    """RVO2's per-agent parameters."""
+
+    neighbour_dist_m: float = 4.0
+    max_neighbours: int = 10
+    time_horizon_s: float = 10.0
+    obstacle_horizon_s: float = 5.0
+    radius_m: float = 0.2
+    max_speed_mps: float = 0.2
+
+
+def orca_velocity(position, velocity, preferred, neighbours: Sequence[Neighbour], floor: Floor,
+                  params: OrcaParams, responsibility: Mapping[str, float] | None = None,
+                  time_step_s: float = 0.1, include_robots: bool = True) -> np.ndarray:
+    """The collision-free velocity (2,) closest to `preferred`."""
+    px, py = float(position[0]), float(position[1])
+    v = (float(velocity[0]), float(velocity[1]))
+    r = params.radius_m
+    inv_step = 1.0 / time_step_s
+
+    lines = wall_lines((px, py), floor.size_m, r, params.obstacle_horizon_s, time_step_s,
+                       params.max_speed_mps)
+    # RVO2's obstacle range: nothing farther than max speed covers within the horizon can constrain.
+    reach = params.obstacle_horizon_s * params.max_speed_mps
+    for disc in floor.obstacles:
+        rel = (disc.position[0] - px, disc.position[1] - py)
+        if math.hypot(*rel) - disc.radius_m - r < reach:
+            lines.append(round_line(rel, v, r + disc.radius_m, 1.0 / params.obstacle_horizon_s, 1.0,
+                                    inv_step, v))
+    num_static = len(lines)
+
+    if include_robots:
+        shares = responsibility or {}
+        for other in nearest_neighbours((px, py), neighbours, params):
+            rel = (other.position[0] - px, other.position[1] - py)
+            rel_vel = (v[0] - other.velocity[0], v[1] - other.velocity[1])
+            lines.append(round_line(rel, rel_vel, r + other.radius_m, 1.0 / params.time_horizon_s,
+                                    shares.get(other.id, RECIPROCAL), inv_step, v))
+
+    pref = (float(preferred[0]), float(preferred[1]))
+    return np.array(solve(lines, num_static, params.max_speed_mps, pref))
+
+
+def nearest_neighbours(position: Vec2, neighbours: Sequence[Neighbour], params: OrcaParams) -> list[Neighbour]:
+    """The max_neighbours nearest robots closer than neighbour_dist_m, nearest first (RVO2's k-d query)."""
+    ranged = []
+    for n in neighbours:
+        dist_sq = (n.position[0] - position[0]) ** 2 + (n.position[1] - position[1]) ** 2
+        if dist_sq < params.neighbour_dist_m ** 2:
+            ranged.append((dist_sq, n))
+    ranged.sort(key=lambda pair: pair[0])
+    return [n for _, n in ranged[:max(params.max_neighbours, 0)]]
+
+
+def wall_lines(position: Vec2, size_m: Vec2, radius_m: float, horizon_s: float, time_step_s: float,
+               max_speed_mps: float) -> list[Line]:
+    """ORCA lines of the four walls: v.n <= c/horizon for clearance c, or c/time_step once c < 0."""
+    x, y = position
+    width, height = size_m
+    lines = []
+    for nx, ny, clearance in ((-1.0, 0.0, x), (1.0, 0.0, width - x), (0.0, -1.0, y), (0.0, 1.0, height - y)):
+        clearance -= radius_m
+        bound = clearance / horizon_s if clearance >= 0.0 else clearance / time_step_s
+        # A bound at or beyond max speed cannot cut the speed disc.
+        if bound < max_speed_mps:
+            # Allowed is left of the direction, so the direction is the outward normal turned clockwise.
+            lines.append((bound * nx, bound * ny, -ny, nx))
+    return lines
+
+
+def round_line(rel_pos: Vec2, rel_vel: Vec2, combined_radius: float, inv_horizon: float, share: float,
+               inv_step: float, velocity: Vec2) -> Line:
+    """The ORCA line against a round body (RVO2's agent line), moved by `share` of the escape vector."""
+    rx, ry = rel_pos
+    vx, vy = rel_vel
+    dist_sq = rx * rx + ry * ry
+    radius_sq = combined_radius * combined_radius
+
+    if dist_sq > radius_sq:
+        # w: from the cut-off centre (the body's position over the horizon) to the relative velocity.
+        wx, wy = vx - inv_horizon * rx, vy - inv_horizon * ry
+        w_len_sq = wx * wx + wy * wy
+        dot = wx * rx + wy * ry
+        if dot < 0.0 and dot * dot > radius_sq * w_len_sq:
+            # Closest to the cut-off circle.
+            w_len = math.sqrt(w_len_sq)
+            ux, uy = wx / w_len, wy / w_len
+            dx, dy = uy, -ux
+            gap = combined_radius * inv_horizon - w_len
+            u = (gap * ux, gap * uy)
+        else:
+            # Closest to one of the legs.
+            leg = math.sqrt(dist_sq - radius_sq)
+            if rx * wy - ry * wx > 0.0:
+                dx = (rx * leg - ry * combined_radius) / dist_sq
+                dy = (rx * combined_radius + ry * leg) / dist_sq
+            else:
+                dx = -(rx * leg + ry * combined_radius) / dist_sq
+                dy = -(-rx * combined_radius + ry * leg) / dist_sq
+            along = vx * dx + vy * dy
+            u = (along * dx - vx, along * dy - vy)
+    else:
+        # Already overlapping: get apart within one time step.
+        wx, wy = vx - inv_step * rx, vy - inv_step * ry
+        w_len = math.hypot(wx, wy)
+        if w_len > 0.0:
+            ux, uy = wx / w_len, wy / w_len
+        else:
+            # w vanishes when heading exactly for the cut-off centre: push straight away from the body.
+            dist = math.sqrt(dist_sq)
+            ux, uy = (-rx / dist, -ry / dist) if dist > 0.0 else (1.0, 0.0)
+        dx, dy = uy, -ux
+        gap = combined_radius * inv_step - w_len
+        u = (gap * ux, gap * uy)
+
+    return (velocity[0] + share * u[0], velocity[1] + share * u[1], dx, dy)
+
+
+def solve(lines: Sequence[Line], num_static: int, max_speed: float, preferred: Vec2) -> Vec2:
+    """The velocity closest to `preferred` allowed by every line, else RVO2's least-penetration fallback."""
+    result, fail = linear_program2(lines, max_speed, preferred, False)
+    if fail < len(lines):
+        # linear_program3 keeps lines [0, num_static) hard, which is impossible if they themselves failed.
+        num_hard = num_static if fail >= num_static else 0
+        result = linear_program3(lines, num_hard, fail, max_speed, result)
+    return result
+
+
+def linear_program1(lines: Sequence[Line], line_no: int, max_speed: float, opt: Vec2,
+                    direction_opt: bool) -> Vec2 | None:
+    """The best point on line `line_no` within the speed disc and the lines before it; None if empty."""
+    px, py, dx, dy = lines[line_no]
+    dot = px * dx + py * dy
+    discriminant = dot * dot + max_speed * max_speed - (px * px + py * py)
+    if discriminant < 0.0:
+        return None
+    root = math.sqrt(discriminant)
+    t_left, t_right = -dot - root, -dot + root
+
+    for qx, qy, ex, ey in lines[:line_no]:
+        denominator = dx * ey - dy * ex
+        numerator = ex * (py - qy) - ey * (px - qx)
+        if abs(denominator) <= _EPSILON:
+            # (Almost) parallel: either line i leaves all of this line allowed, or none of it.
+            if numerator < 0.0:
+                return None
+            continue
+        t = numerator / denominator
+        if denominator >= 0.0:
+            t_right = min(t_right, t)
+        else:
+            t_left = max(t_left, t)
+        if t_left > t_right:
+            return None
+
+    if direction_opt:
+        t = t_right if opt[0] * dx + opt[1] * dy > 0.0 else t_left
+    else:
+        t = min(max(dx * (opt[0] - px) + dy * (opt[1] - py), t_left), t_right)
+    return (px + t * dx, py + t * dy)
+
+
+def linear_program2(lines: Sequence[Line], max_speed: float, opt: Vec2,
+                    direction_opt: bool) -> tuple[Vec2, int]:
+    """The optimum within the speed disc and all lines, and the index of the first line that failed."""
+    speed = math.hypot(*opt)
+    if direction_opt:
+        result = (opt[0] * max_speed, opt[1] * max_speed)
+    elif speed > max_speed:
+        result = (opt[0] / speed * max_speed, opt[1] / speed * max_speed)
+    else:
+        result = opt
+
+    for i, line in enumerate(lines):
+        if _violation(line, result) > 0.0:
+            candidate = linear_program1(lines, i, max_speed, opt, direction_opt)
+            if candidate is None:
+                return result, i
+            result = candidate
+    return result, len(lines)
+
+
+def linear_program3(lines: Sequence[Line], num_hard: int, begin: int, max_speed: float, result: Vec2) -> Vec2:
+    """The velocity minimising the largest violation of lines from `num_hard` on, meeting the first ones."""
+    distance = 0.0
+    for i in range(begin, len(lines)):
+        if _violation(lines[i], result) <= distance:
+            continue
+        px, py, dx, dy = lines[i]
+        # Each softer line j before i becomes the bisector where violating i and j weighs the same.
+        projected = list(lines[:num_hard])
+        for qx, qy, ex, ey in lines[num_hard:i]:
+            determinant = dx * ey - dy * ex
+            if abs(determinant) <= _EPSILON:
+                if dx * ex + dy * ey > 0.0:
+                    # Same direction: line i already implies line j.
+                    continue
+                point = (0.5 * (px + qx), 0.5 * (py + qy))
+            else:
+                t = (ex * (py - qy) - ey * (px - qx)) / determinant
+                point = (px + t * dx, py + t * dy)
+            bx, by = ex - dx, ey - dy
+            length = math.hypot(bx, by)
+            projected.append((point[0], point[1], bx / length, by / length))
+
+        candidate, fail = linear_program2(projected, max_speed, (-dy, dx), True)
+        # Failing is floating-point error only (result is feasible by construction): keep the old one.
+        if fail == len(projected):
+            result = candidate
+        distance = _violation(lines[i], result)
+    return result
+
+
+def _violation(line: Line, v: Vec2) -> float:
+    """How far v lies on the forbidden (right) side of the line; negative when allowed."""
+    px, py, dx, dy = line
+    return dx * (py - v[1]) - dy * (px - v[0])
