@@ -1,0 +1,412 @@
+"""The MCAP log writer: JSON messages with jsonschema schemas, as CONTRACTS.md ("Log (MCAP)") fixes them."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import threading
+from collections.abc import Iterable, Sequence
+from importlib import metadata as _metadata
+from importlib import resources
+from os import PathLike
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Self
+
+import numpy as np
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+# Schema name in the file -> vendored file in testbed/schemas/ (README.md there says where each came from).
+SCHEMA_FILES: dict[str, str] = {
+    "foxglove.PoseInFrame": "foxglove.PoseInFrame.json",
+    "foxglove.SceneUpdate": "foxglove.SceneUpdate.json",
+    "foxglove.Log": "foxglove.Log.json",
+    "wetbed.UwbFix": "wetbed.UwbFix.json",
+    "wetbed.Estimate": "wetbed.Estimate.json",
+    "wetbed.CmdVel": "wetbed.CmdVel.json",
+    "wetbed.HarvesterEnergy": "wetbed.HarvesterEnergy.json",
+    "wetbed.HarvesterPower": "wetbed.HarvesterPower.json",
+    "wetbed.plan/1": "wetbed.plan.json",
+    "wetbed.RoundEvent": "wetbed.RoundEvent.json",
+}
+
+LOG_LEVELS: dict[str, int] = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+ROUND_EVENTS = frozenset({"start", "arrive", "dwell_start", "dwell_end", "end", "fault"})
+LOG_NAME = "wetbed"
+
+
+@functools.cache
+def schema_bytes(name: str) -> bytes:
+    """The schema text registered under `name`, exactly as vendored."""
+    try:
+        filename = SCHEMA_FILES[name]
+    except KeyError:
+        raise ValueError(f"unknown schema {name!r}; known: {', '.join(SCHEMA_FILES)}") from None
+    return (resources.files("testbed") / "schemas" / filename).read_bytes()
+
+
+def schema(name: str) -> dict:
+    """The schema registered under `name`, parsed."""
+    return json.loads(schema_bytes(name))
+
+
+def _json_default(obj: Any) -> Any:
+    # Only reached for types json cannot encode itself: numpy scalars and arrays.
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot log a {type(obj).__name__} as JSON")
+
+
+# One encoder for every message: json.dumps with arguments builds a new encoder on each call.
+_encode = json.JSONEncoder(separators=(",", ":"), default=_json_default, check_circular=False).encode
+
+
+def _ns(t_s: float) -> int:
+    t_ns = round(t_s * 1e9)
+    if t_ns < 0:
+        raise ValueError(f"negative simulated time {t_s} s: log time counts from the start of the run")
+    return t_ns
+
+
+def _stamp(t_ns: int) -> dict:
+    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+
+
+def pose_dict(t_ns: int, x: float, y: float, yaw: float) -> dict:
+    """The foxglove.PoseInFrame message of a planar pose: frame world, z = 0, yaw about +z."""
+    half = 0.5 * float(yaw)
+    return {
+        "timestamp": _stamp(t_ns),
+        "frame_id": "world",
+        "pose": {
+            "position": {"x": float(x), "y": float(y), "z": 0.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)},
+        },
+    }
+
+
+# pose_dict as _encode writes it (floats by repr, as json does), formatted directly: poses are most of a
+# log, and this is a third of their cost. A test checks that both give the same bytes.
+_POSE_JSON = (
+    '{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","pose":{"position":{"x":%r,"y":%r,"z":0.0},'
+    '"orientation":{"x":0.0,"y":0.0,"z":%r,"w":%r}}}'
+)
+
+
+def pose_json(t_ns: int, x: float, y: float, yaw: float) -> bytes:
+    """pose_dict(...) encoded as JSON bytes, fast."""
+    x, y, half = float(x), float(y), 0.5 * float(yaw)
+    if not math.isfinite(x + y + half):  # repr would write nan/inf, which is not JSON: json writes NaN
+        return _encode(pose_dict(t_ns, x, y, yaw)).encode()
+    return (_POSE_JSON % (t_ns // 1_000_000_000, t_ns % 1_000_000_000, x, y, math.sin(half), math.cos(half))).encode()
+
+
+def _floats(values: Iterable[float]) -> list[float]:
+    return np.asarray(values, dtype=float).reshape(-1).tolist()
+
+
+def _string_values(record: dict) -> dict[str, str]:
+    # MCAP metadata maps strings to strings: anything that is not already a string goes in as JSON.
+    return {str(k): v if isinstance(v, str) else json.dumps(v, default=_json_default) for k, v in record.items()}
+
+
+def _version() -> str:
+    try:
+        return _metadata.version("wetbed")
+    except _metadata.PackageNotFoundError:
+        return "unknown"
+
+
+class Recorder:
+    """Writes one run's MCAP log; flushes every `flush_every_s` of simulated time so a kill loses little."""
+
+    def __init__(
+        self,
+        path: str | PathLike[str],
+        *,
+        scenario_text: str,
+        run: dict,
+        flush_every_s: float = 1.0,
+    ) -> None:
+        if not hasattr(Writer, "flush"):
+            raise RuntimeError("mcap >= 1.5 is needed (Writer.flush)")
+        if flush_every_s <= 0:
+            raise ValueError(f"flush_every_s must be positive, got {flush_every_s}")
+        self.path = Path(path)
+        self._flush_ns = round(flush_every_s * 1e9)
+        self._last_flush_ns = 0
+        self._next_flush_ns = self._flush_ns
+        self._schema_ids: dict[str, int] = {}
+        self._channel_ids: dict[str, int] = {}
+        # Zenoh delivers samples on its own threads: one lock keeps records whole.
+        self._lock = threading.Lock()
+        self._closed = False
+        self._file = open(self.path, "wb")  # noqa: SIM115 -- the recorder owns the file until close()
+        try:
+            self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+            self._writer.start(profile="", library=f"wetbed/{_version()} {LIBRARY_IDENTIFIER}")
+            self._writer.add_metadata("scenario", {"text": scenario_text})
+            self._writer.add_metadata("run", _string_values(run))
+            self._writer.flush()
+        except BaseException:
+            self._file.close()
+            raise
+
+    # -- plumbing ---------------------------------------------------------------------------------------
+
+    @property
+    def closed(self) -> bool:
+        """True once close() has run."""
+        return self._closed
+
+    def message(self, t_s: float, topic: str, schema_name: str, msg: Any) -> None:
+        """Log `msg` (JSON-encodable) on `topic` at simulated time `t_s`; the channel is made on first use."""
+        self._write(_ns(t_s), topic, schema_name, msg)
+
+    def _write(self, t_ns: int, topic: str, schema_name: str, msg: Any) -> None:
+        self._write_data(t_ns, topic, schema_name, _encode(msg).encode())
+
+    def _write_data(self, t_ns: int, topic: str, schema_name: str, data: bytes) -> None:
+        with self._lock:
+            if self._closed:
+                raise ValueError(f"{self.path}: recorder is closed")
+            channel_id = self._channel_ids.get(topic)
+            if channel_id is None:
+                channel_id = self._register(topic, schema_name)
+            self._writer.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns)
+            if t_ns >= self._next_flush_ns or t_ns < self._last_flush_ns - self._flush_ns:
+                self._flush(t_ns)
+
+    def flush(self) -> None:
+        """End the open chunk and hand everything written so far to the OS (no fsync)."""
+        with self._lock:
+            if not self._closed:
+                self._writer.flush()
+
+    def _flush(self, t_ns: int) -> None:
+        # Writer.flush() (mcap >= 1.5) ends the open chunk, writes it with its message indexes and
+        # flushes our file object, so the bytes reach the OS and survive SIGKILL of this process.
+        self._writer.flush()
+        self._last_flush_ns = t_ns
+        self._next_flush_ns = t_ns + self._flush_ns
+
+    def _register(self, topic: str, schema_name: str) -> int:
+        schema_id = self._schema_ids.get(schema_name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(schema_name, "jsonschema", schema_bytes(schema_name))
+            self._schema_ids[schema_name] = schema_id
+        channel_id = self._writer.register_channel(topic, "json", schema_id)
+        self._channel_ids[topic] = channel_id
+        return channel_id
+
+    def close(self) -> None:
+        """Write the summary and footer and close the file; a second call does nothing."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- topics -----------------------------------------------------------------------------------------
+
+    def pose(self, t_s: float, robot_id: str, x: float, y: float, yaw: float) -> None:
+        """True pose from physics -> /truth/<id>/pose (foxglove.PoseInFrame, frame world, z = 0)."""
+        t_ns = _ns(t_s)
+        self._write_data(t_ns, f"/truth/{robot_id}/pose", "foxglove.PoseInFrame", pose_json(t_ns, x, y, yaw))
+
+    def cmd_vel(self, t_s: float, robot_id: str, stamp_local_s: float, v_mps: float, omega_rps: float) -> None:
+        """A velocity command the robot sent -> /robots/<id>/cmd_vel."""
+        msg = {"stamp_local_s": float(stamp_local_s), "v_mps": float(v_mps), "omega_rps": float(omega_rps)}
+        self.message(t_s, f"/robots/{robot_id}/cmd_vel", "wetbed.CmdVel", msg)
+
+    def uwb(
+        self, t_s: float, robot_id: str, stamp_local_s: float, x_m: float, y_m: float, outlier: bool
+    ) -> None:
+        """A UWB fix the robot received -> /robots/<id>/uwb."""
+        msg = {"stamp_local_s": float(stamp_local_s), "x_m": float(x_m), "y_m": float(y_m),
+               "outlier": bool(outlier)}
+        self.message(t_s, f"/robots/{robot_id}/uwb", "wetbed.UwbFix", msg)
+
+    def estimate(
+        self,
+        t_s: float,
+        robot_id: str,
+        stamp_local_s: float,
+        x_m: float,
+        y_m: float,
+        vx_mps: float,
+        vy_mps: float,
+        yaw_rad: float,
+        cov_xy: Sequence[Sequence[float]],
+    ) -> None:
+        """The robot's filtered estimate -> /robots/<id>/estimate; cov_xy is the 2x2 (x, y) covariance."""
+        (a, b), (c, d) = cov_xy
+        msg = {
+            "stamp_local_s": float(stamp_local_s),
+            "x_m": float(x_m),
+            "y_m": float(y_m),
+            "vx_mps": float(vx_mps),
+            "vy_mps": float(vy_mps),
+            "yaw_rad": float(yaw_rad),
+            "cov_xy": [[float(a), float(b)], [float(c), float(d)]],
+        }
+        self.message(t_s, f"/robots/{robot_id}/estimate", "wetbed.Estimate", msg)
+
+    def harvester_energy(self, t_s: float, energy_j: Iterable[float]) -> None:
+        """Energy harvested so far, scenario order -> /harvesters/energy."""
+        self.message(t_s, "/harvesters/energy", "wetbed.HarvesterEnergy", {"energy_j": _floats(energy_j)})
+
+    def harvester_power(self, t_s: float, p_in_w: Iterable[float], p_dc_w: Iterable[float]) -> None:
+        """Received RF and harvested DC power, scenario order -> /harvesters/power."""
+        msg = {"p_in_w": _floats(p_in_w), "p_dc_w": _floats(p_dc_w)}
+        self.message(t_s, "/harvesters/power", "wetbed.HarvesterPower", msg)
+
+    def plan(self, t_s: float, plan: dict) -> None:
+        """The round's plan (wetbed.plan/1 JSON, as is) -> /plan."""
+        self.message(t_s, "/plan", "wetbed.plan/1", plan)
+
+    def round_event(self, t_s: float, round: int, event: str, stop: int | None = None, detail: str = "") -> None:
+        """A step of the round (start, arrive, dwell_start, dwell_end, end, fault) -> /round."""
+        if event not in ROUND_EVENTS:
+            raise ValueError(f"unknown round event {event!r}; expected one of {sorted(ROUND_EVENTS)}")
+        msg = {"round": int(round), "event": event, "stop": None if stop is None else int(stop),
+               "detail": str(detail)}
+        self.message(t_s, "/round", "wetbed.RoundEvent", msg)
+
+    def event(self, t_s: float, level: str | int, message: str) -> None:
+        """A human-readable event -> /events (foxglove.Log; level INFO, WARNING, ERROR or its number)."""
+        if isinstance(level, str):
+            try:
+                level = LOG_LEVELS[level.upper()]
+            except KeyError:
+                raise ValueError(f"unknown log level {level!r}; expected one of {list(LOG_LEVELS)}") from None
+        t_ns = _ns(t_s)
+        msg = {"timestamp": _stamp(t_ns), "level": int(level), "message": str(message), "name": LOG_NAME,
+               "file": "", "line": 0}
+        self._write(t_ns, "/events", "foxglove.Log", msg)
+
+    def scene(
+        self,
+        t_s: float,
+        area_m: Sequence[float],
+        harvesters: Iterable[Sequence[float]],
+        anchors: Iterable[Sequence[float]],
+        route: Iterable[Sequence[float]],
+        start: Sequence[float],
+    ) -> None:
+        """Arena, harvesters, anchors, route and start, for viewing -> /scene (foxglove.SceneUpdate)."""
+        t_ns = _ns(t_s)
+        self._write(t_ns, "/scene", "foxglove.SceneUpdate", scene_update(t_ns, area_m, harvesters, anchors, route, start))
+
+
+# -- foxglove.SceneUpdate -----------------------------------------------------------------------------------
+
+WALL_HEIGHT_M = 0.3
+WALL_THICKNESS_M = 0.05
+HARVESTER_DIAMETER_M = 0.08
+HARVESTER_HEIGHT_M = 0.12
+ANCHOR_DIAMETER_M = 0.1
+
+
+def _xyz(x: float, y: float, z: float) -> dict:
+    return {"x": float(x), "y": float(y), "z": float(z)}
+
+
+def _pose(x: float, y: float, z: float) -> dict:
+    return {"position": _xyz(x, y, z), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
+
+def _rgba(r: float, g: float, b: float, a: float = 1.0) -> dict:
+    return {"r": r, "g": g, "b": b, "a": a}
+
+
+def _entity(t_ns: int, entity_id: str, **primitives: list) -> dict:
+    entity = {
+        "timestamp": _stamp(t_ns),
+        "frame_id": "world",
+        "id": entity_id,
+        "lifetime": {"sec": 0, "nsec": 0},  # zero: until replaced
+        "frame_locked": False,
+        "metadata": [],
+    }
+    for kind in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
+        entity[kind] = primitives.pop(kind, [])
+    if primitives:
+        raise TypeError(f"unknown primitives {sorted(primitives)}")
+    return entity
+
+
+def _label(x: float, y: float, z: float, text: str) -> dict:
+    return {"pose": _pose(x, y, z), "billboard": True, "font_size": 0.15, "scale_invariant": False,
+            "color": _rgba(1.0, 1.0, 1.0), "text": text}
+
+
+def scene_update(
+    t_ns: int,
+    area_m: Sequence[float],
+    harvesters: Iterable[Sequence[float]],
+    anchors: Iterable[Sequence[float]],
+    route: Iterable[Sequence[float]],
+    start: Sequence[float],
+) -> dict:
+    """The foxglove.SceneUpdate message that draws the arena, harvesters, anchors, route and start."""
+    w, h = float(area_m[0]), float(area_m[1])
+    wall = _rgba(0.6, 0.6, 0.65, 0.6)
+    z_wall = WALL_HEIGHT_M / 2
+    floor = {"pose": _pose(w / 2, h / 2, -0.005), "size": _xyz(w, h, 0.01), "color": _rgba(0.2, 0.2, 0.22)}
+    walls = [
+        {"pose": _pose(w / 2, 0.0, z_wall), "size": _xyz(w, WALL_THICKNESS_M, WALL_HEIGHT_M), "color": wall},
+        {"pose": _pose(w / 2, h, z_wall), "size": _xyz(w, WALL_THICKNESS_M, WALL_HEIGHT_M), "color": wall},
+        {"pose": _pose(0.0, h / 2, z_wall), "size": _xyz(WALL_THICKNESS_M, h, WALL_HEIGHT_M), "color": wall},
+        {"pose": _pose(w, h / 2, z_wall), "size": _xyz(WALL_THICKNESS_M, h, WALL_HEIGHT_M), "color": wall},
+    ]
+    harvester_xy = [(float(p[0]), float(p[1])) for p in harvesters]
+    anchor_xy = [(float(p[0]), float(p[1])) for p in anchors]
+    route_xy = [(float(p[0]), float(p[1])) for p in route]
+    cylinders = [
+        {"pose": _pose(x, y, HARVESTER_HEIGHT_M / 2),
+         "size": _xyz(HARVESTER_DIAMETER_M, HARVESTER_DIAMETER_M, HARVESTER_HEIGHT_M),
+         "bottom_scale": 1.0, "top_scale": 1.0, "color": _rgba(0.2, 0.8, 0.3)}
+        for x, y in harvester_xy
+    ]
+    spheres = [
+        {"pose": _pose(x, y, ANCHOR_DIAMETER_M / 2), "size": _xyz(*(ANCHOR_DIAMETER_M,) * 3),
+         "color": _rgba(1.0, 0.6, 0.1)}
+        for x, y in anchor_xy
+    ]
+    lines = []
+    if len(route_xy) >= 2:
+        lines.append({"type": 0, "pose": _pose(0.0, 0.0, 0.0), "thickness": 0.03, "scale_invariant": False,
+                      "points": [_xyz(x, y, 0.02) for x, y in route_xy], "color": _rgba(0.3, 0.6, 1.0),
+                      "colors": [], "indices": []})
+    sx, sy = float(start[0]), float(start[1])
+    entities = [
+        _entity(t_ns, "arena", cubes=[floor, *walls]),
+        _entity(t_ns, "harvesters", cylinders=cylinders,
+                texts=[_label(x, y, HARVESTER_HEIGHT_M + 0.1, f"h{i}") for i, (x, y) in enumerate(harvester_xy)]),
+        _entity(t_ns, "anchors", spheres=spheres,
+                texts=[_label(x, y, ANCHOR_DIAMETER_M + 0.1, f"a{i}") for i, (x, y) in enumerate(anchor_xy)]),
+        _entity(t_ns, "route", lines=lines),
+        _entity(t_ns, "start", cylinders=[{"pose": _pose(sx, sy, 0.005), "size": _xyz(0.3, 0.3, 0.01),
+                                           "bottom_scale": 1.0, "top_scale": 1.0,
+                                           "color": _rgba(0.7, 0.3, 0.9, 0.7)}],
+                texts=[_label(sx, sy, 0.15, "start")]),
+    ]
+    return {"deletions": [], "entities": entities}
