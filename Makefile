@@ -11,6 +11,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	# pyrvo (RVO2), the test oracle for ORCA, declares ir-sim as a dependency it does not need.
+	$(VENV)/bin/python -m pip install --quiet --no-deps pyrvo==0.4.3
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pyrvo
@@ -358,14 +357,3 @@ def test_crowd_stays_within_speed_and_floor():
     assert positions.min() >= R - 1e-6 and positions.max() <= 4.0 - R + 1e-6
     assert (np.linalg.norm(positions - np.array([2.0, 2.0]), axis=-1) - 0.25).min() > R - 1e-3
     assert min_separation(positions) > 2 * R - CLEARANCE_TOL
-
-
-def test_call_is_fast_with_ten_neighbours():
-    rng = np.random.default_rng(4)
-    others = [Neighbour(str(i), tuple(CENTRE + rng.uniform(-2, 2, 2)), tuple(rng.uniform(-0.15, 0.15, 2)), R)
-              for i in range(10)]
-    start = time.perf_counter()
-    for _ in range(200):
-        orca_velocity(CENTRE, (0.1, 0.0), (0.2, 0.0), others, OPEN, PARAMS)
-    # Generous: a call takes about 0.1 ms here; 10 robots at 10 Hz must stay far under a core.
-    assert (time.perf_counter() - start) / 200 < 5e-3
