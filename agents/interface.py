@@ -52,6 +52,15 @@ class Floor:
     obstacles: tuple[Disc, ...] = field(default=())
 
 
+@dataclass(frozen=True)
+class AgentEvent:
+    """Something an agent did in a tick that the round's record needs (see /round in CONTRACTS.md)."""
+
+    kind: str  # "arrive", "dwell_start", "dwell_end", "end"
+    stop: int | None = None
+    detail: str = ""
+
+
 @runtime_checkable
 class Agent(Protocol):
     """A robot brain: a plain object stepped at the control rate by either runner."""
@@ -60,4 +69,13 @@ class Agent(Protocol):
 
     def step(self, observation: Observation, local_time_s: float) -> Command:
         """The command for this tick, given the observation and the robot's own clock."""
+        ...
+
+    def drain_events(self) -> list[AgentEvent]:
+        """Events since the last call, oldest first."""
+        ...
+
+    @property
+    def done(self) -> bool:
+        """Whether the agent has finished its mission (a wandering robot never has)."""
         ...

@@ -1,0 +1,136 @@
+"""The WET robot's brain: drive to each anchor, turn to each planned beam, dwell, and return."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
+from agents.interface import AgentEvent, Command, Floor, Observation
+from agents.orca import OrcaParams, orca_velocity
+
+Vec = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Dwell:
+    """One beam of one stop: the heading that realises it and how long to hold it."""
+
+    beam: int
+    heading_rad: float
+    seconds: float
+
+
+@dataclass(frozen=True)
+class Stop:
+    """An anchor and its dwells, in the plan's order."""
+
+    anchor: Vec
+    dwells: tuple[Dwell, ...]
+
+
+@dataclass(frozen=True)
+class WetConfig:
+    """How the WET robot follows a plan."""
+
+    arrival_tolerance_m: float = 0.1
+    # A dwell starts once the heading is this close to the beam's middle.
+    heading_tolerance_rad: float = math.radians(2.0)
+    # Within this distance of a goal the robot slows down in proportion, so it does not overshoot.
+    approach_m: float = 0.3
+    # Symmetric ORCA scenes deadlock without a little noise on the preferred velocity.
+    noise_mps: float = 0.01
+    orca: OrcaParams = field(default_factory=OrcaParams)
+    drive: DriveLimits = field(default_factory=DriveLimits)
+    control_period_s: float = 0.1
+
+
+def stops_from_plan(plan: Mapping, beams_deg: Sequence[Sequence[float]]) -> tuple[Stop, ...]:
+    """The plan JSON's stops with each beam turned into the heading that faces its middle."""
+    middles = [math.radians((lo + hi) / 2.0) for lo, hi in beams_deg]
+    return tuple(
+        Stop(tuple(s["anchor"]), tuple(Dwell(d["beam"], middles[d["beam"]], float(d["seconds"]))
+                                       for d in s["dwell"]))
+        for s in plan["stops"])
+
+
+class WetAgent:
+    """Follows the plan: drive (ORCA) to the next anchor, turn to each beam, dwell, next; then home."""
+
+    def __init__(self, stops: Sequence[Stop], start: Vec, floor: Floor, config: WetConfig = WetConfig(),
+                 responsibility: Mapping[str, float] | None = None, robot_id: str = "wet0", seed: int = 0):
+        self.id = robot_id
+        self.rng = np.random.default_rng(seed)
+        self.stops = tuple(stops)
+        self.start = (float(start[0]), float(start[1]))
+        self.floor = floor
+        self.config = config
+        self.responsibility = dict(responsibility or {})
+        self._stop = 0  # index of the stop being driven to or served; len(stops) means home
+        self._dwell = -1  # dwell being turned to or held; -1 while driving
+        self._dwell_ends: float | None = None
+        self._events: list[AgentEvent] = []
+        self._done = False
+
+    @property
+    def done(self) -> bool:
+        """Back at the start after the last stop."""
+        return self._done
+
+    def drain_events(self) -> list[AgentEvent]:
+        """Events since the last call, oldest first."""
+        events, self._events = self._events, []
+        return events
+
+    def step(self, observation: Observation, local_time_s: float) -> Command:
+        """One control tick."""
+        if self._done:
+            return Command()
+        if self._dwell >= 0:
+            return self._serve(observation, local_time_s)
+        goal = self.stops[self._stop].anchor if self._stop < len(self.stops) else self.start
+        if math.dist(observation.position, goal) <= self.config.arrival_tolerance_m:
+            home = self._stop >= len(self.stops)
+            self._events.append(AgentEvent("arrive", None if home else self._stop))
+            if home:
+                self._done = True
+                return Command()
+            self._dwell = 0
+            return self._serve(observation, local_time_s)
+        return self._drive(observation, goal)
+
+    def _drive(self, observation: Observation, goal: Vec) -> Command:
+        c = self.config
+        offset = np.subtract(goal, observation.position)
+        distance = float(np.hypot(*offset))
+        speed = c.orca.max_speed_mps * min(1.0, distance / c.approach_m)
+        noise = self.rng.normal(0.0, c.noise_mps, 2) * speed / c.orca.max_speed_mps
+        preferred = offset / max(distance, 1e-9) * speed + noise
+        velocity = orca_velocity(observation.position, observation.velocity, preferred,
+                                 observation.neighbours, self.floor, c.orca, self.responsibility,
+                                 time_step_s=c.control_period_s)
+        return velocity_command(velocity, observation.yaw_rad, c.drive)
+
+    def _serve(self, observation: Observation, local_time_s: float) -> Command:
+        """Turn to the current dwell's heading, hold it for its seconds, then the next dwell or stop."""
+        dwell = self.stops[self._stop].dwells[self._dwell]
+        error = abs(wrap_angle(dwell.heading_rad - observation.yaw_rad))
+        if self._dwell_ends is None:
+            if error > self.config.heading_tolerance_rad:
+                return turn_command(dwell.heading_rad, observation.yaw_rad, self.config.drive)
+            self._dwell_ends = local_time_s + dwell.seconds
+            self._events.append(AgentEvent("dwell_start", self._stop, f"beam {dwell.beam}"))
+        if local_time_s < self._dwell_ends:
+            # Hold the heading: a push from another robot must not turn the beam away.
+            return turn_command(dwell.heading_rad, observation.yaw_rad, self.config.drive)
+        self._events.append(AgentEvent("dwell_end", self._stop, f"beam {dwell.beam}"))
+        self._dwell_ends = None
+        self._dwell += 1
+        if self._dwell >= len(self.stops[self._stop].dwells):
+            self._dwell = -1
+            self._stop += 1
+            return Command()
+        return self._serve(observation, local_time_s)

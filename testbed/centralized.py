@@ -1,0 +1,43 @@
+"""The centralized runner: physics and every agent in lockstep, perfect state, one clock."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+from testbed.physics_round import PhysicsRound
+from testbed.report import RoundRecord
+from testbed.roster import WET_ID, make_agent
+from testbed.scenario import Scenario
+
+
+def run_centralized(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,
+                    log_path: str | None = None, run_meta: Mapping | None = None,
+                    physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
+                    progress: Callable[[float], None] | None = None) -> RoundRecord:
+    """Execute one round of a plan (wetbed.plan/1 JSON) and measure it."""
+    physics = PhysicsRound(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
+                           run_meta=run_meta, physics_hz=physics_hz, solver_iterations=solver_iterations,
+                           gui=gui)
+    try:
+        agents = {i: make_agent(scenario, plan, i, seed) for i in physics.ids}
+        wet = agents[WET_ID]
+        every = max(1, physics.world.physics_hz // scenario.testbed.control_hz)
+        limit = scenario.testbed.max_round_s
+        while True:
+            t = physics.world.time_s
+            if physics.world.steps % every == 0:
+                # One clock: every agent sees the same instant and acts on it before physics moves.
+                observations = {i: physics.observe(i) for i in physics.ids}
+                for i, agent in agents.items():
+                    physics.command(i, agent.step(observations[i], t))
+                physics.agent_events(wet.drain_events())
+                if progress is not None:
+                    progress(t)
+                if wet.done:
+                    return physics.finish(True)
+                if t >= limit:
+                    return physics.finish(False, f"the WET robot was not back at the start after "
+                                                 f"testbed.max_round_s = {limit:g} s")
+            physics.step()
+    finally:
+        physics.close()

@@ -1,0 +1,161 @@
+"""One round's physics side: the world stepped, measured and recorded, whatever runs the robots."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+from agents.interface import AgentEvent, Command, Neighbour, Observation
+from testbed.recorder import Recorder
+from testbed.report import Event, RoundRecord
+from testbed.roster import WET_ID, orca_params, robot_ids, robot_starts
+from testbed.scenario import Scenario
+from testbed.world import World
+
+POSE_HZ = 30
+POWER_HZ = 10
+ENERGY_HZ = 1
+
+
+def _every(physics_hz: int, rate_hz: int) -> int:
+    """Physics steps between two samples at rate_hz (at least that rate)."""
+    return max(1, physics_hz // rate_hz)
+
+
+class PhysicsRound:
+    """Steps the world for one round and writes everything the contract logs, in simulated time."""
+
+    def __init__(self, scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,
+                 log_path: str | None = None, run_meta: Mapping | None = None,
+                 physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False):
+        self.scenario = scenario
+        self.plan = dict(plan)
+        self.seed = seed
+        self.round_no = round_no
+        self.ids = robot_ids(scenario)
+        self.radius = {i: orca_params(scenario, i).radius_m for i in self.ids}
+        self.events: list[Event] = []
+        self.log_path = log_path
+        self.world = World(scenario, robot_starts(scenario, seed), physics_hz=physics_hz,
+                           solver_iterations=solver_iterations, gui=gui)
+        try:
+            self.recorder = (Recorder(log_path, scenario_text=scenario.text, run=dict(run_meta or {}))
+                             if log_path else None)
+        except BaseException:
+            self.world.close()
+            raise
+        hz = self.world.physics_hz
+        self._pose_every, self._power_every = _every(hz, POSE_HZ), _every(hz, POWER_HZ)
+        self._energy_every = _every(hz, ENERGY_HZ)
+        self._wet_collisions = 0
+        self._wall0 = time.monotonic()
+        self._closed = False
+        self._record_start()
+
+    # --- recording -----------------------------------------------------------------------------
+
+    def _record_start(self) -> None:
+        r = self.recorder
+        self.events.append(Event(0.0, "start"))
+        if r is None:
+            return
+        r.plan(0.0, self.plan)
+        anchors = [s["anchor"] for s in self.plan["stops"]]
+        start = list(self.plan["start"])
+        r.scene(0.0, self.scenario.area.size_m, self.scenario.harvesters.positions, anchors,
+                [start, *anchors, start], start)
+        r.round_event(0.0, self.round_no, "start", None, f"scenario {self.scenario.name}, seed {self.seed}")
+        r.event(0.0, "INFO", f"round {self.round_no} starts: {len(anchors)} stops planned, "
+                             f"{self.plan['predicted']['total_s']:.1f} s expected")
+        self._sample(force=True)
+
+    def _sample(self, force: bool = False) -> None:
+        r, w, steps = self.recorder, self.world, self.world.steps
+        if r is None:
+            return
+        t = w.time_s
+        if force or steps % self._pose_every == 0:
+            for i in self.ids:
+                r.pose(t, i, *w.pose(i))
+        if force or steps % self._power_every == 0:
+            r.harvester_power(t, *w.power())
+        if force or steps % self._energy_every == 0:
+            r.harvester_energy(t, w.energy_j)
+
+    def agent_events(self, events: list[AgentEvent], t_s: float | None = None) -> None:
+        """Record the WET robot's events at the current (or given) simulated time."""
+        t = self.world.time_s if t_s is None else t_s
+        for e in events:
+            self.events.append(Event(t, e.kind, e.stop, e.detail))
+            if self.recorder is not None:
+                self.recorder.round_event(t, self.round_no, e.kind, e.stop, e.detail)
+                where = "the start" if e.stop is None else f"stop {e.stop + 1}"
+                text = {"arrive": f"{WET_ID} arrives at {where}",
+                        "dwell_start": f"{WET_ID} starts dwelling at {where} ({e.detail})",
+                        "dwell_end": f"{WET_ID} ends dwelling at {where} ({e.detail})"}.get(e.kind, e.kind)
+                self.recorder.event(t, "INFO", text)
+
+    # --- stepping ------------------------------------------------------------------------------
+
+    def command(self, robot_id: str, command: Command, stamp_local_s: float | None = None) -> None:
+        """Apply (and record) a robot's velocity command."""
+        self.world.set_command(robot_id, command)
+        if self.recorder is not None:
+            t = self.world.time_s
+            self.recorder.cmd_vel(t, robot_id, t if stamp_local_s is None else stamp_local_s,
+                                  command.v_mps, command.omega_rps)
+
+    def step(self) -> None:
+        """One physics step, sampled into the log at the contract's rates."""
+        self.world.step()
+        self._sample()
+        wet = self.world.collisions["wet_robot"]
+        if wet > self._wet_collisions and self.recorder is not None:
+            self.recorder.event(self.world.time_s, "WARNING", f"{WET_ID} collision #{wet}")
+        self._wet_collisions = wet
+
+    def observe(self, robot_id: str) -> Observation:
+        """Perfect state: the robot's true pose and velocity, and every other robot's."""
+        w = self.world
+        x, y, yaw = w.pose(robot_id)
+        others = tuple(Neighbour(i, w.pose(i)[:2], w.velocity(i), self.radius[i])
+                       for i in self.ids if i != robot_id)
+        return Observation((x, y), yaw, w.velocity(robot_id), others)
+
+    # --- ending --------------------------------------------------------------------------------
+
+    def finish(self, completed: bool, fault: str | None = None,
+               processes: tuple[tuple[str, int], ...] = (), uwb_rmse_m: Mapping | None = None) -> RoundRecord:
+        """End the round: final samples, the end (or fault) event, the log closed; its record."""
+        w = self.world
+        t = w.time_s
+        kind = "end" if completed else "fault"
+        self.events.append(Event(t, kind, None, fault or ""))
+        record = RoundRecord(
+            round=self.round_no, plan=self.plan, events=tuple(self.events), energy_j=w.energy_j.copy(),
+            requirement_j=np.full(len(w.energy_j), self.scenario.harvesters.requirement_j),
+            collisions=dict(w.collisions), min_clearance_m=float(w.min_clearance_m)
+            if math.isfinite(w.min_clearance_m) else 0.0,
+            sim_s=t, wall_s=time.monotonic() - self._wall0, completed=completed, fault=fault,
+            processes=processes, log=self.log_path, uwb_rmse_m=uwb_rmse_m)
+        if self.recorder is not None:
+            self._sample(force=True)
+            self.recorder.round_event(t, self.round_no, kind, None, fault or "")
+            self.recorder.event(t, "INFO" if completed else "ERROR",
+                                f"round {self.round_no} ends" if completed else f"round {self.round_no} fault: {fault}")
+        self.close()
+        return record
+
+    def close(self) -> None:
+        """Close the log and the physics client (safe to call twice)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.recorder is not None:
+                self.recorder.close()
+        finally:
+            self.world.close()

@@ -1,0 +1,134 @@
+"""A round's record and the wetbed.report/1 JSON built from it, whichever mode or log it came from."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+REPORT_FORMAT = "wetbed.report/1"
+ROUND_EVENTS = ("start", "arrive", "dwell_start", "dwell_end", "end", "fault")
+
+
+@dataclass(frozen=True)
+class Event:
+    """One /round event at a simulated time."""
+
+    t_s: float
+    kind: str
+    stop: int | None = None
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class RoundRecord:
+    """What one round measured: the plan it ran, its events and the physics' totals."""
+
+    round: int
+    plan: Mapping
+    events: tuple[Event, ...]
+    energy_j: np.ndarray
+    requirement_j: np.ndarray
+    collisions: Mapping[str, int]
+    min_clearance_m: float
+    sim_s: float
+    wall_s: float
+    completed: bool
+    fault: str | None = None
+    processes: tuple[tuple[str, int], ...] = ()
+    log: str | None = None
+    uwb_rmse_m: Mapping[str, float] | None = field(default=None)
+
+
+def mission_times(record: RoundRecord) -> tuple[float, float, float]:
+    """(mission, motion, charging) seconds: the mission ends on arrival back at the start."""
+    charging = 0.0
+    started: float | None = None
+    for e in record.events:
+        if e.kind == "dwell_start":
+            started = e.t_s
+        elif e.kind == "dwell_end" and started is not None:
+            charging += e.t_s - started
+            started = None
+    home = [e.t_s for e in record.events if e.kind == "arrive" and e.stop is None]
+    mission = home[0] if home else record.sim_s
+    return mission, max(mission - charging, 0.0), charging
+
+
+def legs(record: RoundRecord) -> list[dict]:
+    """Each leg driven: from the end of a stop's last dwell (or the start) to the next stop's first
+    dwell (or arrival back at the start), planned against measured."""
+    plan = record.plan
+    start = list(plan["start"])
+    points = [start] + [list(s["anchor"]) for s in plan["stops"]] + [start]
+    planned = plan["predicted"]["legs_s"]
+    leaving = {-1: 0.0}
+    reaching: dict[int, float] = {}
+    for e in record.events:
+        if e.kind == "dwell_start" and e.stop is not None and e.stop not in reaching:
+            reaching[e.stop] = e.t_s
+        elif e.kind == "dwell_end" and e.stop is not None:
+            leaving[e.stop] = e.t_s
+        elif e.kind == "arrive" and e.stop is None:
+            reaching[len(plan["stops"])] = e.t_s
+    out = []
+    for i in range(len(points) - 1):
+        if i - 1 not in leaving or i not in reaching:
+            break
+        out.append({"from": points[i], "to": points[i + 1], "planned_s": float(planned[i]),
+                    "measured_s": max(reaching[i] - leaving[i - 1], 0.0)})
+    return out
+
+
+def round_report(record: RoundRecord) -> dict:
+    """One entry of the report's `rounds` (CONTRACTS.md)."""
+    mission, motion, charging = mission_times(record)
+    energy = np.asarray(record.energy_j, float)
+    entry = {
+        "round": record.round,
+        "plan": dict(record.plan),
+        "completed": record.completed,
+        "fault": record.fault,
+        "mission_s": mission,
+        "motion_s": motion,
+        "charging_s": charging,
+        "legs": legs(record),
+        "energy_j": [float(e) for e in energy],
+        # Within a part in a million of the requirement counts: the plan's own LP tolerance.
+        "satisfied": [bool(e >= r * (1 - 1e-6)) for e, r in zip(energy, record.requirement_j, strict=True)],
+        "collisions": {"wet_robot": int(record.collisions["wet_robot"]), "total": int(record.collisions["total"])},
+        "min_clearance_m": float(record.min_clearance_m),
+        "processes": [{"name": n, "pid": int(p)} for n, p in record.processes],
+        "sim_s": record.sim_s,
+        "wall_s": record.wall_s,
+        "realtime_factor": record.sim_s / record.wall_s if record.wall_s > 0 else 0.0,
+        "log": record.log,
+    }
+    if record.uwb_rmse_m is not None:
+        entry["uwb_rmse_m"] = dict(record.uwb_rmse_m)
+    return entry
+
+
+def report(scenario: str, mode: str, seed: int, rounds: Sequence[RoundRecord]) -> dict:
+    """The wetbed.report/1 document."""
+    return {"format": REPORT_FORMAT, "scenario": scenario, "mode": mode, "seed": seed,
+            "rounds": [round_report(r) for r in rounds]}
+
+
+def leg_table(entry: Mapping) -> str:
+    """Planned against measured, per leg and in total, as a short text table."""
+    lines = [f"  {'leg':>3}  {'from':>12}  {'to':>12}  {'planned s':>9}  {'measured s':>10}  {'ratio':>5}"]
+    for i, leg in enumerate(entry["legs"]):
+        ratio = leg["measured_s"] / leg["planned_s"] if leg["planned_s"] > 0 else float("nan")
+        lines.append(f"  {i + 1:>3}  ({leg['from'][0]:4.1f}, {leg['from'][1]:4.1f})  "
+                     f"({leg['to'][0]:4.1f}, {leg['to'][1]:4.1f})  {leg['planned_s']:9.2f}  "
+                     f"{leg['measured_s']:10.2f}  {ratio:5.2f}")
+    predicted = entry["plan"]["predicted"]
+    rows = [("motion", predicted["motion_s"], entry["motion_s"]),
+            ("charging", predicted["charging_s"], entry["charging_s"]),
+            ("mission", predicted["total_s"], entry["mission_s"])]
+    for name, plan_s, real_s in rows:
+        ratio = real_s / plan_s if plan_s > 0 else float("nan")
+        lines.append(f"  {name:>33}  {plan_s:9.2f}  {real_s:10.2f}  {ratio:5.2f}")
+    return "\n".join(lines)

@@ -1,0 +1,82 @@
+"""Who is on the floor: robot ids, start poses and agents, built the same way for both modes."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from agents.interface import Agent, Disc, Floor
+from agents.noncooperative import NoncooperativeAgent, WanderConfig
+from agents.orca import OrcaParams
+from agents.wet import WetAgent, WetConfig, stops_from_plan
+from testbed.scenario import Scenario
+
+WET_ID = "wet0"
+HARVESTER_RADIUS_M = 0.05  # the harvester body of robots/urdf/harvester.urdf
+# Noncooperative robots start at least this far from harvesters, walls, each other and the WET robot.
+START_GAP_M = 0.6
+
+
+def robot_ids(scenario: Scenario) -> list[str]:
+    """wet0, then nc0, nc1, ... (CONTRACTS.md)."""
+    return [WET_ID] + [f"nc{i}" for i in range(scenario.noncooperative.count)]
+
+
+def floor_of(scenario: Scenario) -> Floor:
+    """The static map every agent knows: the walls of the area and the harvesters as discs."""
+    return Floor(scenario.area.size_m, tuple(Disc(tuple(p), HARVESTER_RADIUS_M)
+                                             for p in scenario.harvesters.positions))
+
+
+def robot_seed(seed: int, robot_id: str) -> int:
+    """A robot's own seed, drawn from the round's seed and its id (the same in every mode)."""
+    index = 0 if robot_id == WET_ID else 1 + int(robot_id[2:])
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def robot_starts(scenario: Scenario, seed: int) -> dict[str, tuple[float, float, float]]:
+    """Start poses: the WET robot at the scenario's start facing +x, the others seeded at random."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 9999]))
+    size = np.asarray(scenario.area.size_m, float)
+    taken = [np.asarray(scenario.wet_robot.start, float)]
+    harvesters = scenario.harvester_array()
+    starts = {WET_ID: (*map(float, scenario.wet_robot.start), 0.0)}
+    for robot_id in robot_ids(scenario)[1:]:
+        for _ in range(10000):
+            p = rng.uniform(START_GAP_M, size - START_GAP_M)
+            if (np.min(np.linalg.norm(harvesters - p, axis=1)) > START_GAP_M
+                    and min(math.dist(p, q) for q in taken) > 2 * START_GAP_M):
+                break
+        else:
+            raise ValueError(f"no room on the floor for noncooperative robot {robot_id}")
+        taken.append(p)
+        starts[robot_id] = (float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi)))
+    return starts
+
+
+def orca_params(scenario: Scenario, robot_id: str) -> OrcaParams:
+    """The paper's RVO parameters with each robot's own top speed."""
+    top = scenario.wet_robot.max_speed_mps if robot_id == WET_ID else scenario.noncooperative.max_speed_mps
+    return OrcaParams(max_speed_mps=top)
+
+
+def make_agent(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) -> Agent:
+    """The agent object for one robot: the same object in centralized and distributed mode."""
+    floor = floor_of(scenario)
+    period = 1.0 / scenario.testbed.control_hz
+    if robot_id == WET_ID:
+        # Against robots that do not avoid, the WET robot takes the whole avoidance on itself.
+        share = 0.5 if scenario.noncooperative.behaviour == "reciprocal" else 1.0
+        responsibility = {other: share for other in robot_ids(scenario)[1:]}
+        config = WetConfig(arrival_tolerance_m=scenario.testbed.arrival_tolerance_m,
+                           orca=orca_params(scenario, robot_id), control_period_s=period)
+        return WetAgent(stops_from_plan(plan, scenario.transmitter.codebook.sectors_deg),
+                        scenario.wet_robot.start, floor, config, responsibility, WET_ID,
+                        seed=robot_seed(seed, robot_id))
+    if robot_id not in robot_ids(scenario):
+        raise ValueError(f"no robot {robot_id!r} in scenario {scenario.name}")
+    config = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),
+                          control_period_s=period)
+    return NoncooperativeAgent(robot_id, floor, robot_seed(seed, robot_id), config)
