@@ -18,13 +18,27 @@ from planner.schemes import SCHEMES, plan_scheme
 from testbed.scenario import Scenario, ScenarioError, load
 
 EXIT_OK, EXIT_FAULT, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_INTERRUPTED = 130
+MODES = ("distributed", "centralized")
 
 DESCRIPTION = """\
 wetbed: an emulator of a multi-robot testbed for robotic wireless energy transfer.
 
 A WET robot carrying a directional RF transmitter charges energy harvesters on a floor while
 other robots move around it. `wetbed plan` computes its charging policy (anchors, visiting
-order, beam and dwell time at each anchor) from a TOML scenario.
+order, beam and dwell time at each anchor) from a TOML scenario; `wetbed run` executes it in
+the PyBullet testbed and measures what really happens.
+"""
+
+RUN_HELP = """Plan, then execute one round in the PyBullet testbed and measure it: mission time per leg
+against the plan, the energy every harvester really received (integrated from true poses),
+collisions and clearance. Writes an MCAP log of everything (viewable in Foxglove), a report
+(wetbed.report/1 JSON) if asked, and a figure of the driven routes over the planned one.
+
+Modes: centralized runs physics and every robot in one process with perfect state and one
+clock (the Gazebo of the paper); distributed runs every robot as its own process on Zenoh.
+Exit status: 0 when the round completed, 1 on a fault (the report is still written), 2 on
+bad input.
 """
 
 
@@ -48,6 +62,27 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--seed", type=int, help="override the scenario's seed")
     plan.add_argument("--out", metavar="PLAN.json", help="write the plan (wetbed.plan/1 JSON)")
     plan.add_argument("--plot", metavar="ROUTE.png", help="draw the route figure")
+
+    run = commands.add_parser("run", help="one round in the testbed: plan, execute, measure",
+                              description=RUN_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    run.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file (see CONTRACTS.md)")
+    run.add_argument("--mode", choices=MODES, default="distributed",
+                     help="distributed (default): every robot its own process on Zenoh; centralized: "
+                          "one process, perfect state, one clock")
+    run.add_argument("--scheme", choices=[s for s in SCHEMES if s != "uav"], default="joint",
+                     help="planning scheme (as for `wetbed plan`; the UAV is a perfect-case scheme only)")
+    run.add_argument("--seed", type=int, help="override the scenario's seed (planning and testbed)")
+    run.add_argument("--speed", type=float, default=10.0, metavar="X",
+                     help="distributed mode: simulated time runs X times wall time (default 10)")
+    run.add_argument("--external", metavar="ID,...", default="",
+                     help="distributed mode: robots started by hand with `wetbed agent`")
+    run.add_argument("--listen", metavar="ENDPOINT", help="distributed mode: Zenoh router endpoint")
+    run.add_argument("--log", metavar="RUN.mcap",
+                     help="MCAP log (default: out/SCENARIO-MODE-seedN.mcap)")
+    run.add_argument("--report", metavar="REPORT.json", help="write the report (wetbed.report/1 JSON)")
+    run.add_argument("--plot", metavar="ROUTE.png",
+                     help="figure of driven against planned routes (default: beside the log, .png)")
+    run.add_argument("--gui", action="store_true", help="open PyBullet's own viewer")
     return parser
 
 
@@ -61,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     if args.command == "plan":
         return _plan(scenario, args)
+    if args.command == "run":
+        return _run(scenario, args)
     return EXIT_FAULT
 
 
@@ -86,6 +123,73 @@ def _plan(scenario: Scenario, args: argparse.Namespace) -> int:
         plot_plan(problem, plan, args.plot, title=f"{scenario.name}: {plan.scheme}")
         print(f"route figure written to {args.plot}")
     return EXIT_OK
+
+
+def _run(scenario: Scenario, args: argparse.Namespace) -> int:
+    from testbed.rounds import execute_round
+
+    if args.mode == "distributed":
+        print("wetbed: distributed mode is not available yet; use --mode centralized", file=sys.stderr)
+        return EXIT_FAULT
+    seed = scenario.seed if args.seed is None else args.seed
+    problem = dataclasses.replace(scenario.problem(), seed=seed)
+    try:
+        plan = plan_scheme(problem, args.scheme)
+    except BeyondReachError as err:
+        print(f"wetbed: {scenario.path}: scheme {args.scheme}: {err}", file=sys.stderr)
+        return EXIT_FAULT
+    except UnreachableHarvesterError as err:
+        print(f"wetbed: {scenario.path}: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    log = args.log or f"out/{scenario.name}-{args.mode}-seed{seed}.mcap"
+    Path(log).parent.mkdir(parents=True, exist_ok=True)
+    plan_json = plan_to_json(plan, scenario.name)
+    print(summary(problem, plan))
+    status = EXIT_OK
+    try:
+        record = execute_round(scenario, plan_json, mode=args.mode, seed=seed, log_path=log, gui=args.gui)
+    except KeyboardInterrupt:
+        print(f"\nwetbed: interrupted; the log written so far ({log}) stays readable", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    from testbed.report import leg_table, report
+
+    document = report(scenario.name, args.mode, seed, [record])
+    entry = document["rounds"][0]
+    print(f"\nround 1, {args.mode} mode: planned against measured")
+    print(leg_table(entry))
+    print(_round_line(entry))
+    if not record.completed:
+        print(f"wetbed: round fault: {record.fault}", file=sys.stderr)
+        status = EXIT_FAULT
+    if args.report:
+        _write_json(args.report, document)
+        print(f"report written to {args.report}")
+    figure = args.plot or str(Path(log).with_suffix(".png"))
+    _plot_run(scenario, entry, args.mode, log, figure)
+    print(f"log written to {log}; route figure written to {figure}")
+    return status
+
+
+def _round_line(entry: dict) -> str:
+    """Energy, collisions and speed of one round on one line."""
+    energy = np.asarray(entry["energy_j"])
+    return (f"  harvesters satisfied {sum(entry['satisfied'])}/{len(entry['satisfied'])} "
+            f"(least {energy.min() * 1e3:.1f} mJ), WET-robot collisions {entry['collisions']['wet_robot']} "
+            f"(all robots {entry['collisions']['total']}), min clearance {entry['min_clearance_m']:.3f} m, "
+            f"{entry['sim_s']:.1f} s simulated in {entry['wall_s']:.1f} s (x{entry['realtime_factor']:.1f})")
+
+
+def _plot_run(scenario: Scenario, entry: dict, mode: str, log: str, path: str) -> None:
+    from testbed.figures import plot_run
+    from testbed.logfile import read_log
+
+    recorded = read_log(log)
+    trajectories = {i: recorded.poses(i) for i in recorded.robot_ids()}
+    ratio = np.asarray(entry["energy_j"]) / scenario.harvesters.requirement_j
+    plot_run(scenario.area.size_m, scenario.harvester_array(), entry["plan"], trajectories, path,
+             title=f"{scenario.name}: {entry['plan']['scheme']} plan driven in {mode} mode"
+             f"\nmission {entry['mission_s']:.1f} s (planned {entry['plan']['predicted']['total_s']:.1f} s)",
+             energy_ratio=ratio)
 
 
 def summary(problem: Problem, plan: Plan) -> str:

@@ -222,3 +222,62 @@ def plot_comparison(rows: list[tuple[str, float, float]], path: str | Path) -> P
     ax.legend(fontsize=8, frameon=False)
     ax.grid(True, axis="y", linewidth=0.3, alpha=0.5)
     return _save(fig, path)
+
+
+def plot_run(area_m: tuple[float, float], harvesters: np.ndarray, plan: dict,
+             trajectories: dict[str, np.ndarray], path: str | Path, *, title: str | None = None,
+             energy_ratio: np.ndarray | None = None) -> Path:
+    """The driven routes of every robot over the planned one (the paper's Fig. 4a); save PNG.
+
+    `trajectories` maps robot id to rows of (t, x, y, yaw); `energy_ratio` (received over
+    required) colours the harvesters when given.
+    """
+    width, height = (float(v) for v in area_m)
+    axes_h = float(np.clip(AXES_WIDTH_IN * height / width, 3.5, 9.0))
+    fig, ax = plt.subplots(figsize=(AXES_WIDTH_IN + 2.4, axes_h + 0.9))
+    margin = 0.4
+    ax.set_xlim(-margin, width + margin)
+    ax.set_ylim(-margin, height + margin)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+    if title:
+        ax.set_title(title, fontsize=10)
+    ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0, zorder=1))
+    start = np.asarray(plan["start"], float)
+    anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
+    route = np.vstack([start, anchors, start])
+    ax.plot(route[:, 0], route[:, 1], linestyle="--", color="dimgrey", linewidth=1.2, zorder=3)
+    for robot_id, poses in sorted(trajectories.items()):
+        poses = np.asarray(poses, float).reshape(-1, 4)
+        if robot_id == "wet0":
+            ax.plot(poses[:, 1], poses[:, 2], color="tab:blue", linewidth=1.8, zorder=5)
+        else:
+            ax.plot(poses[:, 1], poses[:, 2], color="tab:red", linewidth=0.7, alpha=0.45, zorder=4)
+    h = np.asarray(harvesters, float).reshape(-1, 2)
+    if energy_ratio is None:
+        ax.scatter(h[:, 0], h[:, 1], s=22, color="tab:green", edgecolor="darkgreen", linewidth=0.5, zorder=6)
+    else:
+        met = np.asarray(energy_ratio) >= 1.0 - 1e-6
+        ax.scatter(h[met, 0], h[met, 1], s=22, color="tab:green", edgecolor="darkgreen", linewidth=0.5,
+                   zorder=6)
+        ax.scatter(h[~met, 0], h[~met, 1], s=40, color="white", edgecolor="tab:red", linewidth=1.5,
+                   marker="X", zorder=6)
+    for s, (x, y) in enumerate(anchors, start=1):
+        ax.plot(x, y, marker="s", markersize=11, color="tab:blue", markeredgecolor="navy", alpha=0.6, zorder=7)
+        ax.text(x, y, str(s), fontsize=7, color="white", fontweight="bold", ha="center", va="center", zorder=8)
+    ax.plot(start[0], start[1], marker="*", markersize=15, color="black", zorder=8)
+    handles = [
+        Line2D([], [], color="black", linewidth=2.0, label="walls"),
+        Line2D([], [], linestyle="", marker="o", color="tab:green", label="harvester (requirement met)"),
+        Line2D([], [], linestyle="", marker="s", color="tab:blue", alpha=0.6, label="planned anchor"),
+        Line2D([], [], linestyle="--", color="dimgrey", label="planned route"),
+        Line2D([], [], color="tab:blue", linewidth=1.8, label="driven: WET robot"),
+        Line2D([], [], color="tab:red", alpha=0.45, label="driven: other robots"),
+        Line2D([], [], linestyle="", marker="*", markersize=12, color="black", label="start"),
+    ]
+    if energy_ratio is not None and not np.all(np.asarray(energy_ratio) >= 1.0 - 1e-6):
+        handles.insert(2, Line2D([], [], linestyle="", marker="X", color="tab:red", label="harvester short"))
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    return _save(fig, path)

@@ -18,9 +18,11 @@ class ProgressBar:
         self.enabled = self.stream.isatty()
         self._t0 = time.monotonic()
         self._drawn = 0.0
+        self.last_s = 0.0
 
     def update(self, sim_s: float, force: bool = False) -> None:
         """Redraw for this simulated time."""
+        self.last_s = sim_s
         now = time.monotonic()
         if not self.enabled or (not force and now - self._drawn < 0.2):
             return

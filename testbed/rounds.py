@@ -1,0 +1,37 @@
+"""One round in either mode, with its progress bar: the single entry point the commands use."""
+
+from __future__ import annotations
+
+import platform
+from collections.abc import Mapping
+from importlib import metadata
+
+from testbed.centralized import run_centralized
+from testbed.progress import ProgressBar
+from testbed.report import RoundRecord
+from testbed.scenario import Scenario
+
+
+def run_metadata(scenario: Scenario, mode: str, seed: int, round_no: int) -> dict:
+    """The MCAP `run` metadata record: what ran, how, and with which versions."""
+    versions = {name: metadata.version(name) for name in ("wetbed", "pybullet", "eclipse-zenoh", "mcap")}
+    return {"name": f"{scenario.name}-{mode}-seed{seed}-round{round_no}", "mode": mode, "seed": seed,
+            "round": round_no, "python": platform.python_version(), "versions": versions,
+            "processes": [{"name": "wetbed", "role": "centralized runner"}] if mode == "centralized" else []}
+
+
+def execute_round(scenario: Scenario, plan: Mapping, *, mode: str, seed: int, log_path: str | None,
+                  round_no: int = 1, gui: bool = False, show_progress: bool = True) -> RoundRecord:
+    """Run one round of the plan in the testbed and return what it measured."""
+    bar = ProgressBar(plan["predicted"]["total_s"], label=f"round {round_no}") if show_progress else None
+    meta = run_metadata(scenario, mode, seed, round_no)
+    try:
+        if mode == "centralized":
+            record = run_centralized(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
+                                     run_meta=meta, gui=gui, progress=bar.update if bar else None)
+        else:
+            raise ValueError(f"unknown mode {mode!r}")
+    finally:
+        if bar is not None:
+            bar.close(bar.last_s)
+    return record
