@@ -23,3 +23,10 @@ def paper20():
     from testbed.scenario import load
 
     return load(ROOT / "scenarios" / "paper20.toml")
+
+
+@pytest.fixture(scope="session")
+def report_validator():
+    """A validator for wetbed.report/1 from ../shared/schemas."""
+    schema = json.loads((SCHEMAS / "report.schema.json").read_text())
+    return jsonschema.Draft202012Validator(schema)
