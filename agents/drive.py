@@ -28,11 +28,15 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _clip(value: float, bound: float) -> float:
+    # Plain floats: this runs for every robot at every control tick, where numpy's overhead shows.
+    return max(-bound, min(bound, float(value)))
+
+
 def turn_command(target_yaw_rad: float, yaw_rad: float, limits: DriveLimits) -> Command:
     """Turn in place toward a heading, proportionally, capped at the yaw-rate limit."""
     error = wrap_angle(target_yaw_rad - yaw_rad)
-    omega = float(np.clip(limits.heading_gain * error, -limits.max_omega_rps, limits.max_omega_rps))
-    return Command(0.0, omega)
+    return Command(0.0, _clip(limits.heading_gain * error, limits.max_omega_rps))
 
 
 def velocity_command(desired: np.ndarray | tuple[float, float], yaw_rad: float,
@@ -43,7 +47,7 @@ def velocity_command(desired: np.ndarray | tuple[float, float], yaw_rad: float,
     if speed < 1e-6:
         return Command(0.0, 0.0)
     error = wrap_angle(math.atan2(vy, vx) - yaw_rad)
-    omega = float(np.clip(limits.heading_gain * error, -limits.max_omega_rps, limits.max_omega_rps))
+    omega = _clip(limits.heading_gain * error, limits.max_omega_rps)
     if abs(error) > limits.turn_in_place_rad:
         return Command(0.0, omega)
     # Project onto the heading so the base never overshoots sideways along a wrong arc.

@@ -27,7 +27,7 @@ def run_centralized(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
             t = physics.world.time_s
             if physics.world.steps % every == 0:
                 # One clock: every agent sees the same instant and acts on it before physics moves.
-                observations = {i: physics.observe(i) for i in physics.ids}
+                observations = physics.observe_all()
                 for i, agent in agents.items():
                     physics.command(i, agent.step(observations[i], t))
                 physics.agent_events(wet.drain_events())

@@ -48,9 +48,11 @@ class PhysicsRound:
             self.world.close()
             raise
         hz = self.world.physics_hz
-        self._pose_every, self._power_every = _every(hz, POSE_HZ), _every(hz, POWER_HZ)
-        self._energy_every = _every(hz, ENERGY_HZ)
-        self._wet_collisions = 0
+        # The slower rates are whole multiples of the pose period, and never below their own rate.
+        self._pose_every = _every(hz, POSE_HZ)
+        self._power_every = self._pose_every * max(1, _every(hz, POWER_HZ) // self._pose_every)
+        self._energy_every = self._pose_every * max(1, _every(hz, ENERGY_HZ) // self._pose_every)
+        self._collisions_logged = 0
         self._wall0 = time.monotonic()
         self._closed = False
         self._record_start()
@@ -73,13 +75,13 @@ class PhysicsRound:
         self._sample(force=True)
 
     def _sample(self, force: bool = False) -> None:
-        r, w, steps = self.recorder, self.world, self.world.steps
-        if r is None:
-            return
+        r, w = self.recorder, self.world
+        steps = w.steps
+        if r is None or not (force or steps % self._pose_every == 0):
+            return  # every other rate is a multiple of the pose period
         t = w.time_s
-        if force or steps % self._pose_every == 0:
-            for i in self.ids:
-                r.pose(t, i, *w.pose(i))
+        for i in self.ids:
+            r.pose(t, i, *w.pose(i))
         if force or steps % self._power_every == 0:
             r.harvester_power(t, *w.power())
         if force or steps % self._energy_every == 0:
@@ -110,20 +112,24 @@ class PhysicsRound:
 
     def step(self) -> None:
         """One physics step, sampled into the log at the contract's rates."""
-        self.world.step()
-        self._sample()
-        wet = self.world.collisions["wet_robot"]
-        if wet > self._wet_collisions and self.recorder is not None:
-            self.recorder.event(self.world.time_s, "WARNING", f"{WET_ID} collision #{wet}")
-        self._wet_collisions = wet
-
-    def observe(self, robot_id: str) -> Observation:
-        """Perfect state: the robot's true pose and velocity, and every other robot's."""
         w = self.world
-        x, y, yaw = w.pose(robot_id)
-        others = tuple(Neighbour(i, w.pose(i)[:2], w.velocity(i), self.radius[i])
-                       for i in self.ids if i != robot_id)
-        return Observation((x, y), yaw, w.velocity(robot_id), others)
+        w.step()
+        if self.recorder is None:
+            return
+        self._sample()
+        if w.steps % w.contact_every == 0 and len(w.collision_log) > self._collisions_logged:
+            for t, a, b in w.collision_log[self._collisions_logged:]:
+                self.recorder.event(t, "WARNING", f"collision: {a} and {b}")
+            self._collisions_logged = len(w.collision_log)
+
+    def observe_all(self) -> dict[str, Observation]:
+        """Perfect state for every robot: its true pose and velocity, and every other robot's."""
+        w = self.world
+        poses = {i: w.pose(i) for i in self.ids}
+        velocities = {i: w.velocity(i) for i in self.ids}
+        seen = {i: Neighbour(i, poses[i][:2], velocities[i], self.radius[i]) for i in self.ids}
+        return {i: Observation(poses[i][:2], poses[i][2], velocities[i],
+                               tuple(n for j, n in seen.items() if j != i)) for i in self.ids}
 
     # --- ending --------------------------------------------------------------------------------
 

@@ -25,7 +25,7 @@ import pybullet as pb
 
 from agents.drive import DriveLimits, wheel_speeds
 from agents.interface import Command
-from planner.models import EnergyModel, harvested_power_w, received_power_w
+from planner.models import MIN_DISTANCE_M, EnergyModel, harvested_power_w
 from testbed.scenario import Scenario
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "robots" / "urdf"
@@ -60,7 +60,10 @@ CONE_FRICTION = False
 # The lowest rate measured within those bounds, and the fastest per simulated second: the rate
 # itself is the scenario's [testbed] physics_hz (or the physics_hz argument).
 RECOMMENDED_PHYSICS_HZ = 100
-CONTACT_HZ = 50
+CONTACT_HZ = 30
+# Energy is integrated (trapezoid rule) at this rate or a little above: at 0.2 m/s and 1.5 rad/s a
+# robot moves 4 mm and turns 1.7 degrees between two samples.
+ENERGY_HZ = 50
 # A contact episode ends once the two bodies have been apart this long.
 SEPARATION_S = 0.5
 # A contact point counts as touching at this distance or less: Bullet keeps manifold points a
@@ -119,6 +122,11 @@ class World:
         self._hx, self._hy = harvesters[:, 0].copy(), harvesters[:, 1].copy()
         self._cos_half = math.cos(beam_half_width_rad(self.energy_model))
         self._energy = np.zeros(len(harvesters))
+        e = self.energy_model
+        # P_in = c d^-n inside the beam: the channel folded into two constants for the per-step path.
+        self._p_1m = e.power_w * 10.0 ** ((e.channel.rx_gain_dbi - e.channel.pathloss_1m_db) / 10.0)
+        self._half_exponent = -e.channel.exponent / 2.0
+        self.energy_every = max(1, self.physics_hz // ENERGY_HZ)
         self._p_dc = self.power()[1]
 
         self.contact_every = max(1, self.physics_hz // contact_hz)
@@ -163,6 +171,7 @@ class World:
         self.wheels: dict[str, tuple[int, int]] = {}
         self._target: dict[str, tuple[float, float]] = {}
         self._wheel: dict[str, tuple[float, float]] = {}
+        self._ramping: set[str] = set()
         for robot_id, (x, y, yaw) in robots.items():
             urdf = "wet_robot.urdf" if robot_id == WET_ROBOT_ID else "noncooperative.urdf"
             body = pb.loadURDF(
@@ -257,32 +266,41 @@ class World:
         if biggest > top:
             left, right = left * top / biggest, right * top / biggest
         self._target[robot_id] = (left, right)
+        if self._wheel[robot_id] != (left, right):
+            self._ramping.add(robot_id)
 
     def step(self) -> None:
         """One physics step: wheel ramps, physics, energy, and contacts when due."""
         cid = self.client_id
-        max_delta = MAX_WHEEL_ACCEL_MPS2 / WHEEL_RADIUS_M * self.dt
-        for robot_id, target in self._target.items():
-            current = self._wheel[robot_id]
-            if current == target:
-                continue
-            dl, dr = target[0] - current[0], target[1] - current[1]
-            biggest = max(abs(dl), abs(dr))
-            # Both wheels ramp in proportion, so the path keeps the commanded curvature.
-            new = target if biggest <= max_delta else (
-                current[0] + dl * max_delta / biggest, current[1] + dr * max_delta / biggest)
-            self._wheel[robot_id] = new
-            pb.setJointMotorControlArray(self.bodies[robot_id], self.wheels[robot_id], pb.VELOCITY_CONTROL,
-                                         targetVelocities=new, forces=[WHEEL_TORQUE_NM] * 2, physicsClientId=cid)
+        if self._ramping:
+            self._ramp()
         pb.stepSimulation(physicsClientId=cid)
         self._steps += 1
-
-        p_dc = self.power()[1]
-        self._energy += (0.5 * self.dt) * (self._p_dc + p_dc)
-        self._p_dc = p_dc
+        if self._steps % self.energy_every == 0:
+            p_dc = self.power()[1]
+            self._energy += (0.5 * self.dt * self.energy_every) * (self._p_dc + p_dc)
+            self._p_dc = p_dc
         if self._steps % self.contact_every == 0:
             self._check_contacts()
             self._check_clearance()
+
+    def _ramp(self) -> None:
+        """Move every wheel one step's acceleration toward its target."""
+        max_delta = MAX_WHEEL_ACCEL_MPS2 / WHEEL_RADIUS_M * self.dt
+        for robot_id in list(self._ramping):
+            current, target = self._wheel[robot_id], self._target[robot_id]
+            dl, dr = target[0] - current[0], target[1] - current[1]
+            biggest = max(abs(dl), abs(dr))
+            # Both wheels ramp in proportion, so the path keeps the commanded curvature.
+            if biggest <= max_delta:
+                new = target
+                self._ramping.discard(robot_id)
+            else:
+                new = (current[0] + dl * max_delta / biggest, current[1] + dr * max_delta / biggest)
+            self._wheel[robot_id] = new
+            pb.setJointMotorControlArray(self.bodies[robot_id], self.wheels[robot_id], pb.VELOCITY_CONTROL,
+                                         targetVelocities=new, forces=[WHEEL_TORQUE_NM] * 2,
+                                         physicsClientId=self.client_id)
 
     # --- state --------------------------------------------------------------------------------
 
@@ -319,9 +337,9 @@ class World:
         # In the beam when the angle between heading and bearing is at most half the beam's width:
         # heading . (dx, dy) >= d cos(half), edges included.
         inside = dx * math.cos(yaw) + dy * math.sin(yaw) >= d * self._cos_half - 1e-12
-        e = self.energy_model
-        p_in = received_power_w(e.power_w, e.channel, d) * inside
-        return p_in, harvested_power_w(e.curve, p_in)
+        p_in = np.where(inside, self._p_1m * np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
+                        ** self._half_exponent, 0.0)
+        return p_in, harvested_power_w(self.energy_model.curve, p_in)
 
     @property
     def collisions(self) -> dict[str, int]:

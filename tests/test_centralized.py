@@ -142,3 +142,16 @@ def test_wetbed_run_fault_exits_1_and_still_writes_the_report(tmp_path):
     assert res.returncode == 1
     assert "max_round_s" in res.stderr
     assert json.loads((tmp_path / "r.json").read_text())["rounds"][0]["completed"] is False
+
+
+@pytest.mark.parametrize("hz", [60, 100, 240])
+def test_log_sampling_keeps_the_contract_rates_at_any_physics_rate(small, plan, hz):
+    from testbed.physics_round import PhysicsRound
+
+    physics = PhysicsRound(small, plan, seed=3, physics_hz=hz)
+    try:
+        pose, power, energy = physics._pose_every, physics._power_every, physics._energy_every
+        assert hz / pose >= 30 and hz / power >= 10 and hz / energy >= 1
+        assert power % pose == 0 and energy % pose == 0
+    finally:
+        physics.close()

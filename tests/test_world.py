@@ -134,7 +134,8 @@ def test_power_matches_the_planner_models_for_a_turning_robot() -> None:
     with World(s, {"wet0": (3.0, 3.0, 0.0)}) as world:
         world.set_command("wet0", Command(0.05, 1.0))
         energy = np.zeros(len(positions))
-        p_prev = world.power()[1]
+        fine = np.zeros(len(positions))
+        p_prev = fine_prev = world.power()[1]
         for _ in range(round(4.0 * HZ)):
             world.step()
             x, y, yaw = world.pose("wet0")
@@ -145,12 +146,18 @@ def test_power_matches_the_planner_models_for_a_turning_robot() -> None:
             p_in_w, p_dc_w = world.power()
             np.testing.assert_allclose(p_in_w, p_in, rtol=1e-9, atol=1e-15)
             np.testing.assert_allclose(p_dc_w, harvested_power_w(s.harvesters.model, p_in), rtol=1e-9, atol=1e-15)
-            energy += world.dt * (p_prev + p_dc_w) / 2
-            p_prev = p_dc_w
-        # The world's running integral is the trapezoid rule over the same samples; the sweeping
-        # beam reached several harvesters and missed others.
+            fine += world.dt * (fine_prev + p_dc_w) / 2
+            fine_prev = p_dc_w
+            if world.steps % world.energy_every == 0:
+                energy += world.dt * world.energy_every * (p_prev + p_dc_w) / 2
+                p_prev = p_dc_w
+        # The world's running integral is the trapezoid rule over its samples (at least 50 Hz); the
+        # sweeping beam reached several harvesters and missed others.
+        assert world.physics_hz / world.energy_every >= 50
         np.testing.assert_allclose(world.energy_j, energy, rtol=1e-9, atol=1e-15)
         assert 3 <= np.count_nonzero(energy) < len(energy)
+        # Against a per-step integral, the coarser samples lose little even with the beam sweeping.
+        np.testing.assert_allclose(world.energy_j, fine, rtol=0.03, atol=2e-6)
 
 
 def test_world_channel_and_curve_are_the_physics() -> None:
