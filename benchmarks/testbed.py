@@ -21,24 +21,27 @@ from pathlib import Path
 
 import pybullet
 
+from agents.drive import wheel_speeds
+from benchmarks.testbed_physics import CIRCLE
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.centralized import run_centralized
 from testbed.report import round_report
 from testbed.roster import robot_starts
 from testbed.scenario import Scenario, load
-from testbed.world import World
+from testbed.world import WHEEL_TORQUE_NM, World
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def bare_steps_per_s(scenario: Scenario, seed: int, sim_s: float) -> float:
-    """Plain stepSimulation on the round's bodies, wheels driving at constant speed."""
+    """Plain stepSimulation on the round's bodies, every robot driving a small circle (no contacts)."""
     with World(scenario, robot_starts(scenario, seed)) as world:
+        wheels = list(wheel_speeds(CIRCLE, world.limits))
         for robot_id in world.robot_ids:
             pybullet.setJointMotorControlArray(world.bodies[robot_id], world.wheels[robot_id],
-                                               pybullet.VELOCITY_CONTROL, targetVelocities=[3.0, 4.0],
-                                               forces=[0.5, 0.5], physicsClientId=world.client_id)
+                                               pybullet.VELOCITY_CONTROL, targetVelocities=wheels,
+                                               forces=[WHEEL_TORQUE_NM] * 2, physicsClientId=world.client_id)
         n = round(sim_s * world.physics_hz)
         t0 = time.perf_counter()
         for _ in range(n):
@@ -51,7 +54,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper20.toml"))
     parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--behaviours", nargs="+", default=["reciprocal", "oblivious"])
+    parser.add_argument("--behaviours", nargs="*", default=["reciprocal", "oblivious"],
+                        help="none: only the speed comparison")
     args = parser.parse_args()
     base = load(args.scenario)
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
@@ -81,6 +85,11 @@ def main() -> None:
               f"all satisfied in {sum(all(e['satisfied']) for e, _ in rows)}/{len(rows)}, "
               f"WET-robot collisions {sum(e['collisions']['wet_robot'] for e, _ in rows)}, "
               f"all collisions {sum(e['collisions']['total'] for e, _ in rows)}")
+    if first is None:
+        plan = plan_to_json(plan_scheme(base.problem(), "joint"), base.name)
+        log = tmp / "speed.mcap"
+        first = (base, plan, base.seed, round_report(run_centralized(base, plan, seed=base.seed,
+                                                                      log_path=str(log))))
     scenario, plan, seed, entry = first
     quiet = round_report(run_centralized(scenario, plan, seed=seed, log_path=None))
     bare = bare_steps_per_s(scenario, seed, entry["sim_s"])

@@ -132,3 +132,28 @@ def leg_table(entry: Mapping) -> str:
         ratio = real_s / plan_s if plan_s > 0 else float("nan")
         lines.append(f"  {name:>33}  {plan_s:9.2f}  {real_s:10.2f}  {ratio:5.2f}")
     return "\n".join(lines)
+
+
+def record_to_json(record: RoundRecord) -> dict:
+    """A round record as plain JSON, to pass between processes."""
+    return {"round": record.round, "plan": dict(record.plan),
+            "events": [[e.t_s, e.kind, e.stop, e.detail] for e in record.events],
+            "energy_j": [float(v) for v in record.energy_j],
+            "requirement_j": [float(v) for v in record.requirement_j],
+            "collisions": dict(record.collisions), "min_clearance_m": record.min_clearance_m,
+            "sim_s": record.sim_s, "wall_s": record.wall_s, "completed": record.completed,
+            "fault": record.fault, "processes": [list(p) for p in record.processes], "log": record.log,
+            "uwb_rmse_m": None if record.uwb_rmse_m is None else dict(record.uwb_rmse_m)}
+
+
+def record_from_json(data: Mapping) -> RoundRecord:
+    """The inverse of record_to_json."""
+    return RoundRecord(
+        round=int(data["round"]), plan=data["plan"],
+        events=tuple(Event(float(t), k, None if s is None else int(s), d) for t, k, s, d in data["events"]),
+        energy_j=np.asarray(data["energy_j"], float), requirement_j=np.asarray(data["requirement_j"], float),
+        collisions={k: int(v) for k, v in data["collisions"].items()},
+        min_clearance_m=float(data["min_clearance_m"]), sim_s=float(data["sim_s"]),
+        wall_s=float(data["wall_s"]), completed=bool(data["completed"]), fault=data["fault"],
+        processes=tuple((str(n), int(p)) for n, p in data["processes"]), log=data["log"],
+        uwb_rmse_m=data["uwb_rmse_m"])

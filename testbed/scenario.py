@@ -547,11 +547,16 @@ def load(path: str | Path) -> Scenario:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(file, reason=f"cannot read: {exc}") from exc
+    return loads(text, file, path=file)
+
+
+def loads(text: str, file: str = "<text>", *, path: str | None = None) -> Scenario:
+    """Validate a scenario given as TOML text (as another process receives it)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, reason=f"not valid TOML: {exc}") from exc
-    return _build(data, file, file, text)
+    return _build(data, file, path, text)
 
 
 def scenario_from_dict(data: Mapping[str, Any], file: str = "<dict>") -> Scenario:
