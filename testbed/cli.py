@@ -82,13 +82,35 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--report", metavar="REPORT.json", help="write the report (wetbed.report/1 JSON)")
     run.add_argument("--plot", metavar="ROUTE.png",
                      help="figure of driven against planned routes (default: beside the log, .png)")
-    run.add_argument("--gui", action="store_true", help="open PyBullet's own viewer")
+    run.add_argument("--gui", action="store_true", help="centralized mode: open PyBullet's own viewer")
+
+    agent = commands.add_parser(
+        "agent", help="one robot's process, for a run started with --external",
+        description="Run one robot of a distributed round in this process (another terminal or another "
+                    "host). It connects to the orchestrator's Zenoh router, takes its configuration from "
+                    "it, and runs until the round ends; `wetbed run --external ID` prints the command.")
+    agent.add_argument("--role", choices=("wet", "noncooperative"), required=True)
+    agent.add_argument("--id", required=True, dest="robot_id", help="robot id: wet0, nc0, nc1, ...")
+    agent.add_argument("--connect", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
+    agent.add_argument("--run", required=True, metavar="NAME", help="the run's name, as the orchestrator prints it")
+    physics = commands.add_parser("physics", help="the physics server of a distributed round (started by "
+                                                  "the orchestrator)")
+    physics.add_argument("--connect", required=True, metavar="ENDPOINT")
+    physics.add_argument("--run", required=True, metavar="NAME")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = _parser().parse_args(argv)
+    if args.command == "agent":
+        from testbed.distributed import agent_main
+
+        return agent_main(args.role, args.robot_id, args.connect, args.run)
+    if args.command == "physics":
+        from testbed.distributed import physics_main
+
+        return physics_main(args.connect, args.run)
     try:
         scenario = load(args.scenario)
     except ScenarioError as err:
@@ -126,11 +148,16 @@ def _plan(scenario: Scenario, args: argparse.Namespace) -> int:
 
 
 def _run(scenario: Scenario, args: argparse.Namespace) -> int:
+    from testbed.orchestrator import RoundSetupError
     from testbed.rounds import execute_round
 
-    if args.mode == "distributed":
-        print("wetbed: distributed mode is not available yet; use --mode centralized", file=sys.stderr)
-        return EXIT_FAULT
+    external = [e for e in args.external.split(",") if e]
+    if args.mode == "centralized" and (external or args.listen):
+        print("wetbed: --external and --listen are for --mode distributed", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.speed <= 0:
+        print(f"wetbed: --speed must be positive, got {args.speed:g}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     seed = scenario.seed if args.seed is None else args.seed
     problem = dataclasses.replace(scenario.problem(), seed=seed)
     try:
@@ -147,7 +174,14 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
     print(summary(problem, plan))
     status = EXIT_OK
     try:
-        record = execute_round(scenario, plan_json, mode=args.mode, seed=seed, log_path=log, gui=args.gui)
+        record = execute_round(scenario, plan_json, mode=args.mode, seed=seed, log_path=log, gui=args.gui,
+                               speed=args.speed, external=external, listen=args.listen)
+    except RoundSetupError as err:
+        print(f"wetbed: {err}", file=sys.stderr)
+        return EXIT_FAULT
+    except ValueError as err:
+        print(f"wetbed: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"\nwetbed: interrupted; the log written so far ({log}) stays readable", file=sys.stderr)
         return EXIT_INTERRUPTED

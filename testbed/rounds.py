@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import platform
-from collections.abc import Mapping
+import sys
+from collections.abc import Mapping, Sequence
 from importlib import metadata
 
 from testbed.centralized import run_centralized
+from testbed.orchestrator import run_distributed
 from testbed.progress import ProgressBar
 from testbed.report import RoundRecord
+from testbed.roster import robot_ids
 from testbed.scenario import Scenario
 
 
@@ -17,11 +20,13 @@ def run_metadata(scenario: Scenario, mode: str, seed: int, round_no: int) -> dic
     versions = {name: metadata.version(name) for name in ("wetbed", "pybullet", "eclipse-zenoh", "mcap")}
     return {"name": f"{scenario.name}-{mode}-seed{seed}-round{round_no}", "mode": mode, "seed": seed,
             "round": round_no, "python": platform.python_version(), "versions": versions,
-            "processes": [{"name": "wetbed", "role": "centralized runner"}] if mode == "centralized" else []}
+            "processes": [{"name": "wetbed", "role": "centralized runner"}] if mode == "centralized"
+            else [{"name": "orchestrator"}, {"name": "physics"}] + [{"name": i} for i in robot_ids(scenario)]}
 
 
 def execute_round(scenario: Scenario, plan: Mapping, *, mode: str, seed: int, log_path: str | None,
-                  round_no: int = 1, gui: bool = False, show_progress: bool = True) -> RoundRecord:
+                  round_no: int = 1, gui: bool = False, show_progress: bool = True, speed: float = 10.0,
+                  external: Sequence[str] = (), listen: str | None = None) -> RoundRecord:
     """Run one round of the plan in the testbed and return what it measured."""
     bar = ProgressBar(plan["predicted"]["total_s"], label=f"round {round_no}") if show_progress else None
     meta = run_metadata(scenario, mode, seed, round_no)
@@ -29,6 +34,11 @@ def execute_round(scenario: Scenario, plan: Mapping, *, mode: str, seed: int, lo
         if mode == "centralized":
             record = run_centralized(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                                      run_meta=meta, gui=gui, progress=bar.update if bar else None)
+        elif mode == "distributed":
+            record = run_distributed(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
+                                     run_meta=meta, speed=speed, external=external, listen=listen,
+                                     progress=bar.update if bar else None,
+                                     announce=lambda text: print(text, file=sys.stderr, flush=True))
         else:
             raise ValueError(f"unknown mode {mode!r}")
     finally:

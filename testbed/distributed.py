@@ -1,0 +1,343 @@
+"""Distributed mode's two kinds of process: the physics server and a robot's agent process.
+
+They share nothing but Zenoh messages (testbed/bus.py), as the paper's robots shared only ROS topics:
+- the physics server owns the one PyBullet client (through PhysicsRound, as centralized mode does),
+  paces simulated time at `speed` times wall time, publishes `/clock`, each robot's UWB fix (with a
+  noisy compass heading) stamped on that robot's own clock, and applies the latest velocity command
+  it has from each robot. Truth goes only to the log.
+- an agent process runs the same agent object as centralized mode (testbed/roster.py), stepped by a
+  timer on its own drifting, jittery clock; it sees its position only through a Kalman filter over its
+  UWB fixes, its heading from the compass carried forward by its own yaw-rate commands, and other
+  robots only through the estimates they publish.
+
+Every message between processes is delayed by the scenario's one-way latency (in simulated time, on
+top of the transport's own) and dropped with its drop probability, except round events and control,
+which a testbed would send reliably.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from agents.estimator import UwbFilter
+from agents.interface import AgentEvent, Command, Neighbour, Observation
+from testbed.bus import Bus
+from testbed.clocks import LocalClock, Timer, clock_seed
+from testbed.physics_round import PhysicsRound
+from testbed.processes import exit_with_parent
+from testbed.report import record_to_json
+from testbed.roster import WET_ID, make_agent, orca_params
+from testbed.scenario import Scenario, loads
+from testbed.sensors import Compass, Network, UwbSensor
+
+PHYSICS = "physics"
+CLOCK_HZ = 50  # /clock messages per simulated second
+CONFIG_TIMEOUT_S = 30.0
+# A robot that hears no /clock for this long (wall) stops extrapolating simulated time.
+CLOCK_STALE_S = 0.5
+
+
+def rng_for(seed: int, name: str) -> np.random.Generator:
+    """The random stream of one named source in one process, the same wherever it is drawn."""
+    return np.random.default_rng(clock_seed(seed, name))
+
+
+def robot_clock(scenario: Scenario, seed: int, robot_id: str) -> LocalClock:
+    """A robot's local clock: drawn from the seed, so the physics server can stamp its fixes."""
+    return LocalClock.draw(scenario.clocks, rng_for(seed, f"clock/{robot_id}"))
+
+
+def process_config(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int, speed: float,
+                   log_path: str | None, run_meta: Mapping) -> dict:
+    """What the orchestrator hands every process of a round (over `ctl/config/<name>`)."""
+    return {"scenario": scenario.text, "scenario_file": scenario.path or f"{scenario.name}.toml",
+            "plan": dict(plan), "seed": seed, "round": round_no, "speed": speed, "log": log_path,
+            "run_meta": dict(run_meta)}
+
+
+def fetch_config(bus: Bus, name: str, timeout_s: float = CONFIG_TIMEOUT_S) -> dict:
+    """Ask the orchestrator for this process's configuration, retrying until it answers."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        config = bus.get(f"config/{name}", timeout_s=1.0)
+        if config is not None:
+            return config
+        time.sleep(0.1)
+    raise TimeoutError(f"no configuration for {name} from the orchestrator within {timeout_s:g} s")
+
+
+class Inbox:
+    """Messages held back until their emulated arrival (simulated seconds); thread-safe."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, object]] = []
+        self._count = 0
+        self._lock = threading.Lock()
+
+    def put(self, arrive_s: float, item: object) -> None:
+        """Queue an item that arrives at simulated time `arrive_s`."""
+        with self._lock:
+            heapq.heappush(self._heap, (arrive_s, self._count, item))
+            self._count += 1
+
+    def due(self, now_s: float) -> list[tuple[float, object]]:
+        """Every item arrived by `now_s`, oldest first, with its arrival time."""
+        out = []
+        with self._lock:
+            while self._heap and self._heap[0][0] <= now_s:
+                arrive, _, item = heapq.heappop(self._heap)
+                out.append((arrive, item))
+        return out
+
+
+# --- the physics server --------------------------------------------------------------------------
+
+
+@dataclass
+class _ServerState:
+    """What the server's Zenoh callbacks hand to its main loop."""
+
+    commands: Inbox = field(default_factory=Inbox)
+    estimates: Inbox = field(default_factory=Inbox)
+    events: Inbox = field(default_factory=Inbox)
+    start: threading.Event = field(default_factory=threading.Event)
+    stop: str | None = None
+    sim_s: float = 0.0
+
+
+def physics_main(connect: str, run: str) -> int:
+    """The physics server of one distributed round; returns the exit status."""
+    with Bus.client(run, connect) as bus:
+        holder: dict[str, PhysicsRound] = {}
+        exit_with_parent(bus, on_exit=lambda: holder["physics"].close() if "physics" in holder else None)
+        config = fetch_config(bus, PHYSICS)
+        scenario = loads(config["scenario"], config["scenario_file"])
+        physics = PhysicsRound(scenario, config["plan"], seed=config["seed"], round_no=config["round"],
+                               log_path=config["log"], run_meta=config["run_meta"])
+        holder["physics"] = physics
+        try:
+            record = _serve(bus, scenario, physics, config)
+        except zenoh.ZError:
+            if not bus.closed:
+                raise
+            return 1  # the orchestrator is gone; the log is closed by exit_with_parent
+        finally:
+            physics.close()
+        reply = bus.get("result", timeout_s=5.0, request=record_to_json(record))
+        return 0 if reply is not None else 1
+
+
+def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping):
+    state = _ServerState()
+    seed = config["seed"]
+    speed = float(config["speed"])
+    net = Network(scenario.network, rng_for(seed, "net/physics"))
+
+    def on_command(topic: str, msg: dict) -> None:
+        robot_id = topic.split("/")[2]
+        state.commands.put(msg.get("_sent_sim_s", state.sim_s) + msg.get("_latency_s", 0.0), (robot_id, msg))
+
+    def on_estimate(topic: str, msg: dict) -> None:
+        robot_id = topic.split("/")[2]
+        state.estimates.put(msg.get("_sent_sim_s", state.sim_s) + msg.get("_latency_s", 0.0), (robot_id, msg))
+
+    def on_event(topic: str, msg: dict) -> None:
+        state.events.put(state.sim_s, msg)
+
+    def on_stop(topic: str, msg: dict) -> None:
+        state.stop = msg.get("fault") or "stopped by the orchestrator"
+        state.start.set()
+
+    bus.subscribe("/robots/*/cmd_vel", on_command)
+    bus.subscribe("/robots/*/estimate", on_estimate)
+    bus.subscribe(f"/robots/{WET_ID}/events", on_event)
+    bus.subscribe("/ctl/stop", on_stop)
+    bus.subscribe("/ctl/start", lambda topic, msg: state.start.set())
+    bus.declare_alive(PHYSICS)
+    state.start.wait()
+
+    world = physics.world
+    ids = physics.ids
+    clocks = {i: robot_clock(scenario, seed, i) for i in ids}
+    sensors = {i: UwbSensor(scenario.uwb, rng_for(seed, f"uwb/{i}")) for i in ids}
+    compasses = {i: Compass(rng_for(seed, f"compass/{i}")) for i in ids}
+    uwb_every = max(1, round(world.physics_hz / scenario.uwb.rate_hz))
+    clock_every = max(1, world.physics_hz // CLOCK_HZ)
+    raw_sq, raw_n, filt_sq, filt_n = 0.0, 0, 0.0, 0
+    limit = scenario.testbed.max_round_s
+    wall0 = time.monotonic()
+    while True:
+        t = world.time_s
+        state.sim_s = t
+        if state.stop is not None:
+            return physics.finish(False, state.stop, uwb_rmse_m=_rmse(raw_sq, raw_n, filt_sq, filt_n))
+        for _, (robot_id, msg) in state.commands.due(t):
+            physics.command(robot_id, Command(float(msg["v_mps"]), float(msg["omega_rps"])),
+                            stamp_local_s=float(msg["stamp_local_s"]))
+        for _, (robot_id, msg) in state.estimates.due(t):
+            x, y, _ = world.pose(robot_id)
+            filt_sq += (msg["x_m"] - x) ** 2 + (msg["y_m"] - y) ** 2
+            filt_n += 1
+            if physics.recorder is not None:
+                physics.recorder.estimate(t, robot_id, msg["stamp_local_s"], msg["x_m"], msg["y_m"],
+                                          msg["vx_mps"], msg["vy_mps"], msg["yaw_rad"], msg["cov_xy"])
+        home = False
+        for _, msg in state.events.due(t):
+            physics.agent_events([AgentEvent(msg["kind"], msg["stop"], msg.get("detail", ""))])
+            home = home or (msg["kind"] == "arrive" and msg["stop"] is None)
+        if home:
+            return physics.finish(True, uwb_rmse_m=_rmse(raw_sq, raw_n, filt_sq, filt_n))
+        if t >= limit:
+            return physics.finish(False, f"the WET robot was not back at the start after testbed.max_round_s = "
+                                         f"{limit:g} s", uwb_rmse_m=_rmse(raw_sq, raw_n, filt_sq, filt_n))
+        steps = world.steps
+        if steps % clock_every == 0:
+            bus.publish("/clock", {"sim_s": t, "speed": speed})
+        if steps % uwb_every == 0:
+            for i in ids:
+                x, y, yaw = world.pose(i)
+                fix = sensors[i].fix(x, y)
+                if fix is None:
+                    continue
+                stamp = clocks[i].local(t)
+                raw_sq += (fix.x_m - x) ** 2 + (fix.y_m - y) ** 2
+                raw_n += 1
+                if physics.recorder is not None:
+                    physics.recorder.uwb(t, i, stamp, fix.x_m, fix.y_m, fix.outlier)
+                if net.deliver():
+                    bus.publish(f"/robots/{i}/uwb", {
+                        "stamp_local_s": stamp, "x_m": fix.x_m, "y_m": fix.y_m, "outlier": fix.outlier,
+                        "yaw_rad": compasses[i].yaw(yaw), "_sent_sim_s": t, "_latency_s": net.latency_s()})
+        physics.step()
+        # Pace simulated time at `speed` times wall time; behind, run as fast as the machine can.
+        ahead = world.time_s / speed - (time.monotonic() - wall0)
+        if ahead > 0.002:
+            time.sleep(ahead)
+
+
+def _rmse(raw_sq: float, raw_n: int, filt_sq: float, filt_n: int) -> dict:
+    return {"raw": math.sqrt(raw_sq / raw_n) if raw_n else 0.0,
+            "filtered": math.sqrt(filt_sq / filt_n) if filt_n else 0.0}
+
+
+# --- a robot's process ---------------------------------------------------------------------------
+
+
+class SimClock:
+    """A process's view of simulated time: the last /clock message, extrapolated at the run's speed."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._sim = None
+        self._wall = 0.0
+        self._speed = 1.0
+
+    def heard(self, sim_s: float, speed: float) -> None:
+        """A /clock message arrived."""
+        with self._lock:
+            self._sim, self._wall, self._speed = sim_s, time.monotonic(), speed
+
+    def now(self) -> float | None:
+        """Simulated time now as far as this process can tell (None before the first /clock)."""
+        with self._lock:
+            if self._sim is None:
+                return None
+            return self._sim + min(time.monotonic() - self._wall, CLOCK_STALE_S) * self._speed
+
+
+def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
+    """One robot's process; returns the exit status."""
+    with Bus.client(run, connect) as bus:
+        exit_with_parent(bus)
+        config = fetch_config(bus, robot_id)
+        scenario = loads(config["scenario"], config["scenario_file"])
+        expected = "wet" if robot_id == WET_ID else "noncooperative"
+        if role != expected:
+            print(f"wetbed agent: {robot_id} is a {expected} robot, not {role}", file=sys.stderr)
+            return 2
+        try:
+            _drive(bus, scenario, config, robot_id)
+        except zenoh.ZError:
+            if not bus.closed:
+                raise
+            # The session was closed under the loop: the orchestrator is gone and this process ends.
+    return 0
+
+
+def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None:
+    seed = config["seed"]
+    agent = make_agent(scenario, config["plan"], robot_id, seed)
+    clock = robot_clock(scenario, seed, robot_id)
+    timer = Timer(clock, 1.0 / scenario.testbed.control_hz, rng_for(seed, f"timer/{robot_id}"))
+    net = Network(scenario.network, rng_for(seed, f"net/{robot_id}"))
+    estimator = UwbFilter(scenario.uwb.sigma_m)
+    radius = orca_params(scenario, robot_id).radius_m
+    sim = SimClock()
+    fixes, others = Inbox(), Inbox()
+    stop = threading.Event()
+    latest: dict[str, tuple[float, dict]] = {}  # other robot -> (local receipt time, estimate)
+
+    bus.subscribe("/clock", lambda topic, msg: sim.heard(msg["sim_s"], msg["speed"]))
+    bus.subscribe(f"/robots/{robot_id}/uwb",
+                  lambda topic, msg: fixes.put(msg["_sent_sim_s"] + msg["_latency_s"], msg))
+
+    def on_estimate(topic: str, msg: dict) -> None:
+        other = topic.split("/")[2]
+        if other != robot_id:
+            others.put(msg["_sent_sim_s"] + msg["_latency_s"], (other, msg))
+
+    bus.subscribe("/robots/*/estimate", on_estimate)
+    bus.subscribe("/ctl/stop", lambda topic, msg: stop.set())
+    bus.declare_alive(robot_id)
+
+    filter_local: float | None = None
+    compass: tuple[float, float] | None = None  # (local time, yaw)
+    yaw_rate = 0.0
+    while not stop.is_set():
+        now = sim.now()
+        if now is None:
+            time.sleep(0.005)
+            continue
+        local = clock.local(now)
+        for _, msg in fixes.due(now):
+            stamp = float(msg["stamp_local_s"])
+            if filter_local is not None:
+                estimator.predict(max(stamp - filter_local, 0.0))
+            estimator.update(msg["x_m"], msg["y_m"])
+            filter_local = stamp
+            compass = (stamp, float(msg["yaw_rad"]))
+        for _, (other, msg) in others.due(now):
+            latest[other] = (local, msg)
+        if not timer.due(local) or filter_local is None or compass is None:
+            time.sleep(min(max((timer.next_sim_s - now) / max(config["speed"], 1e-6), 0.0), 0.005))
+            continue
+        timer.advance()
+        estimator.predict(max(local - filter_local, 0.0))
+        filter_local = local
+        # The compass is read at the fix; since then the robot has turned at the rate it commanded.
+        yaw = compass[1] + yaw_rate * (local - compass[0])
+        neighbours = tuple(
+            Neighbour(o, (m["x_m"] + m["vx_mps"] * (local - t0), m["y_m"] + m["vy_mps"] * (local - t0)),
+                      (m["vx_mps"], m["vy_mps"]), radius)
+            for o, (t0, m) in sorted(latest.items()))
+        command = agent.step(Observation(estimator.position, yaw, estimator.velocity, neighbours), local)
+        yaw_rate = command.omega_rps
+        if net.deliver():
+            bus.publish(f"/robots/{robot_id}/cmd_vel", {
+                "stamp_local_s": local, "v_mps": command.v_mps, "omega_rps": command.omega_rps,
+                "_sent_sim_s": now, "_latency_s": net.latency_s()})
+        if net.deliver():
+            bus.publish(f"/robots/{robot_id}/estimate", {
+                **estimator.estimate(yaw, local), "_sent_sim_s": now, "_latency_s": net.latency_s()})
+        for event in agent.drain_events():
+            bus.publish(f"/robots/{robot_id}/events", {"kind": event.kind, "stop": event.stop,
+                                                       "detail": event.detail, "stamp_local_s": local})

@@ -1,0 +1,165 @@
+"""The orchestrator of a distributed round: the Zenoh router, the processes, their supervision."""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from testbed.bus import ORCHESTRATOR, AliveSet, Bus, endpoint, free_port
+from testbed.distributed import PHYSICS, process_config
+from testbed.processes import Supervisor
+from testbed.report import Event, RoundRecord, record_from_json
+from testbed.roster import WET_ID, robot_ids
+from testbed.scenario import Scenario
+
+START_TIMEOUT_S = 30.0  # for processes this orchestrator spawns
+EXTERNAL_TIMEOUT_S = 120.0  # for robots started by hand
+RESULT_TIMEOUT_S = 10.0
+STOP_GRACE_S = 2.0
+
+
+class RoundSetupError(RuntimeError):
+    """A round that could not start: a process did not come up in time."""
+
+
+def run_name(scenario: Scenario, seed: int, round_no: int) -> str:
+    """A run name fit for Zenoh keys, unique to this orchestrator process."""
+    base = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-") or "run"
+    return f"{base}-s{seed}-r{round_no}-{time.time_ns() % 10**9}"
+
+
+def agent_command(robot_id: str, connect: str, run: str) -> list[str]:
+    """The command line of a robot's process (also what a user types for an external robot)."""
+    role = "wet" if robot_id == WET_ID else "noncooperative"
+    return [sys.executable, "-m", "testbed", "agent", "--role", role, "--id", robot_id,
+            "--connect", connect, "--run", run]
+
+
+def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,
+                    log_path: str | None = None, run_meta: Mapping | None = None, speed: float = 10.0,
+                    external: Sequence[str] = (), listen: str | None = None,
+                    progress: Callable[[float], None] | None = None,
+                    announce: Callable[[str], None] | None = None) -> RoundRecord:
+    """Execute one round with every robot its own process on Zenoh, and measure it."""
+    ids = robot_ids(scenario)
+    unknown = sorted(set(external) - set(ids))
+    if unknown:
+        raise ValueError(f"--external names robots this scenario does not have: {', '.join(unknown)} "
+                         f"(robots: {', '.join(ids)})")
+    run = run_name(scenario, seed, round_no)
+    listen = listen or endpoint(free_port())
+    connect = listen.replace("0.0.0.0", "127.0.0.1")
+    config = process_config(scenario, plan, seed=seed, round_no=round_no, speed=speed, log_path=log_path,
+                            run_meta=dict(run_meta or {}, run=run))
+    result: dict[str, dict] = {}
+    got_result = threading.Event()
+    sim = {"s": 0.0}
+
+    def on_result(path: str, request: dict | None) -> dict:
+        result["record"] = request or {}
+        got_result.set()
+        return {"ok": True}
+
+    with Supervisor() as supervisor, Bus.router(run, [listen]) as bus:
+        bus.queryable("config/*", lambda path, request: config if path.split("/", 1)[1] in (PHYSICS, *ids)
+                      else None)
+        bus.queryable("result", on_result)
+        bus.subscribe("/clock", lambda topic, msg: sim.__setitem__("s", msg["sim_s"]))
+        alive = AliveSet(bus)
+        bus.declare_alive(ORCHESTRATOR)
+        supervisor.spawn([sys.executable, "-m", "testbed", "physics", "--connect", connect, "--run", run],
+                         PHYSICS)
+        for robot_id in ids:
+            if robot_id not in external:
+                supervisor.spawn(agent_command(robot_id, connect, run), robot_id)
+        for robot_id in external:
+            if announce is not None:
+                announce(f"waiting for {robot_id}: start it with\n  wetbed agent --role "
+                         f"{'wet' if robot_id == WET_ID else 'noncooperative'} --id {robot_id} "
+                         f"--connect {connect} --run {run}")
+        _wait_up(alive, supervisor, [PHYSICS, *(i for i in ids if i not in external)], START_TIMEOUT_S)
+        if external:
+            _wait_up(alive, supervisor, external, EXTERNAL_TIMEOUT_S)
+        pids = {c.name: c.pid for c in supervisor.running()}
+        processes = tuple([(ORCHESTRATOR, os.getpid())] + [(n, pids[n]) for n in (PHYSICS, *ids) if n in pids])
+        bus.publish("/ctl/start", {})
+        fault = None
+        while not got_result.wait(0.1):
+            if progress is not None:
+                progress(sim["s"])
+            fault = _fault(alive, supervisor, pids)
+            if fault is not None:
+                break
+        if fault is not None:
+            bus.publish("/ctl/stop", {"fault": fault})
+            if PHYSICS in alive.alive:
+                got_result.wait(RESULT_TIMEOUT_S)
+        bus.publish("/ctl/stop", {"fault": fault or "round over"})
+        if progress is not None:
+            progress(sim["s"])
+        # Let the processes end by themselves on the stop message before the supervisor ends them.
+        deadline = time.monotonic() + STOP_GRACE_S
+        while supervisor.running() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    if "record" in result:
+        record = record_from_json(result["record"])
+        record = replace(record, processes=processes, fault=fault or record.fault,
+                       completed=record.completed and fault is None)
+        return record
+    return _record_from_log(scenario, plan, round_no, log_path, fault or "the physics server sent no result",
+                            processes)
+
+
+def _wait_up(alive: AliveSet, supervisor: Supervisor, names: Sequence[str], timeout_s: float) -> None:
+    """Wait until every named process is alive; a clear error if one exits first or time runs out."""
+    deadline = time.monotonic() + timeout_s
+    missing = set(names)
+    while missing and time.monotonic() < deadline:
+        missing = alive.wait_for(names, 0.2)
+        for name, code in supervisor.poll():
+            raise RoundSetupError(f"{name} exited with status {code} before the round started")
+    if missing:
+        raise RoundSetupError(f"{', '.join(sorted(missing))} did not come up within {timeout_s:g} s")
+
+
+def _fault(alive: AliveSet, supervisor: Supervisor, pids: Mapping[str, int]) -> str | None:
+    """A clear message naming a process that died or hung, or None while all is well."""
+    for name, code in supervisor.poll():
+        return f"{name} (pid {pids.get(name, '?')}) exited with status {code} during the round"
+    lost = [n for n in alive.lost if n != ORCHESTRATOR]
+    if lost:
+        name = lost[0]
+        return (f"{name} (pid {pids.get(name, 'external')}) stopped answering (its Zenoh liveliness token "
+                f"is gone: it died or hung)")
+    return None
+
+
+def _record_from_log(scenario: Scenario, plan: Mapping, round_no: int, log_path: str | None, fault: str,
+                     processes: tuple) -> RoundRecord:
+    """What can be said of a round whose physics server died: its log up to the last flush."""
+    events: tuple[Event, ...] = ()
+    energy = np.zeros(len(scenario.harvesters.positions))
+    sim_s = 0.0
+    if log_path is not None:
+        from testbed.logfile import LogError, read_log
+
+        try:
+            log = read_log(log_path)
+            events = tuple(Event(t, m["event"], m["stop"], m.get("detail", "")) for t, m in log.topic("/round"))
+            energies = log.topic("/harvesters/energy")
+            if energies:
+                energy = np.asarray(energies[-1][1]["energy_j"], float)
+            sim_s = log.last_time_s or 0.0
+        except LogError:
+            pass
+    return RoundRecord(round=round_no, plan=plan, events=events, energy_j=energy,
+                       requirement_j=np.full(len(energy), scenario.harvesters.requirement_j),
+                       collisions={"wet_robot": 0, "total": 0}, min_clearance_m=0.0, sim_s=sim_s, wall_s=0.0,
+                       completed=False, fault=fault, processes=processes, log=log_path)

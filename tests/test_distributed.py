@@ -1,0 +1,209 @@
+"""Distributed mode end to end: real OS processes, real Zenoh on loopback, real MCAP logs."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner.plan import plan_to_json
+from planner.schemes import plan_scheme
+from testbed.logfile import read_log
+from testbed.orchestrator import agent_command, run_distributed
+from testbed.report import report
+from testbed.scenario import scenario_from_dict, to_toml
+
+SMALL = {
+    "name": "small-distributed",
+    "seed": 4,
+    "area": {"size_m": [5.0, 5.0]},
+    "wet_robot": {"start": [0.5, 0.5]},
+    "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9], [4.0, 3.5]]},
+    "noncooperative": {"count": 2},
+    "planner": {"search_kicks": 2},
+}
+SPEED = 20.0
+
+
+@pytest.fixture(scope="module")
+def small():
+    return scenario_from_dict(SMALL, file="small-distributed.toml")
+
+
+@pytest.fixture(scope="module")
+def plan(small):
+    return plan_to_json(plan_scheme(small.problem(), "joint"), small.name)
+
+
+@pytest.fixture(scope="module")
+def round_one(small, plan, tmp_path_factory):
+    log = tmp_path_factory.mktemp("dist") / "round.mcap"
+    record = run_distributed(small, plan, seed=small.seed, log_path=str(log), speed=SPEED)
+    return record, log
+
+
+def alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie is gone for our purposes: it runs nothing.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_round_completes_in_separate_processes(round_one, plan, report_validator):
+    record, _ = round_one
+    doc = report(SMALL["name"], "distributed", SMALL["seed"], [record])
+    report_validator.validate(doc)
+    entry = doc["rounds"][0]
+    assert entry["completed"], entry["fault"]
+    assert all(entry["satisfied"]), entry["energy_j"]
+    assert entry["mission_s"] > plan["predicted"]["total_s"]
+    names = [p["name"] for p in entry["processes"]]
+    assert names == ["orchestrator", "physics", "wet0", "nc0", "nc1"]
+    pids = [p["pid"] for p in entry["processes"]]
+    assert len(set(pids)) == len(pids) and pids[0] == os.getpid()
+    # Every process of the round has ended.
+    assert not any(alive(p) for p in pids[1:])
+    # The filter beats the raw fixes it is fed.
+    assert 0.05 < entry["uwb_rmse_m"]["raw"] < 0.3
+    assert entry["uwb_rmse_m"]["filtered"] < entry["uwb_rmse_m"]["raw"]
+
+
+def test_robots_see_noisy_fixes_on_their_own_clocks(round_one):
+    _, path = round_one
+    log = read_log(path)
+    truth = log.poses("wet0")
+    fixes = log.topic("/robots/wet0/uwb")
+    assert len(fixes) > 50
+    t = np.array([ts for ts, _ in fixes])
+    xy = np.array([[m["x_m"], m["y_m"]] for _, m in fixes])
+    true_xy = np.column_stack([np.interp(t, truth[:, 0], truth[:, 1]), np.interp(t, truth[:, 0], truth[:, 2])])
+    err = np.linalg.norm(xy - true_xy, axis=1)
+    assert 0.05 < np.median(err) < 0.3
+    # Local stamps differ from simulated time by each robot's offset and drift, and differ between robots.
+    offsets = {}
+    for robot in ("wet0", "nc0", "nc1"):
+        msgs = log.topic(f"/robots/{robot}/cmd_vel")
+        assert msgs, robot
+        offsets[robot] = np.median([m["stamp_local_s"] - ts for ts, m in msgs])
+    assert len({round(v, 4) for v in offsets.values()}) == 3
+    assert log.topic("/robots/nc0/estimate")
+
+
+def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, tmp_path):
+    log = tmp_path / "killed.mcap"
+    victims = []
+
+    def kill_nc0_when_running():
+        # Once the round runs (the log grows past its header), find nc0 by its command line, as a
+        # user would with ps, and kill it.
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20000):
+            time.sleep(0.1)
+        while time.monotonic() < deadline:
+            for pid in os.listdir("/proc"):
+                if not pid.isdigit():
+                    continue
+                try:
+                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                except OSError:
+                    continue
+                if b"agent" in cmd and b"nc0" in cmd and b"--role" in cmd:
+                    os.kill(int(pid), signal.SIGKILL)
+                    victims.append(int(pid))
+                    return
+            time.sleep(0.1)
+
+    killer = threading.Thread(target=kill_nc0_when_running)
+    killer.start()
+    record = run_distributed(small, plan, seed=small.seed, log_path=str(log), speed=SPEED)
+    killer.join()
+    assert victims
+    assert not record.completed
+    assert "nc0" in record.fault and str(victims[0]) in record.fault
+    assert not any(alive(p) for _, p in record.processes[1:])
+    readable = read_log(log)
+    assert readable.topic("/truth/wet0/pose")
+    assert readable.topic("/round")[-1][1]["event"] == "fault"
+
+
+def test_an_external_robot_started_by_hand_joins_the_round(small, plan, tmp_path):
+    started = []
+
+    def announce(text):
+        argv = text.split("\n", 1)[1].split()
+        assert argv[:2] == ["wetbed", "agent"]
+        started.append(subprocess.Popen([sys.executable, "-m", "testbed", *argv[1:]]))
+
+    record = run_distributed(small, plan, seed=small.seed, log_path=str(tmp_path / "ext.mcap"), speed=SPEED,
+                             external=["nc1"], announce=announce)
+    assert started and record.completed, record.fault
+    assert started[0].wait(timeout=10) == 0
+    assert [n for n, _ in record.processes] == ["orchestrator", "physics", "wet0", "nc0"]
+
+
+def test_agent_command_names_role_and_id():
+    argv = agent_command("nc3", "tcp/127.0.0.1:7447", "demo")
+    assert argv[argv.index("--role") + 1] == "noncooperative" and argv[argv.index("--id") + 1] == "nc3"
+    assert agent_command("wet0", "tcp/127.0.0.1:7447", "demo")[argv.index("--role") + 1] == "wet"
+
+
+def children_of(pid):
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def test_sigkill_of_the_orchestrator_ends_every_child(tmp_path):
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(to_toml(SMALL))
+    orchestrator = subprocess.Popen([sys.executable, "-m", "testbed", "run", str(scenario), "--mode",
+                                     "distributed", "--speed", "5", "--log", str(tmp_path / "k.mcap")],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        kids = []
+        while time.monotonic() < deadline and len(kids) < 4:
+            time.sleep(0.2)
+            kids = children_of(orchestrator.pid)
+        assert len(kids) == 4, kids  # physics, wet0, nc0, nc1
+        log_path = tmp_path / "k.mcap"
+        while time.monotonic() < deadline and (not log_path.exists() or log_path.stat().st_size < 20000):
+            time.sleep(0.1)
+    finally:
+        orchestrator.send_signal(signal.SIGKILL)
+        orchestrator.wait()
+    time.sleep(2.0)
+    assert not [k for k in kids if alive(k)]
+    # What was logged up to the last flush stays readable.
+    log = read_log(tmp_path / "k.mcap")
+    assert log.truncated and log.topic("/truth/wet0/pose")
+
+
+def test_wetbed_run_distributed_writes_report(tmp_path, report_validator):
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(to_toml(SMALL))
+    res = subprocess.run([sys.executable, "-m", "testbed", "run", str(scenario), "--speed", str(SPEED),
+                          "--report", "r.json", "--log", "r.mcap"], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "r.json").read_text())
+    report_validator.validate(doc)
+    assert doc["mode"] == "distributed" and doc["rounds"][0]["completed"]
