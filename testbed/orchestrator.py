@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import signal
 import sys
 import threading
 import time
@@ -46,7 +48,8 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
                     log_path: str | None = None, run_meta: Mapping | None = None, speed: float = 10.0,
                     external: Sequence[str] = (), listen: str | None = None,
                     progress: Callable[[float], None] | None = None,
-                    announce: Callable[[str], None] | None = None) -> RoundRecord:
+                    announce: Callable[[str], None] | None = None,
+                    external_timeout_s: float = EXTERNAL_TIMEOUT_S) -> RoundRecord:
     """Execute one round with every robot its own process on Zenoh, and measure it."""
     ids = robot_ids(scenario)
     unknown = sorted(set(external) - set(ids))
@@ -86,7 +89,7 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
                          f"--connect {connect} --run {run}")
         _wait_up(alive, supervisor, [PHYSICS, *(i for i in ids if i not in external)], START_TIMEOUT_S)
         if external:
-            _wait_up(alive, supervisor, external, EXTERNAL_TIMEOUT_S)
+            _wait_up(alive, supervisor, external, external_timeout_s)
         pids = {c.name: c.pid for c in supervisor.running()}
         processes = tuple([(ORCHESTRATOR, os.getpid())] + [(n, pids[n]) for n in (PHYSICS, *ids) if n in pids])
         bus.publish("/ctl/start", {})
@@ -98,6 +101,11 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
             if fault is not None:
                 break
         if fault is not None:
+            culprit = fault.split(" ", 1)[0]
+            if culprit in pids:
+                # A hung process will not end by itself: end it now rather than after the grace period.
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(pids[culprit], signal.SIGKILL)
             bus.publish("/ctl/stop", {"fault": fault})
             if PHYSICS in alive.alive:
                 got_result.wait(RESULT_TIMEOUT_S)

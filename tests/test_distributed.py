@@ -67,6 +67,7 @@ def test_round_completes_in_separate_processes(round_one, plan, report_validator
     entry = doc["rounds"][0]
     assert entry["completed"], entry["fault"]
     assert all(entry["satisfied"]), entry["energy_j"]
+    assert entry["collisions"]["wet_robot"] == 0
     assert entry["mission_s"] > plan["predicted"]["total_s"]
     names = [p["name"] for p in entry["processes"]]
     assert names == ["orchestrator", "physics", "wet0", "nc0", "nc1"]
@@ -135,6 +136,68 @@ def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, t
     readable = read_log(log)
     assert readable.topic("/truth/wet0/pose")
     assert readable.topic("/round")[-1][1]["event"] == "fault"
+
+
+def find_process(*words):
+    """The pid of the process whose command line holds every word (as `ps` would show it)."""
+    for pid in os.listdir("/proc"):
+        if pid.isdigit():
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if all(w.encode() in cmd for w in words):
+                return int(pid)
+    return None
+
+
+def signal_mid_round(log, sig, *words):
+    """Once the round runs (its log grows past the header), send `sig` to the named process."""
+    sent = {}
+
+    def run():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20000):
+            time.sleep(0.05)
+        pid = find_process(*words)
+        if pid is not None:
+            sent["t"] = time.monotonic()
+            sent["pid"] = pid
+            os.kill(pid, sig)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    return thread, sent
+
+
+@pytest.mark.parametrize("sig, words, name", [
+    (signal.SIGSTOP, ("agent", "--id", "nc1"), "nc1"),
+    (signal.SIGKILL, ("physics", "--run"), "physics"),
+])
+def test_a_hung_robot_or_a_dead_physics_server_stops_the_round_within_two_seconds(small, plan, tmp_path,
+                                                                                   sig, words, name):
+    log = tmp_path / "fault.mcap"
+    thread, sent = signal_mid_round(log, sig, *words)
+    record = run_distributed(small, plan, seed=small.seed, log_path=str(log), speed=SPEED)
+    ended = time.monotonic()
+    thread.join()
+    assert sent, "the process to signal was never found"
+    assert not record.completed
+    assert name in record.fault and str(sent["pid"]) in record.fault
+    # Detected and every process ended within 2 s (a lease is 1 s), with a little slack for a busy machine.
+    assert ended - sent["t"] < 2.5
+    assert not any(alive(p) for _, p in record.processes[1:])
+    assert read_log(log).topic("/truth/wet0/pose")
+
+
+def test_a_robot_that_never_appears_is_a_clear_timeout(small, plan, tmp_path):
+    from testbed.orchestrator import RoundSetupError
+
+    t0 = time.monotonic()
+    with pytest.raises(RoundSetupError, match="nc1 did not come up within 3 s"):
+        run_distributed(small, plan, seed=small.seed, log_path=str(tmp_path / "never.mcap"), speed=SPEED,
+                        external=["nc1"], external_timeout_s=3.0)
+    assert time.monotonic() - t0 < 30
 
 
 def test_an_external_robot_started_by_hand_joins_the_round(small, plan, tmp_path):
