@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 
 from testbed.physics_round import PhysicsRound
@@ -18,6 +19,7 @@ def run_centralized(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
     physics = PhysicsRound(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                            run_meta=run_meta, physics_hz=physics_hz, solver_iterations=solver_iterations,
                            gui=gui)
+    physics.processes = (("centralized", os.getpid()),)
     try:
         agents = {i: make_agent(scenario, plan, i, seed) for i in physics.ids}
         wet = agents[WET_ID]

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +94,25 @@ def _parser() -> argparse.ArgumentParser:
     agent.add_argument("--id", required=True, dest="robot_id", help="robot id: wet0, nc0, nc1, ...")
     agent.add_argument("--connect", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     agent.add_argument("--run", required=True, metavar="NAME", help="the run's name, as the orchestrator prints it")
+    replay = commands.add_parser(
+        "replay", help="rebuild the report from a log alone, draw it, or publish it again on Zenoh",
+        description="Read a round's MCAP log (also one whose writer was killed: it is read up to its last "
+                    "flush, and said to be truncated) and rebuild the report from it alone (--report), draw "
+                    "every robot's trajectory and the harvesters' energy over time (--plot), or publish its "
+                    "topics again on Zenoh at their original pace (--republish; topic /a/b on key "
+                    "wetbed/<run>/a/b) for any subscriber. Without options it prints the round's summary.")
+    replay.add_argument("log", metavar="LOG.mcap")
+    replay.add_argument("--report", metavar="REPORT.json", help="write the rebuilt report (wetbed.report/1)")
+    replay.add_argument("--plot", metavar="TRAJ.png", help="trajectories over the arena and energy over time")
+    replay.add_argument("--republish", action="store_true", help="publish the log on Zenoh again; Ctrl-C stops")
+    replay.add_argument("--speed", type=float, default=1.0, metavar="X", help="--republish X times faster")
+    replay.add_argument("--listen", metavar="ENDPOINT", default="tcp/127.0.0.1:7447",
+                        help="--republish: the Zenoh router endpoint subscribers connect to "
+                             "(default tcp/127.0.0.1:7447)")
+    replay.add_argument("--run", metavar="NAME", help="--republish: the run name in the keys (default: the log's)")
+    replay.add_argument("--wait", type=float, default=2.0, metavar="S",
+                        help="--republish: seconds given to subscribers to connect before the first message")
+
     physics = commands.add_parser("physics", help="the physics server of a distributed round (started by "
                                                   "the orchestrator)")
     physics.add_argument("--connect", required=True, metavar="ENDPOINT")
@@ -111,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         from testbed.distributed import physics_main
 
         return physics_main(args.connect, args.run)
+    if args.command == "replay":
+        return _replay(args)
     try:
         scenario = load(args.scenario)
     except ScenarioError as err:
@@ -204,11 +226,70 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
     return status
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from testbed.logfile import LogError, read_log
+    from testbed.replay import record_from_log
+    from testbed.report import leg_table, report
+
+    try:
+        log = read_log(args.log)
+        record = record_from_log(log)
+    except (LogError, ValueError) as err:
+        print(f"wetbed: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    run = log.run
+    if log.truncated:
+        print(f"wetbed: {args.log} is truncated: read up to {log.last_time_s or 0.0:.1f} s simulated "
+              f"(its writer was stopped before closing it)", file=sys.stderr)
+    mode = run.get("mode", "centralized")
+    document = report(str(record.plan.get("scenario", "")), mode if mode in MODES else "centralized",
+                      int(run.get("seed", 0)), [record])
+    entry = document["rounds"][0]
+    print(f"{args.log}: {mode} round {record.round} of {entry['plan'].get('scenario', '?')}, seed {run.get('seed')}")
+    print(leg_table(entry))
+    print(_round_line(entry))
+    if args.report:
+        _write_json(args.report, document)
+        print(f"report written to {args.report}")
+    if args.plot:
+        from testbed.figures import plot_replay
+        from testbed.scenario import loads
+
+        scenario = loads(log.scenario_text or "", args.log) if log.scenario_text else None
+        plot_replay(log, entry, args.plot, area_m=scenario.area.size_m if scenario else None,
+                    harvesters=scenario.harvester_array() if scenario else None)
+        print(f"figure written to {args.plot}")
+    if args.republish:
+        return _republish(log, args, str(run.get("run") or run.get("name") or "replay"))
+    return EXIT_OK
+
+
+def _republish(log, args: argparse.Namespace, run_name: str) -> int:
+    from testbed.bus import Bus
+    from testbed.replay import republish
+
+    if args.speed <= 0:
+        print(f"wetbed: --speed must be positive, got {args.speed:g}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    name = args.run or run_name
+    print(f"republishing on {args.listen} as wetbed/{name}/... at x{args.speed:g}; Ctrl-C stops", flush=True)
+    try:
+        with Bus.router(name, [args.listen]) as bus:
+            time.sleep(max(args.wait, 0.0))
+            sent = republish(log, bus.publish, speed=args.speed)
+    except KeyboardInterrupt:
+        print("\nwetbed: republishing stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f"{sent} messages republished")
+    return EXIT_OK
+
+
 def _round_line(entry: dict) -> str:
     """Energy, collisions and speed of one round on one line."""
     energy = np.asarray(entry["energy_j"])
+    least = f"{energy.min() * 1e3:.1f} mJ" if len(energy) else "-"
     return (f"  harvesters satisfied {sum(entry['satisfied'])}/{len(entry['satisfied'])} "
-            f"(least {energy.min() * 1e3:.1f} mJ), WET-robot collisions {entry['collisions']['wet_robot']} "
+            f"(least {least}), WET-robot collisions {entry['collisions']['wet_robot']} "
             f"(all robots {entry['collisions']['total']}), min clearance {entry['min_clearance_m']:.3f} m, "
             f"{entry['sim_s']:.1f} s simulated in {entry['wall_s']:.1f} s (x{entry['realtime_factor']:.1f})")
 

@@ -18,7 +18,6 @@ which a testbed would send reliably.
 from __future__ import annotations
 
 import heapq
-import math
 import sys
 import threading
 import time
@@ -161,7 +160,11 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
     bus.subscribe("/robots/*/estimate", on_estimate)
     bus.subscribe(f"/robots/{WET_ID}/events", on_event)
     bus.subscribe("/ctl/stop", on_stop)
-    bus.subscribe("/ctl/start", lambda topic, msg: state.start.set())
+    def on_start(topic: str, msg: dict) -> None:
+        physics.processes = tuple((p["name"], int(p["pid"])) for p in msg.get("processes", ()))
+        state.start.set()
+
+    bus.subscribe("/ctl/start", on_start)
     bus.declare_alive(PHYSICS)
     state.start.wait()
 
@@ -172,21 +175,17 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
     compasses = {i: Compass(rng_for(seed, f"compass/{i}")) for i in ids}
     uwb_every = max(1, round(world.physics_hz / scenario.uwb.rate_hz))
     clock_every = max(1, world.physics_hz // CLOCK_HZ)
-    raw_sq, raw_n, filt_sq, filt_n = 0.0, 0, 0.0, 0
     limit = scenario.testbed.max_round_s
     wall0 = time.monotonic()
     while True:
         t = world.time_s
         state.sim_s = t
         if state.stop is not None:
-            return physics.finish(False, state.stop, uwb_rmse_m=_rmse(raw_sq, raw_n, filt_sq, filt_n))
+            return physics.finish(False, state.stop)
         for _, (robot_id, msg) in state.commands.due(t):
             physics.command(robot_id, Command(float(msg["v_mps"]), float(msg["omega_rps"])),
                             stamp_local_s=float(msg["stamp_local_s"]))
         for _, (robot_id, msg) in state.estimates.due(t):
-            x, y, _ = world.pose(robot_id)
-            filt_sq += (msg["x_m"] - x) ** 2 + (msg["y_m"] - y) ** 2
-            filt_n += 1
             if physics.recorder is not None:
                 physics.recorder.estimate(t, robot_id, msg["stamp_local_s"], msg["x_m"], msg["y_m"],
                                           msg["vx_mps"], msg["vy_mps"], msg["yaw_rad"], msg["cov_xy"])
@@ -195,10 +194,10 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
             physics.agent_events([AgentEvent(msg["kind"], msg["stop"], msg.get("detail", ""))])
             home = home or (msg["kind"] == "arrive" and msg["stop"] is None)
         if home:
-            return physics.finish(True, uwb_rmse_m=_rmse(raw_sq, raw_n, filt_sq, filt_n))
+            return physics.finish(True)
         if t >= limit:
             return physics.finish(False, f"the WET robot was not back at the start after testbed.max_round_s = "
-                                         f"{limit:g} s", uwb_rmse_m=_rmse(raw_sq, raw_n, filt_sq, filt_n))
+                                         f"{limit:g} s")
         steps = world.steps
         if steps % clock_every == 0:
             bus.publish("/clock", {"sim_s": t, "speed": speed})
@@ -209,8 +208,6 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
                 if fix is None:
                     continue
                 stamp = clocks[i].local(t)
-                raw_sq += (fix.x_m - x) ** 2 + (fix.y_m - y) ** 2
-                raw_n += 1
                 if physics.recorder is not None:
                     physics.recorder.uwb(t, i, stamp, fix.x_m, fix.y_m, fix.outlier)
                 if net.deliver():
@@ -222,11 +219,6 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
         ahead = world.time_s / speed - (time.monotonic() - wall0)
         if ahead > 0.002:
             time.sleep(ahead)
-
-
-def _rmse(raw_sq: float, raw_n: int, filt_sq: float, filt_n: int) -> dict:
-    return {"raw": math.sqrt(raw_sq / raw_n) if raw_n else 0.0,
-            "filtered": math.sqrt(filt_sq / filt_n) if filt_n else 0.0}
 
 
 # --- a robot's process ---------------------------------------------------------------------------

@@ -235,6 +235,56 @@ def plot_run(area_m: tuple[float, float], harvesters: np.ndarray, plan: dict,
     width, height = (float(v) for v in area_m)
     axes_h = float(np.clip(AXES_WIDTH_IN * height / width, 3.5, 9.0))
     fig, ax = plt.subplots(figsize=(AXES_WIDTH_IN + 2.4, axes_h + 0.9))
+    _draw_run(ax, area_m, harvesters, plan, trajectories, title, energy_ratio)
+    return _save(fig, path)
+
+
+def plot_replay(log, entry: dict, path: str | Path, *, area_m: tuple[float, float] | None = None,
+                harvesters: np.ndarray | None = None) -> Path:
+    """From a log alone: every robot's trajectory over the arena, and each harvester's energy over time."""
+    plan = entry["plan"]
+    trajectories = {i: log.poses(i) for i in log.robot_ids()}
+    if area_m is None:
+        every = np.vstack([p[:, 1:3] for p in trajectories.values() if len(p)] + [np.zeros((1, 2))])
+        area_m = tuple(float(v) for v in np.ceil(every.max(axis=0)))
+    if harvesters is None:
+        harvesters = np.zeros((0, 2))
+    requirement = np.zeros(0)
+    fig, (ax, ax_e) = plt.subplots(1, 2, figsize=(15.0, 6.5), gridspec_kw={"width_ratios": [1.25, 1.0]})
+    ratio = None
+    energies = log.topic("/harvesters/energy")
+    summaries = log.topic("/round/summary")
+    if summaries:
+        requirement = np.asarray(summaries[-1][1]["requirement_j"], float)
+    if energies and len(requirement):
+        ratio = np.asarray(energies[-1][1]["energy_j"], float) / np.maximum(requirement, 1e-12)
+    title = (f"{plan.get('scenario', '')}: mission {entry['mission_s']:.1f} s (planned "
+             f"{plan['predicted']['total_s']:.1f} s)" + ("" if entry["completed"] else " - INCOMPLETE"))
+    _draw_run(ax, area_m, harvesters, plan, trajectories, title, ratio, legend_outside=False)
+    if energies:
+        t = np.array([ts for ts, _ in energies])
+        e = np.array([m["energy_j"] for _, m in energies]) * 1e3
+        for k in range(e.shape[1]):
+            ax_e.plot(t, e[:, k], linewidth=1.0)
+        if len(requirement):
+            ax_e.axhline(float(np.max(requirement)) * 1e3, color="black", linestyle="--", linewidth=1.0,
+                         label="requirement")
+            ax_e.legend(loc="upper left", fontsize=8, frameon=False)
+    for t_s, m in log.topic("/round"):
+        if m["event"] == "dwell_start":
+            ax_e.axvline(t_s, color="lightgrey", linewidth=0.6, zorder=0)
+    ax_e.set_xlabel("simulated time (s)")
+    ax_e.set_ylabel("harvested energy (mJ)")
+    ax_e.set_title("energy per harvester (grey: a dwell starts)", fontsize=10)
+    ax_e.grid(True, linewidth=0.3, alpha=0.5)
+    return _save(fig, path)
+
+
+def _draw_run(ax: plt.Axes, area_m: tuple[float, float], harvesters: np.ndarray, plan: dict,
+              trajectories: dict[str, np.ndarray], title: str | None, energy_ratio: np.ndarray | None,
+              legend_outside: bool = True) -> None:
+    """Arena, planned route and anchors, driven paths and harvesters on one axes."""
+    width, height = (float(v) for v in area_m)
     margin = 0.4
     ax.set_xlim(-margin, width + margin)
     ax.set_ylim(-margin, height + margin)
@@ -279,5 +329,8 @@ def plot_run(area_m: tuple[float, float], harvesters: np.ndarray, plan: dict,
     ]
     if energy_ratio is not None and not np.all(np.asarray(energy_ratio) >= 1.0 - 1e-6):
         handles.insert(2, Line2D([], [], linestyle="", marker="X", color="tab:red", label="harvester short"))
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-    return _save(fig, path)
+    if legend_outside:
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    else:
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8,
+                  frameon=False)

@@ -17,7 +17,7 @@ import numpy as np
 from testbed.bus import ORCHESTRATOR, AliveSet, Bus, endpoint, free_port
 from testbed.distributed import PHYSICS, process_config
 from testbed.processes import Supervisor
-from testbed.report import Event, RoundRecord, record_from_json
+from testbed.report import RoundRecord, record_from_json
 from testbed.roster import WET_ID, robot_ids
 from testbed.scenario import Scenario
 
@@ -92,7 +92,7 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
             _wait_up(alive, supervisor, external, external_timeout_s)
         pids = {c.name: c.pid for c in supervisor.running()}
         processes = tuple([(ORCHESTRATOR, os.getpid())] + [(n, pids[n]) for n in (PHYSICS, *ids) if n in pids])
-        bus.publish("/ctl/start", {})
+        bus.publish("/ctl/start", {"processes": [{"name": n, "pid": p} for n, p in processes]})
         fault = None
         while not got_result.wait(0.1):
             if progress is not None:
@@ -125,6 +125,25 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
                             processes)
 
 
+def _record_from_log(scenario: Scenario, plan: Mapping, round_no: int, log_path: str | None, fault: str,
+                     processes: tuple) -> RoundRecord:
+    """What can be said of a round whose physics server died: its log up to the last flush."""
+    from testbed.logfile import LogError, read_log
+    from testbed.replay import record_from_log
+
+    try:
+        record = record_from_log(read_log(log_path)) if log_path else None
+    except (LogError, ValueError):
+        record = None
+    if record is None:
+        k = len(scenario.harvesters.positions)
+        record = RoundRecord(round=round_no, plan=plan, events=(), energy_j=np.zeros(k),
+                             requirement_j=np.full(k, scenario.harvesters.requirement_j),
+                             collisions={"wet_robot": 0, "total": 0}, min_clearance_m=0.0, sim_s=0.0, wall_s=0.0,
+                             completed=False, fault=fault, log=log_path)
+    return replace(record, completed=False, fault=fault, processes=processes)
+
+
 def _wait_up(alive: AliveSet, supervisor: Supervisor, names: Sequence[str], timeout_s: float) -> None:
     """Wait until every named process is alive; a clear error if one exits first or time runs out."""
     deadline = time.monotonic() + timeout_s
@@ -147,27 +166,3 @@ def _fault(alive: AliveSet, supervisor: Supervisor, pids: Mapping[str, int]) -> 
         return (f"{name} (pid {pids.get(name, 'external')}) stopped answering (its Zenoh liveliness token "
                 f"is gone: it died or hung)")
     return None
-
-
-def _record_from_log(scenario: Scenario, plan: Mapping, round_no: int, log_path: str | None, fault: str,
-                     processes: tuple) -> RoundRecord:
-    """What can be said of a round whose physics server died: its log up to the last flush."""
-    events: tuple[Event, ...] = ()
-    energy = np.zeros(len(scenario.harvesters.positions))
-    sim_s = 0.0
-    if log_path is not None:
-        from testbed.logfile import LogError, read_log
-
-        try:
-            log = read_log(log_path)
-            events = tuple(Event(t, m["event"], m["stop"], m.get("detail", "")) for t, m in log.topic("/round"))
-            energies = log.topic("/harvesters/energy")
-            if energies:
-                energy = np.asarray(energies[-1][1]["energy_j"], float)
-            sim_s = log.last_time_s or 0.0
-        except LogError:
-            pass
-    return RoundRecord(round=round_no, plan=plan, events=events, energy_j=energy,
-                       requirement_j=np.full(len(energy), scenario.harvesters.requirement_j),
-                       collisions={"wet_robot": 0, "total": 0}, min_clearance_m=0.0, sim_s=sim_s, wall_s=0.0,
-                       completed=False, fault=fault, processes=processes, log=log_path)

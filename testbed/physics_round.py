@@ -53,6 +53,7 @@ class PhysicsRound:
         self._power_every = self._pose_every * max(1, _every(hz, POWER_HZ) // self._pose_every)
         self._energy_every = self._pose_every * max(1, _every(hz, ENERGY_HZ) // self._pose_every)
         self._collisions_logged = 0
+        self.processes: tuple[tuple[str, int], ...] = ()
         self._wall0 = time.monotonic()
         self._closed = False
         self._record_start()
@@ -86,6 +87,18 @@ class PhysicsRound:
             r.harvester_power(t, *w.power())
         if force or steps % self._energy_every == 0:
             r.harvester_energy(t, w.energy_j)
+            self._summary(t, completed=False, fault=None)
+
+    def _summary(self, t: float, completed: bool, fault: str | None) -> None:
+        """/round/summary: what the physics measured so far that no other topic carries."""
+        w = self.world
+        clearance = w.min_clearance_m
+        self.recorder.message(t, "/round/summary", "wetbed.RoundSummary", {
+            "round": self.round_no, "completed": completed, "fault": fault, "collisions": w.collisions,
+            "min_clearance_m": float(clearance) if math.isfinite(clearance) else 0.0,
+            "requirement_j": [self.scenario.harvesters.requirement_j] * len(self.scenario.harvesters.positions),
+            "sim_s": t, "wall_s": time.monotonic() - self._wall0,
+            "processes": [{"name": n, "pid": int(pid)} for n, pid in self.processes]})
 
     def agent_events(self, events: list[AgentEvent], t_s: float | None = None) -> None:
         """Record the WET robot's events at the current (or given) simulated time."""
@@ -133,10 +146,10 @@ class PhysicsRound:
 
     # --- ending --------------------------------------------------------------------------------
 
-    def finish(self, completed: bool, fault: str | None = None,
-               processes: tuple[tuple[str, int], ...] = (), uwb_rmse_m: Mapping | None = None) -> RoundRecord:
+    def finish(self, completed: bool, fault: str | None = None, uwb_rmse_m: Mapping | None = None) -> RoundRecord:
         """End the round: final samples, the end (or fault) event, the log closed; its record."""
         w = self.world
+        processes = self.processes
         t = w.time_s
         kind = "end" if completed else "fault"
         self.events.append(Event(t, kind, None, fault or ""))
@@ -150,6 +163,7 @@ class PhysicsRound:
         if self.recorder is not None:
             self._sample(force=True)
             self.recorder.round_event(t, self.round_no, kind, None, fault or "")
+            self._summary(t, completed=completed, fault=fault)
             self.recorder.event(t, "INFO" if completed else "ERROR",
                                 f"round {self.round_no} ends" if completed else f"round {self.round_no} fault: {fault}")
         self.close()

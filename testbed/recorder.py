@@ -29,6 +29,7 @@ SCHEMA_FILES: dict[str, str] = {
     "wetbed.HarvesterPower": "wetbed.HarvesterPower.json",
     "wetbed.plan/1": "wetbed.plan.json",
     "wetbed.RoundEvent": "wetbed.RoundEvent.json",
+    "wetbed.RoundSummary": "wetbed.RoundSummary.json",
 }
 
 LOG_LEVELS: dict[str, int] = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}

@@ -5,7 +5,9 @@ from __future__ import annotations
 import platform
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from importlib import metadata
+from pathlib import Path
 
 from testbed.centralized import run_centralized
 from testbed.orchestrator import run_distributed
@@ -44,4 +46,11 @@ def execute_round(scenario: Scenario, plan: Mapping, *, mode: str, seed: int, lo
     finally:
         if bar is not None:
             bar.close(bar.last_s)
+    if log_path is not None and Path(log_path).exists():
+        # The report comes from the log, as `wetbed replay` rebuilds it: one way to measure a round.
+        from testbed.logfile import read_log
+        from testbed.replay import record_from_log
+
+        from_log = record_from_log(read_log(log_path))
+        record = replace(from_log, log=log_path, processes=record.processes or from_log.processes)
     return record

@@ -1,0 +1,125 @@
+"""Distributed-mode benchmark: paper20 against centralized mode, what each imperfection costs, and scaling.
+
+Part 1 (--seeds N): for each seed, the joint plan run in centralized mode and in distributed mode as
+the scenario has it, with UWB noise off, with clocks synchronised, and with both (and the network
+ideal: no latency, no drops); mission and motion time per variant, mean and spread.
+Part 2 (--robots 5 10 20 40): the real-time factor distributed mode reaches when asked to run as fast
+as it can (--speed 1000), against centralized mode, for a fixed stretch of simulated time, as the
+number of noncooperative robot processes grows (on a floor grown so they fit).
+
+Run from the repository root: .venv/bin/python -m benchmarks.distributed [--seeds 5] [--robots 5 10 20 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+from planner.plan import plan_to_json
+from planner.schemes import plan_scheme
+from testbed.centralized import run_centralized
+from testbed.orchestrator import run_distributed
+from testbed.report import round_report
+from testbed.scenario import scenario_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+IDEAL = {
+    "uwb": {"sigma_m": 0.0, "outlier_probability": 0.0, "dropout_probability": 0.0},
+    "clocks": {"offset_ms_max": 0.0, "drift_ppm_max": 0.0, "jitter_ms": 0.0},
+    "network": {"latency_ms": 0.0, "drop_probability": 0.0},
+}
+VARIANTS = {
+    "as in the scenario": (),
+    "no UWB noise": ("uwb",),
+    "synchronised clocks": ("clocks",),
+    "both, ideal network": ("uwb", "clocks", "network"),
+}
+
+
+def with_tables(data: dict, **tables: dict) -> dict:
+    """The scenario data with some tables replaced or merged."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for name, table in tables.items():
+        out[name] = {**out.get(name, {}), **table}
+    return out
+
+
+def part1(base: dict, seeds: int, tmp: Path) -> None:
+    """Centralized against distributed, and each imperfection switched off."""
+    print(f"{'seed':>4} {'variant':>22} {'mission s':>9} {'motion s':>8} {'satisfied':>9} {'wet coll':>8} "
+          f"{'uwb raw':>7} {'uwb filt':>8} {'rtf':>5}")
+    rows: dict[str, list[dict]] = {"centralized": []}
+    rows.update({v: [] for v in VARIANTS})
+    for seed in range(1, seeds + 1):
+        scenario = scenario_from_dict({**base, "seed": seed})
+        plan = plan_to_json(plan_scheme(scenario.problem(), "joint"), scenario.name)
+        runs = [("centralized", scenario)]
+        for variant, ideal in VARIANTS.items():
+            data = with_tables({**base, "seed": seed}, **{t: IDEAL[t] for t in ideal})
+            runs.append((variant, scenario_from_dict(data)))
+        for name, case in runs:
+            if name == "centralized":
+                record = run_centralized(case, plan, seed=seed, log_path=None)
+            else:
+                log = tmp / f"{seed}-{name.replace(' ', '_').replace(',', '')}.mcap"
+                record = run_distributed(case, plan, seed=seed, log_path=str(log), speed=10.0)
+            entry = round_report(record)
+            rows[name].append(entry)
+            uwb = entry.get("uwb_rmse_m") or {}
+            print(f"{seed:>4} {name:>22} {entry['mission_s']:9.1f} {entry['motion_s']:8.1f} "
+                  f"{sum(entry['satisfied']):>4}/{len(entry['satisfied']):<4} {entry['collisions']['wet_robot']:8d} "
+                  f"{uwb.get('raw', float('nan')):7.3f} {uwb.get('filtered', float('nan')):8.3f} "
+                  f"{entry['realtime_factor']:5.1f}" + ("" if entry["completed"] else f"  FAULT {entry['fault']}"),
+                  flush=True)
+    print(f"\n{'variant':>22} {'mission mean':>12} {'sd':>5} {'motion mean':>11} {'sd':>5} {'all satisfied':>13} "
+          f"{'wet coll':>8}")
+    for name, entries in rows.items():
+        missions = [e["mission_s"] for e in entries]
+        motions = [e["motion_s"] for e in entries]
+        print(f"{name:>22} {statistics.mean(missions):12.1f} {statistics.pstdev(missions):5.1f} "
+              f"{statistics.mean(motions):11.1f} {statistics.pstdev(motions):5.1f} "
+              f"{sum(all(e['satisfied']) for e in entries):>8}/{len(entries):<4} "
+              f"{sum(e['collisions']['wet_robot'] for e in entries):8d}")
+
+
+def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
+    """Real-time factor against the number of robot processes."""
+    print(f"\n{'robots':>6} {'floor m':>7} {'centralized x':>13} {'distributed x':>13} {'wall s':>6}")
+    for count in robots:
+        side = max(10.0, 10.0 * (count / 5) ** 0.5)
+        data = with_tables(base, noncooperative={"count": count}, testbed={"max_round_s": sim_s},
+                           area={"size_m": [side, side]})
+        scenario = scenario_from_dict(data)
+        plan = plan_to_json(plan_scheme(scenario.problem(), "joint"), scenario.name)
+        central = run_centralized(scenario, plan, seed=1, log_path=None)
+        t0 = time.monotonic()
+        dist = run_distributed(scenario, plan, seed=1, log_path=str(tmp / f"scale-{count}.mcap"), speed=1000.0)
+        wall = time.monotonic() - t0
+        print(f"{count:>6} {side:7.1f} {central.sim_s / central.wall_s:13.1f} {dist.sim_s / dist.wall_s:13.1f} "
+              f"{wall:6.1f}", flush=True)
+
+
+def main() -> None:
+    """Print part 1, then part 2."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper20.toml"))
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--robots", type=int, nargs="*", default=[5, 10, 20, 40])
+    parser.add_argument("--scale-sim-s", type=float, default=30.0, help="simulated seconds per scaling run")
+    args = parser.parse_args()
+    base = tomllib.loads(Path(args.scenario).read_text())
+    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
+    tmp = Path(tempfile.mkdtemp(prefix="wetbed-dist-"))
+    if args.seeds:
+        part1(base, args.seeds, tmp)
+    if args.robots:
+        part2(base, args.robots, args.scale_sim_s, tmp)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,105 @@
+"""A round rebuilt from its MCAP log alone: the one place that reads measurements out of a log.
+
+`wetbed run` builds its report through `record_from_log` whenever it writes a log, and `wetbed replay`
+does the same from the file, so for a complete log the two reports are equal by construction; HIL
+refits its models from what `measurements` reads here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from testbed.logfile import Log
+from testbed.report import Event, RoundRecord
+
+SUMMARY_TOPIC = "/round/summary"
+
+
+def uwb_rmse(log: Log) -> dict[str, float] | None:
+    """RMS position error of the UWB fixes the robots received and of their filtered estimates,
+    against the true poses interpolated at each message's time (None when no robot used UWB)."""
+    errors: dict[str, list[float]] = {"raw": [], "filtered": []}
+    for robot_id in log.robot_ids():
+        truth = log.poses(robot_id)
+        if len(truth) < 2:
+            continue
+        for kind, topic in (("raw", f"/robots/{robot_id}/uwb"), ("filtered", f"/robots/{robot_id}/estimate")):
+            msgs = log.topic(topic)
+            if not msgs:
+                continue
+            t = np.array([ts for ts, _ in msgs])
+            x = np.array([m["x_m"] for _, m in msgs])
+            y = np.array([m["y_m"] for _, m in msgs])
+            dx = x - np.interp(t, truth[:, 0], truth[:, 1])
+            dy = y - np.interp(t, truth[:, 0], truth[:, 2])
+            errors[kind].extend((dx * dx + dy * dy).tolist())
+    if not errors["raw"]:
+        return None
+    return {k: math.sqrt(float(np.mean(v))) if v else 0.0 for k, v in errors.items()}
+
+
+def record_from_log(log: Log) -> RoundRecord:
+    """The round's record from its log: plan, events, energy, and the physics' summary."""
+    plans = log.topic("/plan")
+    if not plans:
+        raise ValueError(f"{log.path}: no /plan message: not a wetbed round log, or cut before it began")
+    plan = plans[0][1]
+    events = tuple(Event(t, m["event"], m["stop"], m.get("detail", "")) for t, m in log.topic("/round"))
+    energies = log.topic("/harvesters/energy")
+    energy = np.asarray(energies[-1][1]["energy_j"], float) if energies else np.zeros(0)
+    summaries = log.topic(SUMMARY_TOPIC)
+    summary = summaries[-1][1] if summaries else {}
+    final = bool(events) and events[-1].kind in ("end", "fault")
+    completed = bool(summary.get("completed")) and final
+    fault = summary.get("fault")
+    if not final:
+        fault = (f"the log ends at {log.last_time_s or 0.0:.1f} s simulated, before the round did "
+                 f"(its writer stopped: the run was killed or crashed)")
+    requirement = np.asarray(summary.get("requirement_j", [0.0] * len(energy)), float)
+    return RoundRecord(
+        round=int(summary.get("round", 1)), plan=plan, events=events, energy_j=energy, requirement_j=requirement,
+        collisions=summary.get("collisions", {"wet_robot": 0, "total": 0}),
+        min_clearance_m=float(summary.get("min_clearance_m", 0.0)),
+        sim_s=float(summary.get("sim_s", log.last_time_s or 0.0)), wall_s=float(summary.get("wall_s", 0.0)),
+        completed=completed, fault=fault,
+        processes=tuple((p["name"], int(p["pid"])) for p in summary.get("processes", ())),
+        log=str(log.path), uwb_rmse_m=uwb_rmse(log))
+
+
+@dataclass(frozen=True)
+class Message:
+    """One logged message to publish again."""
+
+    t_s: float
+    topic: str
+    msg: dict
+
+
+def timeline(log: Log) -> list[Message]:
+    """Every message of the log in log-time order."""
+    out = [Message(t, topic, msg) for topic, msgs in log.messages.items() for t, msg in msgs]
+    out.sort(key=lambda m: m.t_s)
+    return out
+
+
+def republish(log: Log, publish: Callable[[str, dict], None], speed: float = 1.0,
+              sleep: Callable[[float], None] = time.sleep, progress: Callable[[float], None] | None = None) -> int:
+    """Publish every message again at its original pace divided by `speed`; how many were sent."""
+    messages = timeline(log)
+    if not messages:
+        return 0
+    wall0 = time.monotonic()
+    t0 = messages[0].t_s
+    for count, m in enumerate(messages, start=1):
+        ahead = (m.t_s - t0) / speed - (time.monotonic() - wall0)
+        if ahead > 0:
+            sleep(ahead)
+        publish(m.topic, m.msg)
+        if progress is not None and count % 200 == 0:
+            progress(m.t_s)
+    return len(messages)
