@@ -1,0 +1,321 @@
+"""Zenoh plumbing for distributed mode: session configs, key expressions, JSON codecs and `Bus`.
+
+Topology: the orchestrator holds the one router session; the physics server and every robot are
+clients of it. Log topic `/a/b` travels as key `wetbed/<run>/a/b` (CONTRACTS.md), round control
+through queryables under `wetbed/<run>/ctl/`, liveliness tokens under `wetbed/<run>/alive/<name>`.
+
+Every session announces a 1 s link lease with a keep-alive every 250 ms. The tokens of a process
+disappear within milliseconds when it exits or is killed (the socket closes), and about a second after
+it stops as a whole (SIGSTOP, a frozen host), when the router's lease of it runs out; a client sees the
+router's tokens go the same way. Keep-alives come from Zenoh's own threads, so a process whose Python
+code hangs (a busy loop holding the GIL, a deadlock) keeps its tokens: detect that with a deadline on
+the messages it should be sending.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import logging
+import socket
+import threading
+import weakref
+from collections.abc import Callable, Iterable
+from typing import Any, Self
+
+import zenoh
+
+PREFIX = "wetbed"
+ORCHESTRATOR = "orchestrator"  # the liveliness name the orchestrator declares; children watch it
+LEASE_MS = 1000
+KEEP_ALIVE = 4  # keep-alive messages per lease: one every 250 ms
+OPEN_TIMEOUT_MS = 1000
+
+_FORBIDDEN = set("*$#?/ ")
+_log = logging.getLogger(__name__)
+
+
+class BusError(RuntimeError):
+    """A query was answered with an error, or a key or name is not valid."""
+
+
+# -- configs -------------------------------------------------------------------------------------
+
+def _config(mode: str, listen: list[str], connect: list[str]) -> zenoh.Config:
+    conf = {
+        "mode": mode,
+        "listen": {"endpoints": listen},
+        "connect": {"endpoints": connect},
+        # Loopback-only by default: no multicast discovery, no gossip of other peers' addresses.
+        # delay 0: with nothing to scout, a router's open would still wait the default 500 ms for peers.
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
+        "transport": {
+            "link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}},
+            # A client reconnecting to a hung router sits in a handshake this long, and close() waits
+            # for it: the default 10 s made closing a client of a SIGSTOPped router take 10 s and fail.
+            "unicast": {"open_timeout": OPEN_TIMEOUT_MS, "accept_timeout": OPEN_TIMEOUT_MS},
+        },
+    }
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+def router_config(listen: list[str] | None = None) -> zenoh.Config:
+    """A router session's config: listens on `listen` (default a free port on 127.0.0.1), no scouting."""
+    return _config("router", list(listen) if listen else [endpoint(free_port())], [])
+
+
+def client_config(connect: list[str]) -> zenoh.Config:
+    """A client session's config: connects to `connect` (the orchestrator's router), no scouting."""
+    if not connect:
+        raise BusError("a client needs at least one endpoint to connect to")
+    return _config("client", [], list(connect))
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def endpoint(port: int, host: str = "127.0.0.1") -> str:
+    """The Zenoh TCP endpoint `tcp/HOST:PORT`."""
+    return f"tcp/{host}:{port}"
+
+
+# -- keys ----------------------------------------------------------------------------------------
+
+def _check_chunk(what: str, value: str) -> str:
+    if not value or _FORBIDDEN & set(value):
+        raise BusError(f"{what} {value!r} is not a valid key chunk (non-empty, none of * $ # ? / or space)")
+    return value
+
+
+def run_prefix(run: str) -> str:
+    """The key prefix of a run: `wetbed/<run>`."""
+    return f"{PREFIX}/{_check_chunk('run name', run)}"
+
+
+def key(run: str, topic: str) -> str:
+    """The Zenoh key of a log topic: `/a/b` -> `wetbed/<run>/a/b` (wildcards `*`, `**` pass through)."""
+    if not topic.startswith("/") or topic.endswith("/") or "//" in topic:
+        raise BusError(f"topic {topic!r} must look like /a/b")
+    return run_prefix(run) + topic
+
+
+def topic_of(run: str, key_expr: str | zenoh.KeyExpr) -> str:
+    """The log topic of a Zenoh key: `wetbed/<run>/a/b` -> `/a/b`."""
+    k, prefix = str(key_expr), run_prefix(run) + "/"
+    if not k.startswith(prefix):
+        raise BusError(f"key {k!r} is not under {prefix!r}")
+    return "/" + k[len(prefix):]
+
+
+def ctl_key(run: str, path: str) -> str:
+    """The key of a control queryable: `config/wet0` -> `wetbed/<run>/ctl/config/wet0`."""
+    return f"{run_prefix(run)}/ctl/{path.strip('/')}"
+
+
+def alive_key(run: str, name: str) -> str:
+    """The liveliness key of a process: `wetbed/<run>/alive/<name>` (`*` matches every name)."""
+    if name != "*":
+        _check_chunk("process name", name)
+    return f"{run_prefix(run)}/alive/{name}"
+
+
+# -- codecs --------------------------------------------------------------------------------------
+
+def encode(msg: dict) -> bytes:
+    """A message as compact UTF-8 JSON."""
+    return json.dumps(msg, separators=(",", ":")).encode()
+
+
+def decode(payload: bytes | zenoh.ZBytes) -> dict:
+    """A message from JSON bytes (or a Zenoh payload)."""
+    return json.loads(payload.to_bytes() if isinstance(payload, zenoh.ZBytes) else payload)
+
+
+# -- the bus -------------------------------------------------------------------------------------
+
+_open_buses: weakref.WeakSet[Bus] = weakref.WeakSet()
+
+
+def _close_forgotten() -> None:
+    for bus in list(_open_buses):
+        bus.close()
+
+
+# A safety net only (close your Bus): zenoh-python runs Python callbacks on a non-daemon thread that
+# lives as long as the session, and the interpreter joins such threads *before* atexit hooks run, so a
+# forgotten session hangs exit forever. threading's own pre-join hook (private, as used by
+# concurrent.futures) runs early enough.
+getattr(threading, "_register_atexit", atexit.register)(_close_forgotten)
+
+
+class Bus:
+    """One process's Zenoh session for one run; closes the session on exit, also on exceptions."""
+
+    def __init__(self, config: zenoh.Config, run: str):
+        self.run = run
+        self.prefix = run_prefix(run)
+        self._lock = threading.Lock()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._entities: list[Any] = []
+        endpoints = json.loads(config.get_json("listen/endpoints"))
+        # What clients connect to (a router's config lists plain endpoints, not per-mode defaults).
+        self.listen: list[str] = endpoints if isinstance(endpoints, list) else []
+        try:
+            self.session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            mode = json.loads(config.get_json("mode"))
+            where = self.listen if mode == "router" else json.loads(config.get_json("connect/endpoints"))
+            verb = "listen on" if mode == "router" else "connect to"
+            raise BusError(f"Zenoh {mode} session of run {run!r} could not {verb} {', '.join(where)}: "
+                           f"{str(exc).split(' at /')[0].strip()}") from exc
+        _open_buses.add(self)
+
+    @classmethod
+    def router(cls, run: str, listen: list[str] | None = None) -> Bus:
+        """The orchestrator's router session (see `router_config`)."""
+        return cls(router_config(listen), run)
+
+    @classmethod
+    def client(cls, run: str, connect: list[str] | str) -> Bus:
+        """A client session connected to the orchestrator's router."""
+        return cls(client_config([connect] if isinstance(connect, str) else list(connect)), run)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        """Whether the session has been closed."""
+        return self.session.is_closed()
+
+    def close(self) -> None:
+        """Undeclare everything and close the session; idempotent."""
+        _open_buses.discard(self)
+        with self._lock:
+            entities, self._entities = self._entities, []
+            publishers, self._publishers = list(self._publishers.values()), {}
+        if self.session.is_closed():
+            return
+        for entity in [*entities, *publishers]:
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass  # already gone with the session
+        try:
+            self.session.close()
+        except zenoh.ZError as exc:  # never mask the exception that is unwinding through __exit__
+            _log.warning("closing the Zenoh session of run %s: %s", self.run, exc)
+
+    def _keep(self, entity: Any) -> Any:
+        with self._lock:
+            self._entities.append(entity)
+        return entity
+
+    def publish(self, topic: str, msg: dict) -> None:
+        """Publish a JSON message on a log topic, through a publisher declared on first use."""
+        pub = self._publishers.get(topic)
+        if pub is None:
+            with self._lock:
+                pub = self._publishers.get(topic)
+                if pub is None:
+                    pub = self._publishers[topic] = self.session.declare_publisher(key(self.run, topic))
+        pub.put(encode(msg))
+
+    def subscribe(self, topic: str, callback: Callable[[str, dict], None]) -> zenoh.Subscriber:
+        """Call `callback(topic, msg)` for each message on a topic or pattern (`/robots/*/uwb`, `/**`)."""
+        run = self.run
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(topic_of(run, sample.key_expr), decode(sample.payload))
+
+        return self._keep(self.session.declare_subscriber(key(run, topic), on_sample))
+
+    def declare_alive(self, name: str) -> zenoh.LivelinessToken:
+        """Declare this process alive as `name` until the token is undeclared or the session ends."""
+        return self._keep(self.session.liveliness().declare_token(alive_key(self.run, name)))
+
+    def watch_alive(self, callback: Callable[[str, bool], None]) -> zenoh.Subscriber:
+        """Call `callback(name, alive)` for each token of the run that appears or disappears (and those present)."""
+        prefix = f"{self.prefix}/alive/"
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr)[len(prefix):], sample.kind == zenoh.SampleKind.PUT)
+
+        return self._keep(self.session.liveliness().declare_subscriber(
+            alive_key(self.run, "*"), on_sample, history=True))
+
+    def alive_names(self, timeout_s: float = 1.0) -> set[str]:
+        """The names whose liveliness tokens exist now (a liveliness query)."""
+        prefix = f"{self.prefix}/alive/"
+        names = set()
+        for reply in self.session.liveliness().get(alive_key(self.run, "*"), timeout=timeout_s):
+            if reply.ok is not None:
+                names.add(str(reply.ok.key_expr)[len(prefix):])
+        return names
+
+    def queryable(self, path: str, handler: Callable[[str, dict | None], dict | None]) -> zenoh.Queryable:
+        """Answer queries on `ctl/<path>` (wildcards allowed) with `handler(path, request) -> reply or None`."""
+        prefix = f"{self.prefix}/ctl/"
+
+        def on_query(query: zenoh.Query) -> None:
+            asked = str(query.key_expr)
+            request = decode(query.payload) if query.payload else None
+            try:
+                reply = handler(asked[len(prefix):], request)
+            except Exception as exc:  # noqa: BLE001 -- the asker must learn why, not wait for a timeout
+                query.reply_err(encode({"error": f"{type(exc).__name__}: {exc}"}))
+                return
+            if reply is not None:
+                query.reply(asked, encode(reply))
+
+        return self._keep(self.session.declare_queryable(ctl_key(self.run, path), on_query))
+
+    def get(self, path: str, timeout_s: float = 2.0, request: dict | None = None) -> dict | None:
+        """Ask the queryable at `ctl/<path>`; its JSON reply, or None if nobody answered in time."""
+        replies = self.session.get(ctl_key(self.run, path), timeout=timeout_s,
+                                   payload=None if request is None else encode(request))
+        for reply in replies:
+            if reply.ok is not None:
+                return decode(reply.ok.payload)
+            raise BusError(f"{ctl_key(self.run, path)}: {decode(reply.err.payload).get('error')}")
+        return None
+
+
+class AliveSet:
+    """The run's live process names, kept current by a liveliness subscriber; thread-safe."""
+
+    def __init__(self, bus: Bus):
+        self._cond = threading.Condition()
+        self.alive: set[str] = set()
+        self.lost: list[str] = []  # names that appeared and then disappeared, in order
+        self.subscriber = bus.watch_alive(self._on_change)
+
+    def _on_change(self, name: str, alive: bool) -> None:
+        with self._cond:
+            if alive:
+                self.alive.add(name)
+            elif name in self.alive:
+                self.alive.discard(name)
+                self.lost.append(name)
+            self._cond.notify_all()
+
+    def wait_for(self, names: Iterable[str], timeout_s: float) -> set[str]:
+        """Wait until every name is alive; the names still missing at the timeout (empty if none)."""
+        wanted = set(names)
+        with self._cond:
+            self._cond.wait_for(lambda: wanted <= self.alive, timeout_s)
+            return wanted - self.alive
+
+    def wait_lost(self, timeout_s: float, names: Iterable[str] | None = None) -> list[str]:
+        """Wait until some name (or every one of `names`) has disappeared; the names lost so far."""
+        wanted = None if names is None else set(names)
+        with self._cond:
+            self._cond.wait_for(lambda: wanted <= set(self.lost) if wanted else bool(self.lost), timeout_s)
+            return list(self.lost)

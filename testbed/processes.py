@@ -1,0 +1,289 @@
+"""Spawning and supervising the processes of a distributed round, leaving no process behind.
+
+Three layers make sure no child outlives the orchestrator:
+
+- `Supervisor.stop_all` (run on every exit path of the `with` block: normal, exception, Ctrl-C, and
+  SIGTERM, which the supervisor turns into `SystemExit`) sends SIGTERM to each child's process group,
+  waits a grace period, SIGKILLs what is left and reaps every child.
+- Each child is spawned with PR_SET_PDEATHSIG = SIGKILL, so the kernel kills it when the orchestrator
+  dies without cleaning up (SIGKILL, a crash). The signal fires when the *thread* that spawned the child
+  exits, so spawn from the main thread (or another thread that lives as long as the children).
+- A child started by hand on another host has no such parent: `exit_with_parent` ends it when the
+  orchestrator's liveliness token disappears.
+
+Ctrl-C: every child runs in its own session, so the terminal's SIGINT reaches only the orchestrator;
+its KeyboardInterrupt unwinds through the supervisor's `with` block, which stops the children.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Self
+
+from testbed.bus import ORCHESTRATOR, Bus
+
+PR_SET_PDEATHSIG = 1
+PARENT_GONE_STATUS = 3  # exit status of a child that ended because its orchestrator went away
+
+_libc = ctypes.CDLL(None, use_errno=True)
+_prctl = _libc.prctl
+_prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+_prctl.restype = ctypes.c_int
+
+
+def _die_with(parent_pid: int, sig: int) -> Callable[[], None]:
+    # Runs in the forked child before exec: keep it to the bound prctl call and two syscalls.
+    def preexec() -> None:
+        _prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before prctl took effect
+            os._exit(PARENT_GONE_STATUS)
+
+    return preexec
+
+
+@dataclass
+class Child:
+    """A spawned process: the leader of its own process group (pgid == pid).
+
+    Its exit is observed without reaping it (waitid with WNOWAIT): an exited but unreaped leader keeps
+    its pid, hence its process group id, from being reused, so signalling the group later can never hit
+    somebody else's processes. `Supervisor.stop_all` reaps. Do not call `popen.wait()`/`poll()` yourself.
+    """
+
+    name: str
+    popen: subprocess.Popen
+    log_path: Path | None = None
+    argv: list[str] = field(default_factory=list)
+
+    @property
+    def pid(self) -> int:
+        """The child's process id (also its process group id)."""
+        return self.popen.pid
+
+    @property
+    def returncode(self) -> int | None:
+        """Its exit status once it has exited (negative: killed by that signal), else None."""
+        if self.popen.returncode is not None:
+            return self.popen.returncode
+        try:
+            info = os.waitid(os.P_PID, self.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+        except ChildProcessError:  # reaped behind our back
+            return self.popen.poll()
+        if info is None or info.si_pid == 0:
+            return None
+        return info.si_status if info.si_code == os.CLD_EXITED else -info.si_status
+
+    def running(self) -> bool:
+        """Whether the child itself has not exited yet."""
+        return self.returncode is None
+
+    def wait(self, timeout_s: float) -> int | None:
+        """Wait for the child to exit (without reaping it); its exit status, or None at the timeout."""
+        deadline = time.monotonic() + timeout_s
+        while (rc := self.returncode) is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        return rc
+
+
+def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
+          log_path: str | Path | None = None, cwd: str | Path | None = None,
+          deathsig: int = signal.SIGKILL) -> Child:
+    """Start `argv` in its own session and process group, killed by `deathsig` when this process dies."""
+    log = None
+    if log_path is not None:
+        log_path = Path(log_path)
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        log = open(log_path, "ab")  # noqa: SIM115 -- the child holds its own copy; ours closes below
+    try:
+        # preexec_fn is unsafe with threads when it takes locks (imports, logging); ours only makes a
+        # prctl call bound before the fork and a getppid, which is why it is fine with Zenoh's threads.
+        popen = subprocess.Popen(
+            list(argv), env=None if env is None else dict(env), cwd=cwd,
+            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT if log else None,
+            start_new_session=True, preexec_fn=_die_with(os.getpid(), deathsig))  # noqa: PLW1509
+    finally:
+        if log is not None:
+            log.close()
+    return Child(name, popen, log_path, list(argv))
+
+
+def _group_alive(pgid: int) -> bool:
+    """Whether a process group has a member that is not a zombie."""
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # Zombies count for killpg, and an orphaned grandchild stays one for good where PID 1 does not reap
+    # (as in some containers): look for a live member instead.
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat", "rb") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        state, _ppid, pgrp = stat[stat.rindex(b")") + 2:].split(None, 3)[:3]
+        if int(pgrp) == pgid and state not in (b"Z", b"X"):
+            return True
+    return False
+
+
+def _signal_group(pgid: int, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
+
+
+def _raise_system_exit(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+class Supervisor:
+    """The children of a run; stops every one of them (and their groups) when the `with` block ends."""
+
+    def __init__(self, grace_s: float = 2.0):
+        self.grace_s = grace_s
+        self.children: list[Child] = []
+        self._previous_sigterm: object = None
+        self._stopping = False
+
+    def __enter__(self) -> Self:
+        if threading.current_thread() is threading.main_thread():
+            # `kill <orchestrator>` must unwind through __exit__ like Ctrl-C does.
+            self._previous_sigterm = signal.signal(signal.SIGTERM, _raise_system_exit)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.stop_all()
+        finally:
+            if self._previous_sigterm is not None:
+                signal.signal(signal.SIGTERM, self._previous_sigterm)
+                self._previous_sigterm = None
+
+    def spawn(self, argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
+              log_path: str | Path | None = None, cwd: str | Path | None = None) -> Child:
+        """Spawn a child (see `spawn`) and supervise it."""
+        if self._stopping:
+            raise RuntimeError("the supervisor is stopping")
+        child = spawn(argv, name, env=env, log_path=log_path, cwd=cwd)
+        self.children.append(child)
+        return child
+
+    def add(self, child: Child) -> Child:
+        """Supervise a child spawned elsewhere."""
+        self.children.append(child)
+        return child
+
+    def poll(self) -> list[tuple[str, int]]:
+        """The (name, returncode) of every child that has exited so far, in spawn order."""
+        return [(c.name, rc) for c in self.children if (rc := c.returncode) is not None]
+
+    def running(self) -> list[Child]:
+        """The children that have not exited."""
+        return [c for c in self.children if c.returncode is None]
+
+    def stop_all(self, grace_s: float | None = None) -> dict[str, int | None]:
+        """SIGTERM every child's group, SIGKILL what is left after the grace period, reap; exit statuses.
+
+        SIGINT and SIGTERM are ignored meanwhile (main thread), so a second Ctrl-C cannot cut the
+        cleanup short; it takes the grace period at most, plus a moment.
+        """
+        grace = self.grace_s if grace_s is None else grace_s
+        self._stopping = True
+        with _shielded():
+            # Only groups whose leader is unreaped (its pid still reserved). That includes exited
+            # leaders: a grandchild may still be in their group.
+            groups = [c.pid for c in self.children if c.popen.returncode is None]
+            for pgid in groups:
+                _signal_group(pgid, signal.SIGTERM)
+                _signal_group(pgid, signal.SIGCONT)  # a stopped process handles SIGTERM only once resumed
+            if not _wait_groups(groups, grace):
+                for pgid in groups:
+                    _signal_group(pgid, signal.SIGKILL)
+                _wait_groups(groups, 5.0)
+            for c in self.children:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    c.popen.wait(timeout=1.0)
+        self._stopping = False
+        return {c.name: c.popen.returncode for c in self.children}
+
+
+def _wait_groups(groups: list[int], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while any(_group_alive(g) for g in groups):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@contextlib.contextmanager
+def _shielded():
+    """Ignore SIGINT and SIGTERM (main thread only) so a second Ctrl-C cannot interrupt the cleanup."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def exit_with_parent(bus: Bus, parent: str = ORCHESTRATOR, *, appear_s: float | None = 10.0,
+                     close_s: float = 1.0, status: int = PARENT_GONE_STATUS,
+                     on_exit: Callable[[], None] | None = None) -> None:
+    """Exit this process (os._exit) once `parent`'s liveliness token disappears.
+
+    Returns once the token has been seen (exits instead if it is not seen within `appear_s`; with
+    `appear_s=None` it returns at once). On exit it calls `on_exit`, closes the bus, and ends the process
+    with `status`, after `close_s` at the latest even if closing hangs. The token goes when the parent
+    closes its session, dies (at once) or hangs (after its lease, about a second); also when this process
+    loses the router, which for the orchestrator's own router session is the same thing.
+    """
+    seen = threading.Event()
+    fired = threading.Lock()
+
+    def leave(reason: str) -> None:
+        if not fired.acquire(blocking=False):
+            return
+        threading.Timer(close_s, os._exit, (status,)).start()
+        _close_and_exit(bus, on_exit, status, reason)
+
+    def on_change(name: str, alive: bool) -> None:
+        if name != parent:
+            return
+        if alive:
+            seen.set()
+        elif seen.is_set():
+            # Never close the session from inside one of its callbacks: do it on another thread.
+            threading.Thread(target=leave, args=(f"{parent} is gone",), daemon=True).start()
+
+    bus.watch_alive(on_change)
+    if appear_s is not None and not seen.wait(appear_s):
+        leave(f"{parent} did not appear within {appear_s:g} s")
+
+
+def _close_and_exit(bus: Bus, on_exit: Callable[[], None] | None, status: int, reason: str) -> None:
+    try:
+        sys.stderr.write(f"exiting: {reason}\n")
+        sys.stderr.flush()
+        if on_exit is not None:
+            on_exit()
+        bus.close()
+    finally:
+        os._exit(status)
