@@ -1,0 +1,56 @@
+"""A Zenoh client process for the bus and process tests: `bus_child.py MODE ENDPOINT RUN [ARG]`.
+
+Modes:
+  echo         republish every /ping message on /pong, declare alive "echo" once subscribed
+  alive NAME   declare alive NAME, print "up", then exit cleanly at a line on stdin (or sleep)
+  config ID    ask ctl/config/ID, print the reply as JSON, exit
+  exit-normal  open a Bus with callback subscribers, a queryable and a liveliness watch, then return
+  exit-raise   the same, then raise
+  watch-parent NAME   exit_with_parent(bus, NAME), declare alive "kid", sleep
+"""
+
+import json
+import sys
+import time
+
+from testbed.bus import Bus
+from testbed.processes import exit_with_parent
+
+
+def _busy(bus: Bus) -> None:
+    bus.subscribe("/**", lambda topic, msg: None)
+    bus.watch_alive(lambda name, alive: None)
+    bus.queryable("nothing", lambda path, request: {})
+    bus.declare_alive("busy")
+    print("up", flush=True)
+
+
+def main() -> None:
+    mode, connect, run, *rest = sys.argv[1:]
+    with Bus.client(run, connect) as bus:
+        if mode == "echo":
+            bus.subscribe("/ping", lambda topic, msg: bus.publish("/pong", msg))
+            bus.declare_alive("echo")
+            time.sleep(60)
+        elif mode == "alive":
+            bus.declare_alive(rest[0])
+            print("up", flush=True)
+            sys.stdin.readline()
+        elif mode == "config":
+            print(json.dumps(bus.get(f"config/{rest[0]}", timeout_s=3.0)), flush=True)
+        elif mode == "exit-normal":
+            _busy(bus)
+        elif mode == "exit-raise":
+            _busy(bus)
+            raise RuntimeError("deliberate failure")
+        elif mode == "watch-parent":
+            exit_with_parent(bus, rest[0], appear_s=float(rest[1]) if len(rest) > 1 else 5.0)
+            bus.declare_alive("kid")
+            print("up", flush=True)
+            time.sleep(60)
+        else:
+            raise SystemExit(f"unknown mode {mode!r}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,252 @@
+"""The Zenoh bus with real processes on 127.0.0.1: keys, codecs, pub/sub, config hand-over, liveliness."""
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from testbed import bus as busmod
+from testbed.bus import (
+    AliveSet,
+    Bus,
+    BusError,
+    alive_key,
+    client_config,
+    ctl_key,
+    decode,
+    encode,
+    endpoint,
+    free_port,
+    key,
+    router_config,
+    topic_of,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+CHILD = [sys.executable, str(ROOT / "tests" / "helpers" / "bus_child.py")]
+
+
+def start(*args: str, stdin: int = subprocess.DEVNULL) -> subprocess.Popen:
+    return subprocess.Popen([*CHILD, *args], stdout=subprocess.PIPE, stdin=stdin, text=True, cwd=ROOT)
+
+
+def read_line(stream, timeout_s: float = 10.0) -> str:
+    ready, _, _ = select.select([stream], [], [], timeout_s)
+    assert ready, "the child printed nothing in time"
+    return stream.readline().strip()
+
+
+def reap(*procs: subprocess.Popen) -> None:
+    for p in procs:
+        if p.poll() is None:
+            os.kill(p.pid, signal.SIGCONT)
+            p.kill()
+        p.wait()
+
+
+@pytest.fixture
+def router():
+    with Bus.router("t") as bus:
+        yield bus
+
+
+def test_key_mapping():
+    assert key("r1", "/robots/wet0/uwb") == "wetbed/r1/robots/wet0/uwb"
+    assert key("r1", "/plan") == "wetbed/r1/plan"
+    assert key("r1", "/robots/*/uwb") == "wetbed/r1/robots/*/uwb"
+    assert topic_of("r1", "wetbed/r1/robots/wet0/uwb") == "/robots/wet0/uwb"
+    assert topic_of("r1", zenoh.KeyExpr("wetbed/r1/plan")) == "/plan"
+    for topic in ["/truth/nc3/pose", "/harvesters/energy", "/events"]:
+        assert topic_of("run-7", key("run-7", topic)) == topic
+    assert ctl_key("r1", "config/nc0") == "wetbed/r1/ctl/config/nc0"
+    assert alive_key("r1", "wet0") == "wetbed/r1/alive/wet0"
+    for bad in ["robots/x", "/a/", "/a//b", ""]:
+        with pytest.raises(BusError):
+            key("r1", bad)
+    for bad_run in ["", "a/b", "a*", "a b", "$x"]:
+        with pytest.raises(BusError):
+            key(bad_run, "/plan")
+    with pytest.raises(BusError):
+        topic_of("r1", "wetbed/r2/plan")
+
+
+def test_codecs():
+    msg = {"stamp_local_s": 1.25, "x_m": -0.5, "outlier": False, "cov_xy": [[1, 0], [0, 1]], "id": "nc0"}
+    data = encode(msg)
+    assert isinstance(data, bytes) and b" " not in data
+    assert decode(data) == msg
+    assert decode(zenoh.ZBytes(data)) == msg
+
+
+def test_configs_are_explicit_and_loopback():
+    port = free_port()
+    assert endpoint(port) == f"tcp/127.0.0.1:{port}"
+    conf = router_config([endpoint(port)])
+    get = lambda k: json.loads(conf.get_json(k))
+    assert get("mode") == "router"
+    assert get("listen/endpoints") == [f"tcp/127.0.0.1:{port}"]
+    assert get("scouting/multicast/enabled") is False and get("scouting/gossip/enabled") is False
+    assert get("transport/link/tx/lease") == 1000 and get("transport/link/tx/keep_alive") == 4
+    assert get("transport/unicast/open_timeout") == 1000 and get("scouting/delay") == 0
+    assert json.loads(router_config().get_json("listen/endpoints"))[0].startswith("tcp/127.0.0.1:")
+    client = client_config(["tcp/127.0.0.1:7447"])
+    assert json.loads(client.get_json("mode")) == "client"
+    assert json.loads(client.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(client.get_json("transport/link/tx/lease")) == 1000
+    with pytest.raises(BusError):
+        client_config([])
+
+
+def test_pubsub_between_processes_through_the_router(router):
+    """A client in this process and a client in another process talk through the router, both ways."""
+    alive = AliveSet(router)
+    echo = start("echo", router.listen[0], "t")
+    try:
+        assert alive.wait_for(["echo"], 10.0) == set()
+        got: list[tuple[str, dict]] = []
+        done = threading.Event()
+
+        def on_pong(topic: str, msg: dict) -> None:
+            got.append((topic, msg))
+            if len(got) == 50:
+                done.set()
+
+        with Bus.client("t", router.listen) as me:
+            me.subscribe("/pong", on_pong)
+            time.sleep(0.1)  # the subscription reaches the router
+            for i in range(50):
+                me.publish("/ping", {"i": i, "x_m": i * 0.5})
+            assert done.wait(5.0), f"only {len(got)} of 50 came back"
+        assert [t for t, _ in got] == ["/pong"] * 50
+        assert [m["i"] for _, m in got] == list(range(50))  # reliable and in order on loopback
+        assert got[7][1] == {"i": 7, "x_m": 3.5}
+    finally:
+        reap(echo)
+
+
+def test_wildcard_subscription_reports_topics(router):
+    seen: list[str] = []
+    router.subscribe("/robots/*/uwb", lambda topic, msg: seen.append(topic))
+    with Bus.client("t", router.listen) as robot:
+        time.sleep(0.1)
+        for rid in ["wet0", "nc0", "nc1"]:
+            robot.publish(f"/robots/{rid}/uwb", {"x_m": 1.0})
+        robot.publish("/robots/wet0/cmd_vel", {"v_mps": 0.1})  # not matched
+        deadline = time.monotonic() + 3.0
+        while len(seen) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert sorted(seen) == ["/robots/nc0/uwb", "/robots/nc1/uwb", "/robots/wet0/uwb"]
+
+
+def test_config_hand_over_to_another_process(router):
+    asked: list[str] = []
+
+    def config(path: str, request: dict | None) -> dict | None:
+        asked.append(path)
+        rid = path.split("/")[-1]
+        return {"id": rid, "role": "noncooperative", "seed": 3} if rid.startswith("nc") else None
+
+    router.queryable("config/*", config)
+    agent = start("config", router.listen[0], "t", "nc1")
+    try:
+        assert json.loads(read_line(agent.stdout)) == {"id": "nc1", "role": "noncooperative", "seed": 3}
+        assert agent.wait(timeout=5) == 0
+    finally:
+        reap(agent)
+    assert asked == ["config/nc1"]
+
+
+def test_get_times_out_to_none_and_handler_errors_raise(router):
+    def failing(path: str, request: dict | None) -> dict:
+        raise KeyError(request["id"])
+
+    router.queryable("start", failing)
+    router.queryable("echo", lambda path, request: {"path": path, "request": request})
+    with Bus.client("t", router.listen) as agent:
+        assert agent.get("echo", request={"id": "wet0"}) == {"path": "echo", "request": {"id": "wet0"}}
+        t0 = time.monotonic()
+        assert agent.get("config/nobody", timeout_s=0.3) is None
+        assert time.monotonic() - t0 < 1.0
+        with pytest.raises(BusError, match="KeyError"):
+            agent.get("start", request={"id": "x"})
+
+
+def test_liveliness_appears_and_goes_on_close_kill_and_hang(router):
+    """The token of a process goes when it closes, at once when it is killed, and after ~1 s when it hangs."""
+    events: list[tuple[float, str, bool]] = []
+    router.watch_alive(lambda name, alive: events.append((time.monotonic(), name, alive)))
+    alive = AliveSet(router)
+    names = ["closer", "killed", "hung"]
+    procs = {n: start("alive", router.listen[0], "t", n, stdin=subprocess.PIPE) for n in names}
+    try:
+        assert alive.wait_for(names, 10.0) == set()
+        assert router.alive_names() >= set(names)
+        acted = {"closer": time.monotonic()}
+        procs["closer"].stdin.write("bye\n")
+        procs["closer"].stdin.flush()
+        acted["killed"] = time.monotonic()
+        procs["killed"].kill()
+        acted["hung"] = time.monotonic()
+        os.kill(procs["hung"].pid, signal.SIGSTOP)
+        deadline = time.monotonic() + 4.0
+        gone: dict[str, float] = {}
+        while set(gone) != set(names) and time.monotonic() < deadline:
+            time.sleep(0.01)
+            gone = {n: t - acted[n] for t, n, a in list(events) if not a and n in acted}
+        assert set(gone) == set(names), f"not reported gone: {set(names) - set(gone)}"
+        assert sorted(alive.wait_lost(1.0, names)) == sorted(names)
+        assert gone["closer"] < 1.0  # a clean exit undeclares at once (plus the child's own exit)
+        assert gone["killed"] < 0.5
+        assert 0.5 < gone["hung"] < 2.5  # the router's lease of 1 s, keep-alives every 250 ms
+        assert procs["closer"].wait(timeout=5) == 0
+        assert "hung" not in router.alive_names(timeout_s=0.3)
+    finally:
+        reap(*procs.values())
+
+
+@pytest.mark.parametrize("mode, status", [("exit-normal", 0), ("exit-raise", 1)])
+def test_a_bus_with_callbacks_never_hangs_interpreter_exit(router, mode, status):
+    child = start(mode, router.listen[0], "t")
+    try:
+        assert read_line(child.stdout) == "up"
+        t0 = time.monotonic()
+        assert child.wait(timeout=5) == status
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        reap(child)
+
+
+def test_a_forgotten_bus_is_closed_at_exit():
+    # zenoh-python joins a non-daemon callback thread at exit: without the pre-join hook this hangs.
+    code = ("from testbed.bus import Bus\n"
+            "bus = Bus.router('forgot')\n"
+            "bus.subscribe('/**', lambda t, m: None)\n"
+            "bus.declare_alive('me')\n")
+    t0 = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, timeout=10, check=False)
+    assert done.returncode == 0 and time.monotonic() - t0 < 5.0
+
+
+def test_close_is_idempotent_and_survives_exceptions():
+    with pytest.raises(RuntimeError), Bus.router("t2") as bus:
+        bus.subscribe("/x", lambda t, m: None)
+        raise RuntimeError("boom")
+    assert bus.closed and bus not in busmod._open_buses
+    bus.close()
+
+
+def test_unreachable_router_or_busy_port_is_a_clear_error(router):
+    t0 = time.monotonic()
+    with pytest.raises(BusError, match=r"could not connect to tcp/127\.0\.0\.1:\d+"):
+        Bus.client("t", endpoint(free_port()))
+    assert time.monotonic() - t0 < 2.0
+    with pytest.raises(BusError, match="could not listen on"):
+        Bus.router("t", router.listen)

@@ -1,0 +1,214 @@
+"""Spawning and supervision with real processes: process groups, no orphans, PDEATHSIG, exit_with_parent."""
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from testbed.bus import ORCHESTRATOR, Bus
+from testbed.processes import PARENT_GONE_STATUS, Supervisor, spawn
+
+ROOT = Path(__file__).resolve().parents[1]
+HELPERS = ROOT / "tests" / "helpers"
+SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
+
+
+def helper(script: str, *args: str) -> list[str]:
+    return [sys.executable, str(HELPERS / script), *args]
+
+
+def alive(pid: int) -> bool:
+    """Whether a process exists and is not a zombie (read from /proc, independently of the code under test)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_bytes()
+    except FileNotFoundError:
+        return False
+    return stat[stat.rindex(b")") + 2:][:1] not in (b"Z", b"X")
+
+
+def wait_gone(pids: list[int], timeout_s: float) -> float | None:
+    """Seconds until every pid is gone, or None if some are still alive at the timeout."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if not any(alive(p) for p in pids):
+            return time.monotonic() - t0
+        time.sleep(0.01)
+    return None
+
+
+def read_line(stream, timeout_s: float = 10.0) -> str:
+    ready, _, _ = select.select([stream], [], [], timeout_s)
+    assert ready, "the helper printed nothing in time"
+    return stream.readline()
+
+
+def wait_for_file_line(path: Path, timeout_s: float = 10.0) -> str:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if path.exists() and path.read_text().endswith("\n"):
+            return path.read_text().splitlines()[0]
+        time.sleep(0.01)
+    raise AssertionError(f"{path} stayed empty")
+
+
+def start(argv: list[str]) -> subprocess.Popen:
+    """A helper process of the test itself (not under test), in its own session like a terminal's job."""
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=True, cwd=ROOT)
+
+
+def test_spawn_own_session_group_log_and_deathsig(tmp_path):
+    probe = ("import ctypes, os\n"
+             "sig = ctypes.c_int()\n"
+             "ctypes.CDLL(None).prctl(2, ctypes.byref(sig), 0, 0, 0)  # PR_GET_PDEATHSIG\n"
+             "print(os.getpgid(0), os.getsid(0), sig.value, flush=True)\n")
+    log = tmp_path / "logs" / "probe.log"
+    child = spawn([sys.executable, "-c", probe], "probe", log_path=log)
+    assert child.wait(10.0) == 0
+    assert child.popen.wait(timeout=1) == 0
+    assert child.name == "probe" and child.returncode == 0 and not child.running()
+    assert log.read_text().split() == [str(child.pid), str(child.pid), str(int(signal.SIGKILL))]
+
+
+def test_stop_all_ends_child_and_grandchild(tmp_path):
+    with Supervisor(grace_s=1.0) as sup:
+        child = sup.spawn(helper("parent.py", "family"), "family", log_path=tmp_path / "family.log", cwd=ROOT)
+        [grandchild] = json.loads(wait_for_file_line(tmp_path / "family.log"))
+        assert alive(child.pid) and alive(grandchild)
+        assert os.getpgid(grandchild) == child.pid
+        assert sup.poll() == []
+        statuses = sup.stop_all()
+        # stop_all returns only once the whole group is gone, nothing to wait for here.
+        assert not alive(child.pid) and not alive(grandchild)
+    assert statuses == {"family": -signal.SIGTERM}
+
+
+def test_stop_all_ends_a_grandchild_whose_parent_already_exited(tmp_path):
+    with Supervisor(grace_s=1.0) as sup:
+        child = sup.spawn(helper("parent.py", "family", "leave"), "family", log_path=tmp_path / "f.log", cwd=ROOT)
+        assert child.wait(10.0) == 0
+        [grandchild] = json.loads(wait_for_file_line(tmp_path / "f.log"))
+        assert alive(grandchild) and sup.poll() == [("family", 0)] and sup.running() == []
+    assert not alive(grandchild)
+    assert child.returncode == 0
+
+
+def test_stop_all_kills_stubborn_and_stopped_children(tmp_path):
+    sup = Supervisor(grace_s=0.3)
+    with sup:
+        stubborn = sup.spawn(helper("parent.py", "stubborn"), "stubborn", log_path=tmp_path / "s.log", cwd=ROOT)
+        stopped = sup.spawn(SLEEPER, "stopped")
+        wait_for_file_line(tmp_path / "s.log")  # SIGTERM is ignored from here on
+        os.kill(stopped.pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+    elapsed = time.monotonic() - t0
+    assert stubborn.returncode == -signal.SIGKILL
+    assert stopped.returncode == -signal.SIGTERM  # SIGCONT after SIGTERM: a stopped child still ends on TERM
+    assert 0.3 <= elapsed < 1.5
+    assert not alive(stubborn.pid) and not alive(stopped.pid)
+
+
+def test_supervisor_stops_children_on_exception_and_poll_reports_exits():
+    with pytest.raises(ValueError), Supervisor() as sup:
+        quick = sup.spawn([sys.executable, "-c", "raise SystemExit(7)"], "quick")
+        slow = sup.spawn(SLEEPER, "slow")
+        assert quick.wait(10.0) == 7
+        assert not alive(quick.pid) and Path(f"/proc/{quick.pid}").exists()  # exited, pid still held
+        assert sup.poll() == [("quick", 7)]
+        assert [c.name for c in sup.running()] == ["slow"]
+        raise ValueError("a fault in the round")
+    assert not alive(slow.pid)
+    assert sup.poll() == [("quick", 7), ("slow", -signal.SIGTERM)]
+
+
+def test_children_exit_within_2s_after_sigkill_of_their_parent(tmp_path):
+    parent = start(helper("parent.py", "orphans", str(tmp_path)))
+    try:
+        pids = json.loads(read_line(parent.stdout))
+        assert all(alive(p) for p in pids)
+        parent.kill()
+        parent.wait(timeout=5)
+        elapsed = wait_gone(pids, 2.0)
+        assert elapsed is not None, f"children outlived their parent: {[p for p in pids if alive(p)]}"
+    finally:
+        parent.kill()
+        parent.wait()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_or_ctrl_c_of_the_orchestrator_stops_its_children(sig, tmp_path):
+    parent = start(helper("parent.py", "supervise", str(tmp_path)))
+    try:
+        pids = json.loads(read_line(parent.stdout))  # the stubborn child ignores SIGTERM by now
+        os.kill(parent.pid, sig)
+        statuses = json.loads(read_line(parent.stdout))
+        assert parent.wait(timeout=5) == (143 if sig == signal.SIGTERM else -signal.SIGINT)
+        assert [name for name, _ in statuses] == ["sleeper", "stubborn"]
+        assert statuses[1][1] == -signal.SIGKILL
+        assert not any(alive(p) for p in pids)
+    finally:
+        parent.kill()
+        parent.wait()
+
+
+def bus_child(*args: str) -> list[str]:
+    return helper("bus_child.py", *args)
+
+
+def test_exit_with_parent_when_the_token_goes():
+    with Bus.router("ewp") as bus:
+        token = bus.declare_alive("orch")
+        other = bus.declare_alive("other")
+        child = start(bus_child("watch-parent", bus.listen[0], "ewp", "orch"))
+        try:
+            assert read_line(child.stdout).strip() == "up"
+            other.undeclare()  # only its parent's token matters to the child
+            time.sleep(0.3)
+            assert child.poll() is None
+            t0 = time.monotonic()
+            token.undeclare()
+            assert child.wait(timeout=3) == PARENT_GONE_STATUS
+            assert time.monotonic() - t0 < 1.0
+        finally:
+            child.kill()
+            child.wait()
+
+
+def test_exit_with_parent_when_the_parent_never_appears():
+    with Bus.router("ewp2") as bus:
+        t0 = time.monotonic()
+        child = start(bus_child("watch-parent", bus.listen[0], "ewp2", "orch", "0.5"))
+        try:
+            assert child.wait(timeout=5) == PARENT_GONE_STATUS
+            assert time.monotonic() - t0 < 3.0
+        finally:
+            child.kill()
+            child.wait()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP])
+def test_hand_started_agent_exits_when_the_orchestrator_dies_or_hangs(sig):
+    """An agent not spawned by the orchestrator (no PDEATHSIG) still leaves, through the liveliness token."""
+    orchestrator = start(helper("parent.py", "router", "ewp3"))
+    agent = None
+    try:
+        [listen] = json.loads(read_line(orchestrator.stdout))
+        agent = start(bus_child("watch-parent", listen, "ewp3", ORCHESTRATOR))
+        assert read_line(agent.stdout).strip() == "up"
+        t0 = time.monotonic()
+        os.kill(orchestrator.pid, sig)
+        assert agent.wait(timeout=5) == PARENT_GONE_STATUS
+        # SIGKILL closes the socket at once; a hung router is noticed when its 1 s lease runs out.
+        assert time.monotonic() - t0 < (1.0 if sig == signal.SIGKILL else 2.5)
+    finally:
+        for p in (orchestrator, agent):
+            if p is not None:
+                p.kill()
+                p.wait()
+
