@@ -17,6 +17,7 @@ from planner.schemes import plan_scheme
 from testbed.logfile import read_log
 from testbed.orchestrator import agent_command, run_distributed
 from testbed.report import report
+from testbed.rounds import execute_round
 from testbed.scenario import scenario_from_dict, to_toml
 
 SMALL = {
@@ -44,7 +45,9 @@ def plan(small):
 @pytest.fixture(scope="module")
 def round_one(small, plan, tmp_path_factory):
     log = tmp_path_factory.mktemp("dist") / "round.mcap"
-    record = run_distributed(small, plan, seed=small.seed, log_path=str(log), speed=SPEED)
+    # As `wetbed run` does it: the round, then its record rebuilt from the log.
+    record = execute_round(small, plan, mode="distributed", seed=small.seed, log_path=str(log), speed=SPEED,
+                           show_progress=False)
     return record, log
 
 
