@@ -85,6 +85,24 @@ def _parser() -> argparse.ArgumentParser:
                      help="figure of driven against planned routes (default: beside the log, .png)")
     run.add_argument("--gui", action="store_true", help="centralized mode: open PyBullet's own viewer")
 
+    hil = commands.add_parser(
+        "hil", help="hardware-in-the-loop rounds: plan, execute, refit the models from the log, re-plan",
+        description="Run HIL rounds: each round plans with the models as refitted from the previous "
+                    "rounds' logs (measured legs become edges of the motion-time model, the rest scaled by "
+                    "a fitted factor; channel and harvester curves fitted to the logged power samples; "
+                    "candidate anchors refined), executes the plan in the testbed and writes its own log. "
+                    "Stops after --rounds, or when the plan stops changing (after at least two rounds).")
+    hil.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file (see CONTRACTS.md)")
+    hil.add_argument("--mode", choices=MODES, default="distributed", help="as for `wetbed run`")
+    hil.add_argument("--rounds", type=int, default=3, help="at most this many rounds (default 3)")
+    hil.add_argument("--seed", type=int, help="override the scenario's seed")
+    hil.add_argument("--speed", type=float, default=10.0, metavar="X", help="distributed mode's speed")
+    hil.add_argument("--from-log", metavar="LOG.mcap", help="start from a recorded round's measurements")
+    hil.add_argument("--log-dir", metavar="DIR", help="one log per round (default out/SCENARIO-hil-MODE)")
+    hil.add_argument("--report", metavar="REPORT.json", help="write the report (every round)")
+    hil.add_argument("--plot", metavar="HIL.png", help="routes and mission time per round "
+                                                        "(default LOG_DIR/hil.png)")
+
     agent = commands.add_parser(
         "agent", help="one robot's process, for a run started with --external",
         description="Run one robot of a distributed round in this process (another terminal or another "
@@ -142,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         return _plan(scenario, args)
     if args.command == "run":
         return _run(scenario, args)
+    if args.command == "hil":
+        return _hil(scenario, args)
     return EXIT_FAULT
 
 
@@ -224,6 +244,48 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
     _plot_run(scenario, entry, args.mode, log, figure)
     print(f"log written to {log}; route figure written to {figure}")
     return status
+
+
+def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
+    from testbed.hil import run_hil
+    from testbed.logfile import LogError
+    from testbed.report import report
+
+    if args.rounds < 1:
+        print(f"wetbed: --rounds must be at least 1, got {args.rounds}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    seed = scenario.seed if args.seed is None else args.seed
+    log_dir = Path(args.log_dir or f"out/{scenario.name}-hil-{args.mode}")
+    try:
+        result = run_hil(scenario, mode=args.mode, rounds=args.rounds, seed=seed, log_dir=log_dir,
+                         from_log=args.from_log, speed=args.speed,
+                         announce=lambda text: print(text, flush=True))
+    except LogError as err:
+        print(f"wetbed: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except UnreachableHarvesterError as err:
+        print(f"wetbed: {scenario.path}: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"\nwetbed: interrupted; the logs written so far ({log_dir}) stay readable", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    document = report(scenario.name, args.mode, seed, [r.record for r in result.rounds])
+    print(f"\n{len(result.rounds)} HIL rounds in {args.mode} mode ({result.stopped})")
+    print(f"  {'round':>5}  {'stops':>5}  {'planned s':>9}  {'measured s':>10}  {'motion s':>8}  {'satisfied':>9}")
+    for entry in document["rounds"]:
+        print(f"  {entry['round']:>5}  {len(entry['plan']['stops']):>5}  {entry['plan']['predicted']['total_s']:9.1f}"
+              f"  {entry['mission_s']:10.1f}  {entry['motion_s']:8.1f}  "
+              f"{sum(entry['satisfied']):>4}/{len(entry['satisfied'])}")
+    if args.report:
+        _write_json(args.report, document)
+        print(f"report written to {args.report}")
+    from testbed.figures import plot_hil
+
+    figure = args.plot or str(log_dir / "hil.png")
+    plot_hil(scenario.area.size_m, scenario.harvester_array(), document["rounds"], figure,
+             title=f"{scenario.name}: HIL rounds in {args.mode} mode")
+    print(f"logs in {log_dir}; figure written to {figure}")
+    return EXIT_OK if all(r.record.completed for r in result.rounds) else EXIT_FAULT
 
 
 def _replay(args: argparse.Namespace) -> int:

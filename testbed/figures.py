@@ -334,3 +334,50 @@ def _draw_run(ax: plt.Axes, area_m: tuple[float, float], harvesters: np.ndarray,
     else:
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8,
                   frameon=False)
+
+
+def plot_hil(area_m: tuple[float, float], harvesters: np.ndarray, entries: list[dict], path: str | Path,
+             *, title: str | None = None) -> Path:
+    """HIL rounds: the planned route of each round over the floor, and mission time per round
+    (planned against measured), as the paper's Fig. 4b and its round-by-round comparison."""
+    fig, (ax, ax_t) = plt.subplots(1, 2, figsize=(14.0, 6.0), gridspec_kw={"width_ratios": [1.2, 1.0]})
+    width, height = (float(v) for v in area_m)
+    ax.set_xlim(-0.4, width + 0.4)
+    ax.set_ylim(-0.4, height + 0.4)
+    ax.set_aspect("equal")
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0))
+    h = np.asarray(harvesters, float).reshape(-1, 2)
+    ax.scatter(h[:, 0], h[:, 1], s=22, color="tab:green", edgecolor="darkgreen", linewidth=0.5, zorder=5,
+               label="harvester")
+    colours = plt.cm.viridis(np.linspace(0.0, 0.85, max(len(entries), 1)))
+    for entry, colour in zip(entries, colours, strict=False):
+        plan = entry["plan"]
+        start = np.asarray(plan["start"], float)
+        anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
+        route = np.vstack([start, anchors, start])
+        ax.plot(route[:, 0], route[:, 1], "-o", color=colour, markersize=5, linewidth=1.5,
+                label=f"round {entry['round']}: {len(anchors)} stops")
+    if entries:
+        start = entries[0]["plan"]["start"]
+        ax.plot(start[0], start[1], marker="*", markersize=15, color="black", zorder=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    ax.set_title("planned route per round", fontsize=10)
+    rounds = np.arange(1, len(entries) + 1)
+    planned = [e["plan"]["predicted"]["total_s"] for e in entries]
+    measured = [e["mission_s"] for e in entries]
+    ax_t.bar(rounds - 0.18, planned, width=0.36, color="lightgrey", edgecolor="grey", label="planned")
+    ax_t.bar(rounds + 0.18, measured, width=0.36, color="tab:blue", label="measured")
+    for x, v in zip(rounds, measured, strict=True):
+        ax_t.text(x + 0.18, v, f"{v:.1f}", ha="center", va="bottom", fontsize=8)
+    ax_t.set_xticks(rounds)
+    ax_t.set_xlabel("round")
+    ax_t.set_ylabel("mission time (s)")
+    ax_t.legend(fontsize=8, frameon=False)
+    ax_t.grid(True, axis="y", linewidth=0.3, alpha=0.5)
+    ax_t.set_title("mission time per round", fontsize=10)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    return _save(fig, path)

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.hil import Measurements
 from testbed.logfile import Log
-from testbed.report import Event, RoundRecord
+from testbed.report import Event, RoundRecord, leg_points, leg_spans
 
 SUMMARY_TOPIC = "/round/summary"
 
@@ -69,6 +70,29 @@ def record_from_log(log: Log) -> RoundRecord:
         completed=completed, fault=fault,
         processes=tuple((p["name"], int(p["pid"])) for p in summary.get("processes", ())),
         log=str(log.path), uwb_rmse_m=uwb_rmse(log))
+
+
+def measurements(log: Log, harvesters: np.ndarray) -> Measurements:
+    """What HIL refits its models from: every leg's measured time and driven path, and the
+    received and harvested power of every harvester inside the beam against its true distance."""
+    record = record_from_log(log)
+    truth = log.poses("wet0")
+    spans = leg_spans(record)
+    ends = leg_points(record.plan)
+    legs = tuple((tuple(ends[i][0]), tuple(ends[i][1]), b - a) for i, (a, b) in enumerate(spans))
+    paths = tuple(truth[(truth[:, 0] >= a) & (truth[:, 0] <= b), 1:3] for a, b in spans)
+    samples = log.topic("/harvesters/power")
+    h = np.asarray(harvesters, float).reshape(-1, 2)
+    if not samples or len(truth) < 2 or not len(h):
+        return Measurements(legs=legs, paths=paths)
+    t = np.array([ts for ts, _ in samples])
+    p_in = np.array([m["p_in_w"] for _, m in samples], float)
+    p_dc = np.array([m["p_dc_w"] for _, m in samples], float)
+    x = np.interp(t, truth[:, 0], truth[:, 1])
+    y = np.interp(t, truth[:, 0], truth[:, 2])
+    d = np.hypot(h[None, :, 0] - x[:, None], h[None, :, 1] - y[:, None])
+    seen = p_in > 0
+    return Measurements(legs=legs, distances_m=d[seen], p_in_w=p_in[seen], p_dc_w=p_dc[seen], paths=paths)
 
 
 @dataclass(frozen=True)

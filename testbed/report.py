@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -56,13 +57,10 @@ def mission_times(record: RoundRecord) -> tuple[float, float, float]:
     return mission, max(mission - charging, 0.0), charging
 
 
-def legs(record: RoundRecord) -> list[dict]:
-    """Each leg driven: from the end of a stop's last dwell (or the start) to the next stop's first
-    dwell (or arrival back at the start), planned against measured."""
-    plan = record.plan
-    start = list(plan["start"])
-    points = [start] + [list(s["anchor"]) for s in plan["stops"]] + [start]
-    planned = plan["predicted"]["legs_s"]
+def leg_spans(record: RoundRecord) -> list[tuple[float, float]]:
+    """(start, end) simulated time of each leg driven: from the end of a stop's last dwell (or the
+    round's start) to the next stop's first dwell (or arrival back at the start)."""
+    stops = len(record.plan["stops"])
     leaving = {-1: 0.0}
     reaching: dict[int, float] = {}
     for e in record.events:
@@ -71,14 +69,28 @@ def legs(record: RoundRecord) -> list[dict]:
         elif e.kind == "dwell_end" and e.stop is not None:
             leaving[e.stop] = e.t_s
         elif e.kind == "arrive" and e.stop is None:
-            reaching[len(plan["stops"])] = e.t_s
-    out = []
-    for i in range(len(points) - 1):
+            reaching[stops] = e.t_s
+    spans = []
+    for i in range(stops + 1):
         if i - 1 not in leaving or i not in reaching:
             break
-        out.append({"from": points[i], "to": points[i + 1], "planned_s": float(planned[i]),
-                    "measured_s": max(reaching[i] - leaving[i - 1], 0.0)})
-    return out
+        spans.append((leaving[i - 1], reaching[i]))
+    return spans
+
+
+def leg_points(plan: Mapping) -> list[tuple[list[float], list[float]]]:
+    """(from, to) of every leg of a plan: start, the stops in order, start again."""
+    start = list(plan["start"])
+    points = [start] + [list(s["anchor"]) for s in plan["stops"]] + [start]
+    return list(pairwise(points))
+
+
+def legs(record: RoundRecord) -> list[dict]:
+    """Each leg driven, planned against measured."""
+    planned = record.plan["predicted"]["legs_s"]
+    ends = leg_points(record.plan)
+    return [{"from": ends[i][0], "to": ends[i][1], "planned_s": float(planned[i]), "measured_s": max(b - a, 0.0)}
+            for i, (a, b) in enumerate(leg_spans(record))]
 
 
 def round_report(record: RoundRecord) -> dict:

@@ -1,0 +1,99 @@
+"""Hardware-in-the-loop rounds: plan, execute in the testbed, refit the models from the round's log, plan again.
+
+Each round writes its own MCAP log; the next round's models come from the logs alone (testbed/replay.py
+reads the measurements, planner/hil.py refits): measured legs become edges of the motion-time model and
+the rest are scaled by a fitted factor, the channel and harvester curves are fitted to the logged power
+samples, and the candidate list is refined around the last plan and away from slow legs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner.anchors import Candidates, candidate_anchors
+from planner.hil import Measurements, combine, plan_changed, refine_candidates, refit
+from planner.joint import plan_joint
+from planner.plan import Plan, make_plan, plan_to_json
+from planner.problem import Problem
+from testbed.logfile import read_log
+from testbed.replay import measurements, record_from_log
+from testbed.report import RoundRecord
+from testbed.rounds import execute_round
+from testbed.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class HilRound:
+    """One round: the plan it ran (as planned, with the models of that round) and what it measured."""
+
+    plan: Plan
+    record: RoundRecord
+    problem: Problem
+
+
+@dataclass(frozen=True)
+class HilResult:
+    """Every round, and why the rounds stopped."""
+
+    rounds: tuple[HilRound, ...]
+    stopped: str
+
+
+def plan_from_json(problem: Problem, plan: dict) -> Plan:
+    """A Plan value from its JSON form (to refine candidates around a logged plan)."""
+    anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
+    dwell = np.zeros((len(anchors), problem.energy.codebook.size))
+    for i, stop in enumerate(plan["stops"]):
+        for d in stop["dwell"]:
+            dwell[i, d["beam"]] += d["seconds"]
+    return make_plan(problem, plan.get("scheme", "joint"), anchors, dwell)
+
+
+def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: str | Path,
+            from_log: str | None = None, speed: float = 10.0, show_progress: bool = True,
+            announce: Callable[[str], None] | None = None) -> HilResult:
+    """HIL rounds until `rounds` have run or the plan stops changing (never fewer than two, unless one)."""
+    log_dir = Path(log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    base = dataclasses.replace(scenario.problem(), seed=seed)
+    harvesters = scenario.harvester_array()
+    problem = base
+    candidates: Candidates = candidate_anchors(problem)
+    measured: Measurements | None = None
+    if from_log is not None:
+        log = read_log(from_log)
+        measured = measurements(log, harvesters)
+        problem = refit(base, measured)
+        candidates = refine_candidates(problem, plan_from_json(problem, record_from_log(log).plan), measured,
+                                       candidates)
+    done: list[HilRound] = []
+    plan = plan_joint(problem, candidates)
+    stopped = f"{rounds} rounds run"
+    for number in range(1, rounds + 1):
+        if announce is not None:
+            announce(f"round {number}: {len(plan.anchors)} stops, {plan.total_s:.1f} s planned")
+        log_path = str(log_dir / f"round{number}.mcap")
+        record = execute_round(scenario, plan_to_json(plan, scenario.name), mode=mode, seed=seed,
+                               log_path=log_path, round_no=number, speed=speed, show_progress=show_progress)
+        done.append(HilRound(plan, record, problem))
+        if not record.completed:
+            stopped = f"round {number} did not complete: {record.fault}"
+            break
+        if number == rounds:
+            break
+        this = measurements(read_log(log_path), harvesters)
+        measured = this if measured is None else combine(measured, this)
+        # Refit from the scenario's own problem with everything measured so far: edges accumulate.
+        problem = refit(base, measured)
+        candidates = refine_candidates(problem, plan, this, candidates)
+        following = plan_joint(problem, candidates)
+        if number >= 2 and not plan_changed(plan, following):
+            stopped = f"the plan stopped changing after round {number}"
+            break
+        plan = following
+    return HilResult(tuple(done), stopped)
