@@ -52,23 +52,83 @@ class Codebook:
         return np.array([(lo + hi) / 2.0 for lo, hi in self.sectors_deg])
 
 
+# Pace lookups are done in blocks of about this many (segment, piece) pairs, to bound memory.
+PACE_BLOCK = 2_000_000
+
+
+@dataclass(frozen=True)
+class PaceGrid:
+    """Relative travel pace on a coarse floor grid anchored at (0, 0): 1 is the fitted average.
+
+    `pace[i][j]` covers x in [i * cell_m, (i + 1) * cell_m) and y likewise; points off the grid
+    take the nearest cell. A straight segment costs its length times the mean pace along it,
+    each cell weighted by the exact length of segment inside it.
+    """
+
+    cell_m: float
+    pace: tuple[tuple[float, ...], ...]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Cells along x and along y."""
+        return len(self.pace), len(self.pace[0])
+
+    def pieces(self, origin: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cells (ix, iy) and length fractions of the pieces of segments origin -> origin + delta.
+
+        origin and delta broadcast to (..., 2); the results have shape (..., L), L = nx + ny - 1,
+        zero-length pieces included (weight 0); the fractions of a segment sum to 1.
+        """
+        nx, ny = self.shape
+        o = np.asarray(origin, float)
+        dlt = np.asarray(delta, float)
+        o, dlt = np.broadcast_arrays(o, dlt)
+        # Where the segment crosses the grid's inner lines, as fractions along it.
+        lines = [self.cell_m * np.arange(1, n) for n in (nx, ny)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cross = [(lines[c] - o[..., c:c + 1]) / dlt[..., c:c + 1] for c in (0, 1)]
+        t = np.concatenate([np.zeros(o.shape[:-1] + (1,)), np.ones(o.shape[:-1] + (1,)), *cross], axis=-1)
+        t = np.sort(np.where(np.isfinite(t) & (t >= 0.0) & (t <= 1.0), t, 1.0), axis=-1)
+        mid = (t[..., :-1] + t[..., 1:]) / 2.0
+        weight = np.diff(t, axis=-1)
+        idx = np.floor((o[..., None, :] + dlt[..., None, :] * mid[..., None]) / self.cell_m).astype(np.int64)
+        return np.clip(idx[..., 0], 0, nx - 1), np.clip(idx[..., 1], 0, ny - 1), weight
+
+    def mean_along(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Mean pace along the straight segment from each origin (P, 2) to each target (Q, 2): (P, Q)."""
+        a = np.asarray(origins, float).reshape(-1, 2)
+        b = np.asarray(targets, float).reshape(-1, 2)
+        grid = np.asarray(self.pace, float)
+        out = np.empty((len(a), len(b)))
+        step = max(1, PACE_BLOCK // max(1, len(b) * sum(self.shape)))
+        for r in range(0, len(a), step):
+            o = a[r:r + step, None, :]
+            ix, iy, w = self.pieces(o, b[None, :, :] - o)
+            out[r:r + step] = np.sum(grid[ix, iy] * w, axis=-1)
+        return out
+
+
 @dataclass(frozen=True)
 class MotionModel:
     """Motion time: distance over velocity times `scale`, with measured edges overriding it.
 
     `edges` holds ((from_x, from_y), (to_x, to_y), seconds): a time measured for one directed
-    edge, which HIL rounds feed back; the matrix may then be asymmetric.
+    edge, which HIL rounds feed back; the matrix may then be asymmetric. `overhead_s` is a fixed
+    time per leg of nonzero length (turning, accelerating) and `pace` a relative pace per floor
+    region (congestion); both default to the ideal model and are learnt by planner.hil.
     """
 
     velocity_mps: float
     scale: float = 1.0
     edges: tuple[tuple[tuple[float, float], tuple[float, float], float], ...] = field(default=())
+    overhead_s: float = 0.0
+    pace: PaceGrid | None = None
 
     def with_velocity(self, velocity_mps: float) -> MotionModel:
-        """The same model at another speed (measured edges scale with it)."""
+        """The same model at another speed (measured edges and the overhead scale with it)."""
         ratio = self.velocity_mps / velocity_mps
         edges = tuple((a, b, s * ratio) for a, b, s in self.edges)
-        return replace(self, velocity_mps=velocity_mps, edges=edges)
+        return replace(self, velocity_mps=velocity_mps, edges=edges, overhead_s=self.overhead_s * ratio)
 
 
 def pathloss_db(channel: Channel, distance_m: np.ndarray | float) -> np.ndarray:
@@ -118,7 +178,12 @@ def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """Planned travel time from each origin to each target, shape (P, Q)."""
-    times = distances(origins, targets) / model.velocity_mps * model.scale
+    d = distances(origins, targets)
+    times = d / model.velocity_mps * model.scale
+    if model.pace is not None:
+        times *= model.pace.mean_along(origins, targets)
+    if model.overhead_s:
+        times += np.where(d > 1e-9, model.overhead_s, 0.0)
     if model.edges:
         origins = np.asarray(origins, float)
         targets = np.asarray(targets, float)
