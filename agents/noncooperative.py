@@ -10,6 +10,7 @@ import numpy as np
 from agents.drive import DriveLimits, velocity_command
 from agents.interface import AgentEvent, Command, Floor, Observation
 from agents.orca import OrcaParams, orca_velocity
+from agents.paths import FloorPaths, Pursuit
 
 BEHAVIOURS = ("reciprocal", "oblivious")
 
@@ -34,7 +35,8 @@ class WanderConfig:
 class NoncooperativeAgent:
     """Random waypoints at top speed; `reciprocal` avoids everything, `oblivious` only static obstacles."""
 
-    def __init__(self, robot_id: str, floor: Floor, seed: int, config: WanderConfig = WanderConfig()):
+    def __init__(self, robot_id: str, floor: Floor, seed: int, config: WanderConfig = WanderConfig(),
+                 paths: FloorPaths | None = None):
         if config.behaviour not in BEHAVIOURS:
             raise ValueError(f"behaviour must be one of {BEHAVIOURS}, got {config.behaviour!r}")
         self.id = robot_id
@@ -42,6 +44,7 @@ class NoncooperativeAgent:
         self.config = config
         self.rng = np.random.default_rng(seed)
         self._waypoint: np.ndarray | None = None
+        self.pursuit = Pursuit(paths)
         self._since = 0.0
 
     @property
@@ -71,7 +74,8 @@ class NoncooperativeAgent:
                 or local_time_s - self._since > c.patience_s):
             self._waypoint = self.waypoint()
             self._since = local_time_s
-        offset = self._waypoint - here
+        target, _ = self.pursuit.target(observation.position, self._waypoint)
+        offset = np.asarray(target) - here
         preferred = offset / max(float(np.linalg.norm(offset)), 1e-9) * c.orca.max_speed_mps
         preferred = preferred + self.rng.normal(0.0, c.noise_mps, 2)
         velocity = orca_velocity(here, observation.velocity, preferred, observation.neighbours, self.floor,

@@ -11,6 +11,7 @@ import numpy as np
 from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
 from agents.interface import AgentEvent, Command, Floor, Observation
 from agents.orca import OrcaParams, orca_velocity
+from agents.paths import FloorPaths, Pursuit
 
 Vec = tuple[float, float]
 
@@ -61,8 +62,10 @@ class WetAgent:
     """Follows the plan: drive (ORCA) to the next anchor, turn to each beam, dwell, next; then home."""
 
     def __init__(self, stops: Sequence[Stop], start: Vec, floor: Floor, config: WetConfig = WetConfig(),
-                 responsibility: Mapping[str, float] | None = None, robot_id: str = "wet0", seed: int = 0):
+                 responsibility: Mapping[str, float] | None = None, robot_id: str = "wet0", seed: int = 0,
+                 paths: FloorPaths | None = None):
         self.id = robot_id
+        self.pursuit = Pursuit(paths)
         self.rng = np.random.default_rng(seed)
         self.stops = tuple(stops)
         self.start = (float(start[0]), float(start[1]))
@@ -104,9 +107,10 @@ class WetAgent:
 
     def _drive(self, observation: Observation, goal: Vec) -> Command:
         c = self.config
-        offset = np.subtract(goal, observation.position)
+        target, final = self.pursuit.target(observation.position, goal)
+        offset = np.subtract(target, observation.position)
         distance = float(np.hypot(*offset))
-        speed = c.orca.max_speed_mps * min(1.0, distance / c.approach_m)
+        speed = c.orca.max_speed_mps * (min(1.0, distance / c.approach_m) if final else 1.0)
         noise = self.rng.normal(0.0, c.noise_mps, 2) * speed / c.orca.max_speed_mps
         preferred = offset / max(distance, 1e-9) * speed + noise
         velocity = orca_velocity(observation.position, observation.velocity, preferred,

@@ -21,6 +21,7 @@ from testbed.scenario import Scenario, ScenarioError, load
 EXIT_OK, EXIT_FAULT, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_INTERRUPTED = 130
 MODES = ("distributed", "centralized")
+COMPARE_MODES = ("perfect", "centralized", "distributed")
 
 DESCRIPTION = """\
 wetbed: an emulator of a multi-robot testbed for robotic wireless energy transfer.
@@ -103,6 +104,29 @@ def _parser() -> argparse.ArgumentParser:
     hil.add_argument("--plot", metavar="HIL.png", help="routes and mission time per round "
                                                         "(default LOG_DIR/hil.png)")
 
+    comp = commands.add_parser(
+        "compare", help="the scheme comparison: table, JSON and a bar chart (the paper's Fig. 5)",
+        description="Compare fixed, visit-each, sequential, joint, joint with HIL, exact (small instances) "
+                    "and the UAV: in the perfect case (the plan's prediction), in centralized and in "
+                    "distributed mode (the UAV in the perfect case only); mission time mean and spread over "
+                    "the seeds, and energy spent. Perfect and centralized jobs run in parallel processes.")
+    comp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file (see CONTRACTS.md)")
+    comp.add_argument("--seeds", type=int, default=5, help="seeds 1..N (default 5)")
+    comp.add_argument("--out", metavar="DIR", help="where compare.json, compare.png and the logs go "
+                                                    "(default out/SCENARIO-compare)")
+    comp.add_argument("--modes", default=",".join(COMPARE_MODES), metavar="M,...",
+                      help="which of perfect,centralized,distributed (default all three)")
+    comp.add_argument("--hil-rounds", type=int, default=2, help="HIL rounds for joint+hil (default 2)")
+    comp.add_argument("--speed", type=float, default=10.0, metavar="X", help="distributed mode's speed")
+
+    demo = commands.add_parser(
+        "demo", help="the paper scenario end to end: plan, HIL rounds, comparison, every figure",
+        description="Run paper20 end to end with nothing to configure: the joint plan and its figure, a "
+                    "centralized round, HIL rounds in distributed mode, and the scheme comparison; every "
+                    "figure, report and log goes into one folder, listed at the end.")
+    demo.add_argument("--out", metavar="DIR", default="out/demo", help="output folder (default out/demo)")
+    demo.add_argument("--seeds", type=int, default=2, help="seeds for the comparison (default 2)")
+
     agent = commands.add_parser(
         "agent", help="one robot's process, for a run started with --external",
         description="Run one robot of a distributed round in this process (another terminal or another "
@@ -151,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         return physics_main(args.connect, args.run)
     if args.command == "replay":
         return _replay(args)
+    if args.command == "demo":
+        return _demo(args)
     try:
         scenario = load(args.scenario)
     except ScenarioError as err:
@@ -162,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         return _run(scenario, args)
     if args.command == "hil":
         return _hil(scenario, args)
+    if args.command == "compare":
+        return _compare(scenario, args)
     return EXIT_FAULT
 
 
@@ -286,6 +314,73 @@ def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
              title=f"{scenario.name}: HIL rounds in {args.mode} mode")
     print(f"logs in {log_dir}; figure written to {figure}")
     return EXIT_OK if all(r.record.completed for r in result.rounds) else EXIT_FAULT
+
+
+def _compare(scenario: Scenario, args: argparse.Namespace) -> int:
+    from testbed.compare import compare, summarise, table_text
+    from testbed.figures import plot_compare
+
+    modes = [m for m in args.modes.split(",") if m]
+    unknown = [m for m in modes if m not in COMPARE_MODES]
+    if unknown or not modes or args.seeds < 1:
+        print(f"wetbed: --modes takes {','.join(COMPARE_MODES)} and --seeds at least 1", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out or f"out/{scenario.name}-compare")
+    out.mkdir(parents=True, exist_ok=True)
+
+    def progress(outcome, done: int, total: int) -> None:
+        j = outcome.job
+        value = "-" if outcome.mission_s is None else f"{outcome.mission_s:.1f} s"
+        print(f"  [{done:>3}/{total}] {j.scheme:<11} {j.mode:<11} seed {j.seed}: {value} {outcome.note}",
+              flush=True)
+
+    try:
+        outcomes = compare(scenario, seeds=args.seeds, modes=modes, out_dir=out, hil_rounds=args.hil_rounds,
+                           speed=args.speed, progress=progress)
+    except KeyboardInterrupt:
+        print("\nwetbed: comparison interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    summary = summarise(outcomes)
+    print(f"\n{scenario.name}: mission time (mean ± spread over {args.seeds} seeds) and energy spent")
+    print(table_text(summary, modes))
+    _write_json(str(out / "compare.json"), {"scenario": scenario.name, "seeds": args.seeds, "modes": modes,
+                                             "schemes": summary})
+    plot_compare(summary, modes, out / "compare.png", title=f"{scenario.name}: mission time by scheme "
+                                                             f"({args.seeds} seeds)")
+    print(f"table in {out / 'compare.json'}, chart in {out / 'compare.png'}, logs in {out / 'logs'}")
+    return EXIT_OK
+
+
+def _demo(args: argparse.Namespace) -> int:
+    root = Path(__file__).resolve().parents[1]
+    scenario_path = root / "scenarios" / "paper20.toml"
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    steps = [
+        ("plan", ["plan", str(scenario_path), "--out", str(out / "plan.json"), "--plot", str(out / "plan.png")]),
+        ("centralized round", ["run", str(scenario_path), "--mode", "centralized", "--log",
+                               str(out / "centralized.mcap"), "--report", str(out / "centralized.json"),
+                               "--plot", str(out / "centralized.png")]),
+        ("HIL rounds, distributed", ["hil", str(scenario_path), "--mode", "distributed", "--rounds", "3",
+                                     "--log-dir", str(out / "hil"), "--report", str(out / "hil.json"),
+                                     "--plot", str(out / "hil.png")]),
+        ("comparison", ["compare", str(scenario_path), "--seeds", str(args.seeds), "--out", str(out / "compare")]),
+    ]
+    for title, argv in steps:
+        print(f"\n=== {title}: wetbed {' '.join(argv)}", flush=True)
+        status = main(argv)
+        if status not in (EXIT_OK,):
+            print(f"wetbed demo: step '{title}' ended with status {status}", file=sys.stderr)
+            return status
+    print(f"\nDone. Everything is in {out}/:")
+    for name, what in [("plan.png", "the joint plan's route, beams and dwell"),
+                       ("centralized.png", "the plan driven in centralized mode"),
+                       ("hil.png", "HIL rounds in distributed mode: routes and mission time per round"),
+                       ("compare/compare.png", "mission time by scheme and mode"),
+                       ("*.json", "plan and reports"),
+                       ("*.mcap, hil/*.mcap", "logs: open them in Foxglove, or `wetbed replay`")]:
+        print(f"  {name:<22} {what}")
+    return EXIT_OK
 
 
 def _replay(args: argparse.Namespace) -> int:

@@ -375,9 +375,43 @@ def plot_hil(area_m: tuple[float, float], harvesters: np.ndarray, entries: list[
     ax_t.set_xticks(rounds)
     ax_t.set_xlabel("round")
     ax_t.set_ylabel("mission time (s)")
-    ax_t.legend(fontsize=8, frameon=False)
+    ax_t.legend(loc="lower right", fontsize=8, frameon=True)
     ax_t.grid(True, axis="y", linewidth=0.3, alpha=0.5)
     ax_t.set_title("mission time per round", fontsize=10)
     if title:
         fig.suptitle(title, fontsize=11)
+    return _save(fig, path)
+
+
+def plot_compare(summary: dict, modes: list[str], path: str | Path, *, title: str | None = None) -> Path:
+    """Mission time by scheme, one bar per mode with the spread over seeds (the paper's Fig. 5)."""
+    schemes = list(summary)
+    x = np.arange(len(schemes))
+    width = 0.8 / max(len(modes), 1)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(schemes) + 2.0), 4.8))
+    colours = {"perfect": "lightgrey", "centralized": "tab:blue", "distributed": "tab:orange"}
+    top = 1.0
+    for j, mode in enumerate(modes):
+        means, sds, xs = [], [], []
+        for i, scheme in enumerate(schemes):
+            cell = summary[scheme].get(mode)
+            if cell is None or cell["mission_s"]["mean"] is None:
+                continue
+            xs.append(x[i] + (j - (len(modes) - 1) / 2) * width)
+            means.append(cell["mission_s"]["mean"])
+            sds.append(cell["mission_s"]["sd"] or 0.0)
+        if not xs:
+            continue
+        ax.bar(xs, means, width=width * 0.95, yerr=sds, capsize=3, color=colours.get(mode, "tab:green"),
+               edgecolor="grey", linewidth=0.5, label=mode)
+        for xi, m in zip(xs, means, strict=True):
+            ax.annotate(f"{m:.0f}", (xi, m), xytext=(0, 3), textcoords="offset points", ha="center",
+                        va="bottom", fontsize=7)
+        top = max(top, max(a + b for a, b in zip(means, sds, strict=True)))
+    ax.set_xticks(x, schemes, rotation=15)
+    ax.set_ylabel("mission time (s)")
+    ax.set_ylim(0, top * 1.15)
+    ax.set_title(title or "Mission time by scheme", fontsize=10)
+    ax.legend(fontsize=8, frameon=False)
+    ax.grid(True, axis="y", linewidth=0.3, alpha=0.5)
     return _save(fig, path)

@@ -10,6 +10,7 @@ import numpy as np
 from agents.interface import Agent, Disc, Floor
 from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
+from agents.paths import FloorPaths
 from agents.wet import WetAgent, WetConfig, stops_from_plan
 from testbed.scenario import Scenario
 
@@ -74,9 +75,10 @@ def make_agent(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) -> A
                            orca=orca_params(scenario, robot_id), control_period_s=period)
         return WetAgent(stops_from_plan(plan, scenario.transmitter.codebook.sectors_deg),
                         scenario.wet_robot.start, floor, config, responsibility, WET_ID,
-                        seed=robot_seed(seed, robot_id))
+                        seed=robot_seed(seed, robot_id), paths=FloorPaths(floor, config.orca.radius_m))
     if robot_id not in robot_ids(scenario):
         raise ValueError(f"no robot {robot_id!r} in scenario {scenario.name}")
     config = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),
                           control_period_s=period)
-    return NoncooperativeAgent(robot_id, floor, robot_seed(seed, robot_id), config)
+    return NoncooperativeAgent(robot_id, floor, robot_seed(seed, robot_id), config,
+                               paths=FloorPaths(floor, config.orca.radius_m))

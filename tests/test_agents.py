@@ -3,6 +3,7 @@
 Like PettingZoo's API tests: any agent the roster builds must pass these, whichever runner drives it.
 """
 
+import itertools
 import math
 
 import numpy as np
@@ -139,3 +140,29 @@ def test_noncooperative_waypoints_stay_on_the_floor_and_off_harvesters():
 def test_unknown_behaviour_is_refused():
     with pytest.raises(ValueError, match="behaviour"):
         NoncooperativeAgent("nc0", floor_of(SCENARIO), 1, WanderConfig(behaviour="polite"))
+
+
+def test_paths_go_around_a_gap_too_narrow_for_the_robot():
+    from agents.interface import Disc, Floor
+    from agents.paths import FloorPaths
+
+    floor = Floor((5.0, 5.0), (Disc((3.8, 3.9), 0.05), Disc((4.0, 3.5), 0.05)))
+    paths = FloorPaths(floor, 0.2)
+    start, goal = (3.0, 3.3), (4.18, 3.81)
+    assert not paths.clear(start, goal)  # straight through the 0.45 m gap
+    route = paths.route(start, goal)
+    assert route[-1] == goal and len(route) >= 2
+    points = [start, *route]
+    assert all(paths.clear(a, b) for a, b in itertools.pairwise(points))
+
+
+def test_the_wet_robot_reaches_an_anchor_behind_a_narrow_gap():
+    from agents.interface import Disc, Floor
+    from agents.paths import FloorPaths
+    from agents.wet import Dwell, Stop, WetAgent
+
+    floor = Floor((5.0, 5.0), (Disc((3.8, 3.9), 0.05), Disc((4.0, 3.5), 0.05)))
+    agent = WetAgent([Stop((4.18, 3.81), (Dwell(0, 0.0, 1.0),))], (3.0, 3.3), floor,
+                     paths=FloorPaths(floor, 0.2))
+    _pose, _ = kinematic(agent, (3.0, 3.3, 0.0), 200.0)
+    assert agent.done

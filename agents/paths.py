@@ -1,0 +1,123 @@
+"""Paths around the floor's static obstacles: shortest paths on a grid graph, pulled taut.
+
+ORCA only avoids collisions locally: aimed straight at a goal behind two harvesters closer together
+than the robot is wide, it stops in front of the gap for good. A robot therefore drives along a path
+that goes around static obstacles (Dijkstra over free grid cells, scipy's csgraph), and ORCA handles
+the robots it meets on the way.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from agents.interface import Floor
+
+Vec = tuple[float, float]
+
+
+def _segment_clear(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radius: float) -> bool:
+    """Whether the segment a-b keeps `radius` from every centre."""
+    if not len(centres):
+        return True
+    d = b - a
+    length2 = float(d @ d)
+    t = np.clip(((centres - a) @ d) / length2, 0.0, 1.0) if length2 > 0 else np.zeros(len(centres))
+    closest = a + t[:, None] * d
+    return bool(np.all(np.linalg.norm(centres - closest, axis=1) >= radius))
+
+
+class FloorPaths:
+    """Shortest obstacle-free paths for a robot of a given radius on one floor."""
+
+    def __init__(self, floor: Floor, robot_radius_m: float, cell_m: float = 0.1, margin_m: float = 0.03):
+        self.floor = floor
+        self.centres = np.array([d.position for d in floor.obstacles], float).reshape(-1, 2)
+        radii = np.array([d.radius_m for d in floor.obstacles], float)
+        # One radius for every disc: harvesters are all alike; the largest is the safe choice.
+        self.keep_m = robot_radius_m + (float(radii.max()) if len(radii) else 0.0) + margin_m
+        self.wall_m = robot_radius_m + margin_m
+        w, h = floor.size_m
+        self.cell_m = cell_m
+        self.xs = np.arange(self.wall_m, w - self.wall_m + 1e-9, cell_m)
+        self.ys = np.arange(self.wall_m, h - self.wall_m + 1e-9, cell_m)
+        gx, gy = np.meshgrid(self.xs, self.ys, indexing="ij")
+        self.nodes = np.column_stack([gx.ravel(), gy.ravel()])
+        free = np.ones(len(self.nodes), bool)
+        if len(self.centres):
+            d = np.linalg.norm(self.nodes[:, None, :] - self.centres[None, :, :], axis=-1)
+            free = np.all(d >= self.keep_m, axis=1)
+        self.free = free
+        nx, ny = len(self.xs), len(self.ys)
+        index = np.arange(nx * ny).reshape(nx, ny)
+        rows, cols, weights = [], [], []
+        for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            a = index[max(0, -dx):nx - max(0, dx), max(0, -dy):ny - max(0, dy)].ravel()
+            b = index[max(0, dx):nx - max(0, -dx) or None, max(0, dy):ny - max(0, -dy) or None].ravel()
+            ok = free[a] & free[b]
+            rows.append(a[ok])
+            cols.append(b[ok])
+            weights.append(np.full(int(ok.sum()), cell_m * math.hypot(dx, dy)))
+        rows_a, cols_a, w_a = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
+        self.graph = coo_matrix((np.concatenate([w_a, w_a]), (np.concatenate([rows_a, cols_a]),
+                                                               np.concatenate([cols_a, rows_a]))),
+                                shape=(len(self.nodes), len(self.nodes))).tocsr()
+
+    def clear(self, a: Vec, b: Vec) -> bool:
+        """Whether the straight line from a to b keeps clear of every static disc."""
+        return _segment_clear(np.asarray(a, float), np.asarray(b, float), self.centres, self.keep_m - 0.02)
+
+    def _nearest_free(self, p: np.ndarray) -> int:
+        d = np.linalg.norm(self.nodes - p, axis=1)
+        d[~self.free] = np.inf
+        return int(np.argmin(d))
+
+    def route(self, a: Vec, b: Vec) -> list[Vec]:
+        """Waypoints from a to b (b last) around the static discs; [b] when the line is clear or no path exists."""
+        pa, pb = np.asarray(a, float), np.asarray(b, float)
+        if self.clear(pa, pb) or not self.free.any():
+            return [tuple(pb)]
+        start, goal = self._nearest_free(pa), self._nearest_free(pb)
+        _, predecessors = dijkstra(self.graph, indices=start, return_predecessors=True)
+        if predecessors[goal] < 0 and goal != start:
+            return [tuple(pb)]
+        chain = [goal]
+        while chain[-1] != start:
+            chain.append(int(predecessors[chain[-1]]))
+        points = [pa] + [self.nodes[i] for i in reversed(chain)] + [pb]
+        # Pull the path taut: from each point, jump to the farthest one still in plain sight.
+        taut, i = [], 0
+        while i < len(points) - 1:
+            j = len(points) - 1
+            while j > i + 1 and not self.clear(points[i], points[j]):
+                j -= 1
+            taut.append(tuple(float(v) for v in points[j]))
+            i = j
+        return taut
+
+
+class Pursuit:
+    """Follows a route to a goal: the waypoint to head for now, re-routed when the goal changes or
+    the waypoint drops out of sight (the robot was pushed off its path)."""
+
+    def __init__(self, paths: FloorPaths | None, reached_m: float = 0.15):
+        self.paths = paths
+        self.reached_m = reached_m
+        self._goal: Vec | None = None
+        self._route: list[Vec] = []
+
+    def target(self, position: Vec, goal: Vec) -> tuple[Vec, bool]:
+        """The point to head for and whether it is the goal itself."""
+        goal = (float(goal[0]), float(goal[1]))
+        if self.paths is None:
+            return goal, True
+        if goal != self._goal or not self._route or not self.paths.clear(position, self._route[0]):
+            self._goal = goal
+            self._route = self.paths.route(position, goal)
+        while len(self._route) > 1 and (math.dist(position, self._route[0]) < self.reached_m
+                                        or self.paths.clear(position, self._route[1])):
+            self._route.pop(0)
+        return self._route[0], len(self._route) == 1

@@ -1,0 +1,180 @@
+"""The scheme comparison (the paper's Fig. 5): every scheme in the perfect case and in the testbed, over seeds.
+
+Rows: fixed transmitter, visit-each, sequential, joint without HIL, joint with HIL, exact (small instances
+only) and the UAV (perfect case only). Columns: the perfect case (the plan's own prediction), centralized
+mode and distributed mode; mission time mean and spread over the seeds, and energy spent (the robot's
+motion power, or the UAV's propulsion power, times its mission time). Perfect-case and centralized jobs
+run in parallel processes; distributed rounds, which are many processes each, run one at a time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import statistics
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from planner.allocation import UnreachableHarvesterError
+from planner.plan import plan_to_json
+from planner.schemes import plan_scheme
+from testbed.scenario import Scenario, loads
+
+ROWS = ("fixed", "visit-each", "sequential", "joint", "joint+hil", "exact", "uav")
+MODES = ("perfect", "centralized", "distributed")
+EXACT_MAX_HARVESTERS = 30  # the MILP is tried up to this size, with EXACT_LIMIT_S
+EXACT_LIMIT_S = 60.0
+
+
+@dataclass(frozen=True)
+class Job:
+    """One cell sample: a scheme, a mode and a seed."""
+
+    scheme: str
+    mode: str
+    seed: int
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one job measured: mission seconds and energy spent, or why there is none."""
+
+    job: Job
+    mission_s: float | None
+    energy_j: float | None
+    satisfied: bool | None = None
+    note: str = ""
+
+
+def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str]) -> list[Job]:
+    """Every (scheme, mode, seed) the comparison needs."""
+    rows = [r for r in ROWS if r != "exact" or len(scenario.harvesters.positions) <= EXACT_MAX_HARVESTERS]
+    out = []
+    for scheme in rows:
+        for mode in modes:
+            if scheme == "uav" and mode != "perfect":
+                continue
+            out.extend(Job(scheme, mode, seed) for seed in range(1, seeds + 1))
+    return out
+
+
+def run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int, speed: float) -> Outcome:
+    """Execute one job (in a worker process or in this one)."""
+    scenario = loads(scenario_text, scenario_file)
+    problem = dataclasses.replace(scenario.problem(), seed=job.seed)
+    power = scenario.uav.power_w if job.scheme == "uav" else scenario.wet_robot.motion_power_w
+    log = str(Path(log_dir) / f"{job.scheme}-{job.mode}-seed{job.seed}.mcap")
+    try:
+        if job.scheme == "joint+hil":
+            from testbed.hil import run_hil
+
+            mode = "centralized" if job.mode == "perfect" else job.mode
+            result = run_hil(scenario, mode=mode, rounds=hil_rounds, seed=job.seed,
+                             log_dir=Path(log_dir) / f"hil-{job.mode}-seed{job.seed}", speed=speed,
+                             show_progress=False)
+            last = result.rounds[-1]
+            if job.mode == "perfect":
+                # The perfect case of HIL: what its last plan predicts under the ideal models.
+                from planner.plan import make_plan
+
+                ideal = make_plan(problem, "joint+hil", last.plan.anchors, last.plan.dwell_s)
+                return Outcome(job, ideal.total_s, ideal.total_s * power, True)
+            return _measured(job, last.record, power)
+        if job.scheme == "exact":
+            from planner.anchors import candidate_anchors, exact_candidates
+            from planner.exact import solve_exact
+
+            plan = solve_exact(problem, exact_candidates(candidate_anchors(problem)), time_limit_s=EXACT_LIMIT_S)
+        else:
+            plan = plan_scheme(problem, job.scheme)
+    except UnreachableHarvesterError as err:
+        return Outcome(job, None, None, None, f"beyond reach: {err}")
+    if job.mode == "perfect":
+        return Outcome(job, plan.total_s, plan.total_s * power, True)
+    from testbed.rounds import execute_round
+
+    record = execute_round(scenario, plan_to_json(plan, scenario.name), mode=job.mode, seed=job.seed,
+                           log_path=log, speed=speed, show_progress=False)
+    return _measured(job, record, power)
+
+
+def _measured(job: Job, record, power_w: float) -> Outcome:
+    from testbed.report import mission_times
+
+    mission = mission_times(record)[0]
+    satisfied = bool((record.energy_j >= record.requirement_j * (1 - 1e-6)).all())
+    note = "" if record.completed else f"fault: {record.fault}"
+    return Outcome(job, mission if record.completed else None, mission * power_w if record.completed else None,
+                   satisfied, note)
+
+
+def compare(scenario: Scenario, *, seeds: int, modes: Sequence[str] = MODES, out_dir: str | Path | None = None,
+            hil_rounds: int = 2, speed: float = 10.0, workers: int | None = None,
+            progress: Callable[[Outcome, int, int], None] | None = None) -> list[Outcome]:
+    """Every job of the comparison; perfect and centralized ones in parallel processes."""
+    log_dir = Path(out_dir) / "logs" if out_dir else Path(tempfile.mkdtemp(prefix="wetbed-compare-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    jobs = jobs_for(scenario, seeds, modes)
+    args = (scenario.text, scenario.path or f"{scenario.name}.toml")
+    parallel = [j for j in jobs if j.mode != "distributed"]
+    serial = [j for j in jobs if j.mode == "distributed"]
+    outcomes: list[Outcome] = []
+    workers = workers or max(1, min(len(parallel), os.cpu_count() or 1))
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(run_job, *args, j, str(log_dir), hil_rounds, speed) for j in parallel]
+        for future in futures:
+            outcomes.append(future.result())
+            if progress is not None:
+                progress(outcomes[-1], len(outcomes), len(jobs))
+    for job in serial:
+        outcomes.append(run_job(*args, job, str(log_dir), hil_rounds, speed))
+        if progress is not None:
+            progress(outcomes[-1], len(outcomes), len(jobs))
+    return outcomes
+
+
+def summarise(outcomes: Sequence[Outcome]) -> dict:
+    """Per scheme and mode: mean and spread of mission time and energy, and how many seeds succeeded."""
+    table: dict[str, dict[str, dict]] = {}
+    for scheme in ROWS:
+        for mode in MODES:
+            cell = [o for o in outcomes if o.job.scheme == scheme and o.job.mode == mode]
+            if not cell:
+                continue
+            times = [o.mission_s for o in cell if o.mission_s is not None]
+            energy = [o.energy_j for o in cell if o.energy_j is not None]
+            table.setdefault(scheme, {})[mode] = {
+                "seeds": len(cell), "completed": len(times),
+                "mission_s": {"mean": statistics.mean(times) if times else None,
+                              "sd": statistics.pstdev(times) if len(times) > 1 else 0.0 if times else None,
+                              "values": times},
+                "energy_j": {"mean": statistics.mean(energy) if energy else None},
+                "all_satisfied": all(o.satisfied for o in cell if o.satisfied is not None),
+                "notes": sorted({o.note for o in cell if o.note}),
+            }
+    return table
+
+
+def table_text(summary: dict, modes: Sequence[str]) -> str:
+    """The comparison as a short text table."""
+    head = f"  {'scheme':<11}" + "".join(f"  {m + ' s':>18}" for m in modes) + f"  {'energy J':>9}"
+    lines = [head]
+    for scheme, cells in summary.items():
+        row = f"  {scheme:<11}"
+        for mode in modes:
+            cell = cells.get(mode)
+            if cell is None:
+                row += f"  {'-':>18}"
+            elif cell["mission_s"]["mean"] is None:
+                row += f"  {'beyond reach' if any('beyond' in n for n in cell['notes']) else 'failed':>18}"
+            else:
+                row += f"  {cell['mission_s']['mean']:10.1f} ± {cell['mission_s']['sd']:5.1f}"
+        # Energy in the most realistic mode measured.
+        last = next((cells[m] for m in reversed(modes) if m in cells and cells[m]["energy_j"]["mean"] is not None),
+                    None)
+        row += f"  {last['energy_j']['mean']:9.0f}" if last else f"  {'-':>9}"
+        lines.append(row)
+    return "\n".join(lines)
