@@ -16,9 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/wetbed plan scenarios/paper20.toml --out out/paper20-plan.json --plot out/paper20-route.png
-	$(VENV)/bin/wetbed run scenarios/paper20.toml --mode centralized --log out/paper20-centralized.mcap \
-		--report out/paper20-centralized-report.json --plot out/paper20-centralized-route.png
+	$(VENV)/bin/wetbed demo --out out/demo
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -25,6 +25,7 @@ from planner.schemes import plan_scheme
 from testbed.centralized import run_centralized
 from testbed.orchestrator import run_distributed
 from testbed.report import round_report
+from testbed.rounds import execute_round
 from testbed.scenario import scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,7 +68,8 @@ def part1(base: dict, seeds: int, tmp: Path) -> None:
                 record = run_centralized(case, plan, seed=seed, log_path=None)
             else:
                 log = tmp / f"{seed}-{name.replace(' ', '_').replace(',', '')}.mcap"
-                record = run_distributed(case, plan, seed=seed, log_path=str(log), speed=10.0)
+                record = execute_round(case, plan, mode="distributed", seed=seed, log_path=str(log), speed=10.0,
+                                       show_progress=False)
             entry = round_report(record)
             rows[name].append(entry)
             uwb = entry.get("uwb_rmse_m") or {}
