@@ -109,6 +109,20 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
     return out
 
 
+def _arena(ax: plt.Axes, area_m: tuple[float, float]) -> tuple[float, float]:
+    """Axes over the floor with a little margin, metres, equal aspect, walls drawn; (width, height)."""
+    width, height = (float(v) for v in area_m)
+    margin = 0.4
+    ax.set_xlim(-margin, width + margin)
+    ax.set_ylim(-margin, height + margin)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+    ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0, zorder=1))
+    return width, height
+
+
 def plot_plan(problem: Problem, plan: Plan, path: str | Path, *, title: str | None = None) -> Path:
     """Draw the plan's route, anchors, beams and dwell over the area and harvesters; save PNG."""
     width, height = (float(v) for v in problem.area_m)
@@ -121,17 +135,10 @@ def plot_plan(problem: Problem, plan: Plan, path: str | Path, *, title: str | No
     start = np.asarray(plan.start, float)
     harvesters = np.asarray(problem.harvesters, float).reshape(-1, 2)
 
-    margin = 0.4
-    ax.set_xlim(-margin, width + margin)
-    ax.set_ylim(-margin, height + margin)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(True, linewidth=0.3, alpha=0.5)
+    _arena(ax, problem.area_m)
     stats = (f"{plan.scheme}: {len(anchors)} stops, motion {plan.motion_s:.1f} s, "
              f"charging {plan.charging_s:.1f} s, total {plan.total_s:.1f} s")
     ax.set_title(stats if title is None else f"{title}\n{stats}", fontsize=10)
-    ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0, zorder=1))
 
     if len(plan.candidates):
         cand = np.asarray(plan.candidates, float).reshape(-1, 2)
@@ -284,17 +291,9 @@ def _draw_run(ax: plt.Axes, area_m: tuple[float, float], harvesters: np.ndarray,
               trajectories: dict[str, np.ndarray], title: str | None, energy_ratio: np.ndarray | None,
               legend_outside: bool = True) -> None:
     """Arena, planned route and anchors, driven paths and harvesters on one axes."""
-    width, height = (float(v) for v in area_m)
-    margin = 0.4
-    ax.set_xlim(-margin, width + margin)
-    ax.set_ylim(-margin, height + margin)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(True, linewidth=0.3, alpha=0.5)
+    _arena(ax, area_m)
     if title:
         ax.set_title(title, fontsize=10)
-    ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0, zorder=1))
     start = np.asarray(plan["start"], float)
     anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
     route = np.vstack([start, anchors, start])
@@ -341,14 +340,7 @@ def plot_hil(area_m: tuple[float, float], harvesters: np.ndarray, entries: list[
     """HIL rounds: the planned route of each round over the floor, and mission time per round
     (planned against measured), as the paper's Fig. 4b and its round-by-round comparison."""
     fig, (ax, ax_t) = plt.subplots(1, 2, figsize=(14.0, 6.0), gridspec_kw={"width_ratios": [1.2, 1.0]})
-    width, height = (float(v) for v in area_m)
-    ax.set_xlim(-0.4, width + 0.4)
-    ax.set_ylim(-0.4, height + 0.4)
-    ax.set_aspect("equal")
-    ax.grid(True, linewidth=0.3, alpha=0.5)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0))
+    _arena(ax, area_m)
     h = np.asarray(harvesters, float).reshape(-1, 2)
     ax.scatter(h[:, 0], h[:, 1], s=22, color="tab:green", edgecolor="darkgreen", linewidth=0.5, zorder=5,
                label="harvester")
