@@ -30,6 +30,7 @@ ORCHESTRATOR = "orchestrator"  # the liveliness name the orchestrator declares; 
 LEASE_MS = 1000
 KEEP_ALIVE = 4  # keep-alive messages per lease: one every 250 ms
 OPEN_TIMEOUT_MS = 1000
+MAILBOX_CAPACITY = 10_000
 
 _FORBIDDEN = set("*$#?/ ")
 _log = logging.getLogger(__name__)
@@ -237,6 +238,16 @@ class Bus:
 
         return self._keep(self.session.declare_subscriber(key(run, topic), on_sample))
 
+    def mailbox(self, topic: str, capacity: int = MAILBOX_CAPACITY) -> Mailbox:
+        """Messages on a topic or pattern queued inside Zenoh, for the caller's loop to drain.
+
+        Unlike `subscribe`, no Python runs on Zenoh's threads, so a busy process never keeps them
+        from sending the keep-alives its lease depends on. When the loop falls this far behind, the
+        oldest messages are dropped (a ring), as an overloaded network would.
+        """
+        sub = self._keep(self.session.declare_subscriber(key(self.run, topic), zenoh.handlers.RingChannel(capacity)))
+        return Mailbox(self.run, sub)
+
     def declare_alive(self, name: str) -> zenoh.LivelinessToken:
         """Declare this process alive as `name` until the token is undeclared or the session ends."""
         return self._keep(self.session.liveliness().declare_token(alive_key(self.run, name)))
@@ -286,6 +297,24 @@ class Bus:
                 return decode(reply.ok.payload)
             raise BusError(f"{ctl_key(self.run, path)}: {decode(reply.err.payload).get('error')}")
         return None
+
+
+class Mailbox:
+    """A subscriber's queue of messages, drained by the process's own loop (see `Bus.mailbox`)."""
+
+    def __init__(self, run: str, subscriber: zenoh.Subscriber):
+        self.run = run
+        self._subscriber = subscriber
+
+    def drain(self, limit: int = 100_000) -> list[tuple[str, dict]]:
+        """Every message waiting, oldest first, as (topic, message)."""
+        out = []
+        while len(out) < limit:
+            sample = self._subscriber.try_recv()
+            if sample is None:
+                break
+            out.append((topic_of(self.run, sample.key_expr), decode(sample.payload)))
+        return out
 
 
 class AliveSet:

@@ -43,6 +43,7 @@ CLOCK_HZ = 50  # /clock messages per simulated second
 CONFIG_TIMEOUT_S = 30.0
 # A robot that hears no /clock for this long (wall) stops extrapolating simulated time.
 CLOCK_STALE_S = 0.5
+UNCERTAINTY_SIGMAS = 2.0
 
 
 def rng_for(seed: int, name: str) -> np.random.Generator:
@@ -141,24 +142,23 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
     speed = float(config["speed"])
     net = Network(scenario.network, rng_for(seed, "net/physics"))
 
-    def on_command(topic: str, msg: dict) -> None:
-        robot_id = topic.split("/")[2]
-        state.commands.put(msg.get("_sent_sim_s", state.sim_s) + msg.get("_latency_s", 0.0), (robot_id, msg))
+    commands = bus.mailbox("/robots/*/cmd_vel")
+    estimates = bus.mailbox("/robots/*/estimate")
+    events = bus.mailbox(f"/robots/{WET_ID}/events")
 
-    def on_estimate(topic: str, msg: dict) -> None:
-        robot_id = topic.split("/")[2]
-        state.estimates.put(msg.get("_sent_sim_s", state.sim_s) + msg.get("_latency_s", 0.0), (robot_id, msg))
-
-    def on_event(topic: str, msg: dict) -> None:
-        state.events.put(state.sim_s, msg)
+    def collect() -> None:
+        """Queue what arrived for delivery at its emulated arrival time."""
+        for inbox, box in ((state.commands, commands), (state.estimates, estimates)):
+            for topic, msg in box.drain():
+                inbox.put(msg.get("_sent_sim_s", state.sim_s) + msg.get("_latency_s", 0.0),
+                          (topic.split("/")[2], msg))
+        for _, msg in events.drain():
+            state.events.put(state.sim_s, msg)
 
     def on_stop(topic: str, msg: dict) -> None:
         state.stop = msg.get("fault") or "stopped by the orchestrator"
         state.start.set()
 
-    bus.subscribe("/robots/*/cmd_vel", on_command)
-    bus.subscribe("/robots/*/estimate", on_estimate)
-    bus.subscribe(f"/robots/{WET_ID}/events", on_event)
     bus.subscribe("/ctl/stop", on_stop)
     def on_start(topic: str, msg: dict) -> None:
         physics.processes = tuple((p["name"], int(p["pid"])) for p in msg.get("processes", ()))
@@ -180,6 +180,7 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
     while True:
         t = world.time_s
         state.sim_s = t
+        collect()
         if state.stop is not None:
             return physics.finish(False, state.stop)
         for _, (robot_id, msg) in state.commands.due(t):
@@ -222,6 +223,11 @@ def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping)
 
 
 # --- a robot's process ---------------------------------------------------------------------------
+
+
+def _sigma(cov_xy: np.ndarray) -> float:
+    """The largest standard deviation of a 2x2 position covariance."""
+    return float(np.sqrt(max(np.linalg.eigvalsh(cov_xy).max(), 0.0)))
 
 
 class SimClock:
@@ -278,16 +284,22 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
     stop = threading.Event()
     latest: dict[str, tuple[float, dict]] = {}  # other robot -> (local receipt time, estimate)
 
-    bus.subscribe("/clock", lambda topic, msg: sim.heard(msg["sim_s"], msg["speed"]))
-    bus.subscribe(f"/robots/{robot_id}/uwb",
-                  lambda topic, msg: fixes.put(msg["_sent_sim_s"] + msg["_latency_s"], msg))
+    clock_box = bus.mailbox("/clock")
+    fix_box = bus.mailbox(f"/robots/{robot_id}/uwb")
+    estimate_box = bus.mailbox("/robots/*/estimate")
 
-    def on_estimate(topic: str, msg: dict) -> None:
-        other = topic.split("/")[2]
-        if other != robot_id:
-            others.put(msg["_sent_sim_s"] + msg["_latency_s"], (other, msg))
+    def collect() -> None:
+        """Take what arrived: the latest simulated time, own fixes and others' estimates."""
+        ticks = clock_box.drain()
+        if ticks:
+            sim.heard(ticks[-1][1]["sim_s"], ticks[-1][1]["speed"])
+        for _, msg in fix_box.drain():
+            fixes.put(msg["_sent_sim_s"] + msg["_latency_s"], msg)
+        for topic, msg in estimate_box.drain():
+            other = topic.split("/")[2]
+            if other != robot_id:
+                others.put(msg["_sent_sim_s"] + msg["_latency_s"], (other, msg))
 
-    bus.subscribe("/robots/*/estimate", on_estimate)
     bus.subscribe("/ctl/stop", lambda topic, msg: stop.set())
     bus.declare_alive(robot_id)
 
@@ -295,6 +307,7 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
     compass: tuple[float, float] | None = None  # (local time, yaw)
     yaw_rate = 0.0
     while not stop.is_set():
+        collect()
         now = sim.now()
         if now is None:
             time.sleep(0.005)
@@ -317,9 +330,13 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
         filter_local = local
         # The compass is read at the fix; since then the robot has turned at the rate it commanded.
         yaw = compass[1] + yaw_rate * (local - compass[0])
+        # Neither robot knows where either is better than its filter does: each other robot is
+        # made larger by UNCERTAINTY_SIGMAS standard deviations of both position estimates.
+        own_sigma = _sigma(estimator.position_covariance)
         neighbours = tuple(
             Neighbour(o, (m["x_m"] + m["vx_mps"] * (local - t0), m["y_m"] + m["vy_mps"] * (local - t0)),
-                      (m["vx_mps"], m["vy_mps"]), radius)
+                      (m["vx_mps"], m["vy_mps"]),
+                      radius + UNCERTAINTY_SIGMAS * (own_sigma + _sigma(np.asarray(m["cov_xy"], float))))
             for o, (t0, m) in sorted(latest.items()))
         command = agent.step(Observation(estimator.position, yaw, estimator.velocity, neighbours), local)
         yaw_rate = command.omega_rps

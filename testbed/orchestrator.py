@@ -74,7 +74,7 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
         bus.queryable("config/*", lambda path, request: config if path.split("/", 1)[1] in (PHYSICS, *ids)
                       else None)
         bus.queryable("result", on_result)
-        bus.subscribe("/clock", lambda topic, msg: sim.__setitem__("s", msg["sim_s"]))
+        clock = bus.mailbox("/clock")
         alive = AliveSet(bus)
         bus.declare_alive(ORCHESTRATOR)
         supervisor.spawn([sys.executable, "-m", "testbed", "physics", "--connect", connect, "--run", run],
@@ -95,6 +95,9 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
         bus.publish("/ctl/start", {"processes": [{"name": n, "pid": p} for n, p in processes]})
         fault = None
         while not got_result.wait(0.1):
+            ticks = clock.drain()
+            if ticks:
+                sim["s"] = ticks[-1][1]["sim_s"]
             if progress is not None:
                 progress(sim["s"])
             fault = _fault(alive, supervisor, pids)
