@@ -39,11 +39,14 @@ from testbed.scenario import Scenario, loads
 from testbed.sensors import Compass, Network, UwbSensor
 
 PHYSICS = "physics"
-CLOCK_HZ = 50  # /clock messages per simulated second
+CLOCK_HZ = 20  # /clock messages per simulated second (robots extrapolate between them)
+# Robots share their estimates at this fraction of their control rate: every message is forwarded to
+# every other robot, and at 10 times real time the router's load grows with the square of the robots.
+ESTIMATE_EVERY_TICKS = 2
 CONFIG_TIMEOUT_S = 30.0
 # A robot that hears no /clock for this long (wall) stops extrapolating simulated time.
 CLOCK_STALE_S = 0.5
-UNCERTAINTY_SIGMAS = 2.0
+UNCERTAINTY_SIGMAS = 1.0
 
 
 def rng_for(seed: int, name: str) -> np.random.Generator:
@@ -331,7 +334,7 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
         # The compass is read at the fix; since then the robot has turned at the rate it commanded.
         yaw = compass[1] + yaw_rate * (local - compass[0])
         # Neither robot knows where either is better than its filter does: each other robot is
-        # made larger by UNCERTAINTY_SIGMAS standard deviations of both position estimates.
+        # made larger by UNCERTAINTY_SIGMAS standard deviation of both position estimates.
         own_sigma = _sigma(estimator.position_covariance)
         neighbours = tuple(
             Neighbour(o, (m["x_m"] + m["vx_mps"] * (local - t0), m["y_m"] + m["vy_mps"] * (local - t0)),
@@ -344,7 +347,7 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
             bus.publish(f"/robots/{robot_id}/cmd_vel", {
                 "stamp_local_s": local, "v_mps": command.v_mps, "omega_rps": command.omega_rps,
                 "_sent_sim_s": now, "_latency_s": net.latency_s()})
-        if net.deliver():
+        if timer.ticks % ESTIMATE_EVERY_TICKS == 0 and net.deliver():
             bus.publish(f"/robots/{robot_id}/estimate", {
                 **estimator.estimate(yaw, local), "_sent_sim_s": now, "_latency_s": net.latency_s()})
         for event in agent.drain_events():
