@@ -3,9 +3,11 @@
 Part 1 (--seeds N): for each seed, the joint plan run in centralized mode and in distributed mode as
 the scenario has it, with UWB noise off, with clocks synchronised, and with both (and the network
 ideal: no latency, no drops); mission and motion time per variant, mean and spread.
-Part 2 (--robots 5 10 20 40): the real-time factor distributed mode reaches when asked to run as fast
-as it can (--speed 1000), against centralized mode, for a fixed stretch of simulated time, as the
-number of noncooperative robot processes grows (on a floor grown so they fit).
+Part 2 (--robots 5 10 20 40): the real-time factor distributed mode reaches when asked for 10 times real
+time, and whether it holds real time when asked for 1, against centralized mode, for a fixed stretch of
+simulated time, as the number of noncooperative robot processes grows (on a floor grown so they fit).
+Asking for far more than the machine can give makes every robot process spin to catch up, and on two
+cores that starves Zenoh's own threads until leases expire.
 
 Run from the repository root: .venv/bin/python -m benchmarks.distributed [--seeds 5] [--robots 5 10 20 40]
 """
@@ -91,7 +93,8 @@ def part1(base: dict, seeds: int, tmp: Path) -> None:
 
 def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
     """Real-time factor against the number of robot processes."""
-    print(f"\n{'robots':>6} {'floor m':>7} {'centralized x':>13} {'distributed x':>13} {'wall s':>6}")
+    print(f"\n{'robots':>6} {'floor m':>7} {'centralized x':>13} {'asked':>5} {'distributed x':>13} "
+          f"{'completed':>9} {'wall s':>6}")
     for count in robots:
         side = max(10.0, 10.0 * (count / 5) ** 0.5)
         data = with_tables(base, noncooperative={"count": count}, testbed={"max_round_s": sim_s},
@@ -99,11 +102,16 @@ def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
         scenario = scenario_from_dict(data)
         plan = plan_to_json(plan_scheme(scenario.problem(), "joint"), scenario.name)
         central = run_centralized(scenario, plan, seed=1, log_path=None)
-        t0 = time.monotonic()
-        dist = run_distributed(scenario, plan, seed=1, log_path=str(tmp / f"scale-{count}.mcap"), speed=1000.0)
-        wall = time.monotonic() - t0
-        print(f"{count:>6} {side:7.1f} {central.sim_s / central.wall_s:13.1f} {dist.sim_s / dist.wall_s:13.1f} "
-              f"{wall:6.1f}", flush=True)
+        for asked in (10.0, 1.0):
+            t0 = time.monotonic()
+            dist = run_distributed(scenario, plan, seed=1, log_path=str(tmp / f"scale-{count}-{asked:g}.mcap"),
+                                   speed=asked)
+            wall = time.monotonic() - t0
+            # The round ends at max_round_s by design; any other end is a fault of the run.
+            ran = dist.fault is not None and "max_round_s" in dist.fault
+            print(f"{count:>6} {side:7.1f} {central.sim_s / central.wall_s:13.1f} {asked:5.0f} "
+                  f"{dist.sim_s / max(dist.wall_s, 1e-9):13.1f} {'yes' if ran else 'no':>9} {wall:6.1f}"
+                  + ("" if ran else f"  ({dist.fault})"), flush=True)
 
 
 def main() -> None:

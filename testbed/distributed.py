@@ -31,7 +31,6 @@ from agents.estimator import UwbFilter
 from agents.interface import AgentEvent, Command, Neighbour, Observation
 from testbed.bus import Bus
 from testbed.clocks import LocalClock, Timer, clock_seed
-from testbed.physics_round import PhysicsRound
 from testbed.processes import exit_with_parent
 from testbed.report import record_to_json
 from testbed.roster import WET_ID, make_agent, orca_params
@@ -120,8 +119,10 @@ class _ServerState:
 def physics_main(connect: str, run: str) -> int:
     """The physics server of one distributed round; returns the exit status."""
     with Bus.client(run, connect) as bus:
-        holder: dict[str, PhysicsRound] = {}
+        holder: dict[str, object] = {}
         exit_with_parent(bus, on_exit=lambda: holder["physics"].close() if "physics" in holder else None)
+        from testbed.physics_round import PhysicsRound  # only this process needs PyBullet
+
         config = fetch_config(bus, PHYSICS)
         scenario = loads(config["scenario"], config["scenario_file"])
         physics = PhysicsRound(scenario, config["plan"], seed=config["seed"], round_no=config["round"],
@@ -139,7 +140,7 @@ def physics_main(connect: str, run: str) -> int:
         return 0 if reply is not None else 1
 
 
-def _serve(bus: Bus, scenario: Scenario, physics: PhysicsRound, config: Mapping):
+def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
     state = _ServerState()
     seed = config["seed"]
     speed = float(config["speed"])

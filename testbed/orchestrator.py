@@ -21,7 +21,10 @@ from testbed.report import RoundRecord, record_from_json
 from testbed.roster import WET_ID, robot_ids
 from testbed.scenario import Scenario
 
-START_TIMEOUT_S = 30.0  # for processes this orchestrator spawns
+# For processes this orchestrator spawns: each imports numpy, scipy and Zenoh (about a CPU second),
+# all at once on however few cores there are.
+START_TIMEOUT_S = 30.0
+START_TIMEOUT_PER_PROCESS_S = 2.0
 EXTERNAL_TIMEOUT_S = 120.0  # for robots started by hand
 RESULT_TIMEOUT_S = 10.0
 STOP_GRACE_S = 2.0
@@ -87,7 +90,8 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
                 announce(f"waiting for {robot_id}: start it with\n  wetbed agent --role "
                          f"{'wet' if robot_id == WET_ID else 'noncooperative'} --id {robot_id} "
                          f"--connect {connect} --run {run}")
-        _wait_up(alive, supervisor, [PHYSICS, *(i for i in ids if i not in external)], START_TIMEOUT_S)
+        spawned = [PHYSICS, *(i for i in ids if i not in external)]
+        _wait_up(alive, supervisor, spawned, START_TIMEOUT_S + START_TIMEOUT_PER_PROCESS_S * len(spawned))
         if external:
             _wait_up(alive, supervisor, external, external_timeout_s)
         pids = {c.name: c.pid for c in supervisor.running()}
