@@ -57,6 +57,10 @@ def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str]) -> list[Job]:
         for mode in modes:
             if scheme == "uav" and mode != "perfect":
                 continue
+            if scheme == "fixed" and mode == "distributed":
+                # The robot never leaves the start: nothing the distributed mode adds acts on it, and
+                # its round is the longest of all (its whole charging time); centralized shows it.
+                continue
             out.extend(Job(scheme, mode, seed) for seed in range(1, seeds + 1))
     return out
 

@@ -6,7 +6,6 @@ import sys
 
 import pytest
 
-from planner.models import Channel
 from testbed.hil import run_hil
 from testbed.report import legs
 from testbed.scenario import scenario_from_dict, to_toml
@@ -32,13 +31,13 @@ def hil_centralized(tmp_path_factory):
 
 
 def test_hil_rounds_each_write_a_log_and_the_second_plan_uses_the_refitted_models(hil_centralized):
-    _, result, out = hil_centralized
+    scenario, result, out = hil_centralized
     assert len(result.rounds) == 2
     assert (out / "round1.mcap").exists() and (out / "round2.mcap").exists()
     first, second = result.rounds
     assert first.record.completed and second.record.completed
     # Round 2 plans with the exponent the physics really has, learnt from round 1's power samples ...
-    assert first.problem.energy.channel == Channel()
+    assert first.problem.energy.channel == scenario.channel
     assert abs(second.problem.energy.channel.exponent - 2.2) < 0.05
     # ... and with measured legs instead of straight lines at top speed.
     assert second.problem.motion.edges
