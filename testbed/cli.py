@@ -29,7 +29,10 @@ wetbed: an emulator of a multi-robot testbed for robotic wireless energy transfe
 A WET robot carrying a directional RF transmitter charges energy harvesters on a floor while
 other robots move around it. `wetbed plan` computes its charging policy (anchors, visiting
 order, beam and dwell time at each anchor) from a TOML scenario; `wetbed run` executes it in
-the PyBullet testbed and measures what really happens.
+the PyBullet testbed (centralized, or distributed: every robot its own process on Zenoh) and
+measures what really happens; `wetbed replay` rebuilds a round from its MCAP log; `wetbed hil`
+refits the models from each round's log and plans again; `wetbed compare` compares the schemes;
+`wetbed demo` runs the paper's scenario end to end.
 """
 
 RUN_HELP = """Plan, then execute one round in the PyBullet testbed and measure it: mission time per leg
