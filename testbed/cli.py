@@ -183,8 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scenario = load(args.scenario)
     except ScenarioError as err:
-        print(f"wetbed: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(str(err), EXIT_BAD_INPUT)
     if args.command == "plan":
         return _plan(scenario, args)
     if args.command == "run":
@@ -196,18 +195,23 @@ def main(argv: list[str] | None = None) -> int:
     return EXIT_FAULT
 
 
+def _planned(scenario: Scenario, problem: Problem, scheme: str) -> tuple[Plan | None, int]:
+    """The scheme's plan, or None and the exit status after saying why there is none."""
+    try:
+        return plan_scheme(problem, scheme), EXIT_OK
+    except BeyondReachError as err:
+        return None, _error(f"{scenario.path}: scheme {scheme}: {err}", EXIT_FAULT)
+    except UnreachableHarvesterError as err:
+        return None, _error(f"{scenario.path}: {err}", EXIT_BAD_INPUT)
+
+
 def _plan(scenario: Scenario, args: argparse.Namespace) -> int:
     problem = scenario.problem()
     if args.seed is not None:
         problem = dataclasses.replace(problem, seed=args.seed)
-    try:
-        plan = plan_scheme(problem, args.scheme)
-    except BeyondReachError as err:
-        print(f"wetbed: {scenario.path}: scheme {args.scheme}: {err}", file=sys.stderr)
-        return EXIT_FAULT
-    except UnreachableHarvesterError as err:
-        print(f"wetbed: {scenario.path}: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    plan, status = _planned(scenario, problem, args.scheme)
+    if plan is None:
+        return status
     print(summary(problem, plan))
     if args.out:
         _write_json(args.out, plan_to_json(plan, scenario.name))
@@ -226,21 +230,14 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
 
     external = [e for e in args.external.split(",") if e]
     if args.mode == "centralized" and (external or args.listen):
-        print("wetbed: --external and --listen are for --mode distributed", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error("--external and --listen are for --mode distributed", EXIT_BAD_INPUT)
     if args.speed <= 0:
-        print(f"wetbed: --speed must be positive, got {args.speed:g}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"--speed must be positive, got {args.speed:g}", EXIT_BAD_INPUT)
     seed = scenario.seed if args.seed is None else args.seed
     problem = dataclasses.replace(scenario.problem(), seed=seed)
-    try:
-        plan = plan_scheme(problem, args.scheme)
-    except BeyondReachError as err:
-        print(f"wetbed: {scenario.path}: scheme {args.scheme}: {err}", file=sys.stderr)
-        return EXIT_FAULT
-    except UnreachableHarvesterError as err:
-        print(f"wetbed: {scenario.path}: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    plan, status = _planned(scenario, problem, args.scheme)
+    if plan is None:
+        return status
     log = args.log or f"out/{scenario.name}-{args.mode}-seed{seed}.mcap"
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     plan_json = plan_to_json(plan, scenario.name)
@@ -250,11 +247,9 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
         record = execute_round(scenario, plan_json, mode=args.mode, seed=seed, log_path=log, gui=args.gui,
                                speed=args.speed, external=external, listen=args.listen)
     except RoundSetupError as err:
-        print(f"wetbed: {err}", file=sys.stderr)
-        return EXIT_FAULT
+        return _error(str(err), EXIT_FAULT)
     except ValueError as err:
-        print(f"wetbed: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(str(err), EXIT_BAD_INPUT)
     except KeyboardInterrupt:
         print(f"\nwetbed: interrupted; the log written so far ({log}) stays readable", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -283,8 +278,7 @@ def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
     from testbed.report import report
 
     if args.rounds < 1:
-        print(f"wetbed: --rounds must be at least 1, got {args.rounds}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"--rounds must be at least 1, got {args.rounds}", EXIT_BAD_INPUT)
     seed = scenario.seed if args.seed is None else args.seed
     log_dir = Path(args.log_dir or f"out/{scenario.name}-hil-{args.mode}")
     try:
@@ -292,11 +286,9 @@ def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
                          from_log=args.from_log, speed=args.speed,
                          announce=lambda text: print(text, flush=True))
     except LogError as err:
-        print(f"wetbed: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(str(err), EXIT_BAD_INPUT)
     except UnreachableHarvesterError as err:
-        print(f"wetbed: {scenario.path}: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"{scenario.path}: {err}", EXIT_BAD_INPUT)
     except KeyboardInterrupt:
         print(f"\nwetbed: interrupted; the logs written so far ({log_dir}) stay readable", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -326,8 +318,7 @@ def _compare(scenario: Scenario, args: argparse.Namespace) -> int:
     modes = [m for m in args.modes.split(",") if m]
     unknown = [m for m in modes if m not in COMPARE_MODES]
     if unknown or not modes or args.seeds < 1:
-        print(f"wetbed: --modes takes {','.join(COMPARE_MODES)} and --seeds at least 1", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"--modes takes {','.join(COMPARE_MODES)} and --seeds at least 1", EXIT_BAD_INPUT)
     out = Path(args.out or f"out/{scenario.name}-compare")
     out.mkdir(parents=True, exist_ok=True)
 
@@ -395,8 +386,7 @@ def _replay(args: argparse.Namespace) -> int:
         log = read_log(args.log)
         record = record_from_log(log)
     except (LogError, ValueError) as err:
-        print(f"wetbed: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(str(err), EXIT_BAD_INPUT)
     run = log.run
     if log.truncated:
         print(f"wetbed: {args.log} is truncated: read up to {log.last_time_s or 0.0:.1f} s simulated "
@@ -429,8 +419,7 @@ def _republish(log, args: argparse.Namespace, run_name: str) -> int:
     from testbed.replay import republish
 
     if args.speed <= 0:
-        print(f"wetbed: --speed must be positive, got {args.speed:g}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"--speed must be positive, got {args.speed:g}", EXIT_BAD_INPUT)
     name = args.run or run_name
     print(f"republishing on {args.listen} as wetbed/{name}/... at x{args.speed:g}; Ctrl-C stops", flush=True)
     try:
@@ -465,6 +454,12 @@ def _plot_run(scenario: Scenario, entry: dict, mode: str, log: str, path: str) -
              title=f"{scenario.name}: {entry['plan']['scheme']} plan driven in {mode} mode"
              f"\nmission {entry['mission_s']:.1f} s (planned {entry['plan']['predicted']['total_s']:.1f} s)",
              energy_ratio=ratio)
+
+
+def _error(text: str, status: int) -> int:
+    """Say what went wrong on one line of stderr; the exit status to return."""
+    print(f"wetbed: {text}", file=sys.stderr)
+    return status
 
 
 def summary(problem: Problem, plan: Plan) -> str:
