@@ -17,6 +17,8 @@ from typing import Any, Self
 import numpy as np
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
+from testbed.bodies import HARVESTER_HEIGHT_M, HARVESTER_RADIUS_M, WALL_HEIGHT_M, WALL_THICKNESS_M
+
 # Schema name in the file -> vendored file in testbed/schemas/ (README.md there says where each came from).
 SCHEMA_FILES: dict[str, str] = {
     "foxglove.PoseInFrame": "foxglove.PoseInFrame.json",
@@ -319,10 +321,7 @@ class Recorder:
 
 # -- foxglove.SceneUpdate -----------------------------------------------------------------------------------
 
-WALL_HEIGHT_M = 0.3
-WALL_THICKNESS_M = 0.05
-HARVESTER_DIAMETER_M = 0.08
-HARVESTER_HEIGHT_M = 0.12
+HARVESTER_DIAMETER_M = 2 * HARVESTER_RADIUS_M
 ANCHOR_DIAMETER_M = 0.1
 
 

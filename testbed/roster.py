@@ -12,10 +12,10 @@ from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
 from agents.paths import FloorPaths
 from agents.wet import WetAgent, WetConfig, stops_from_plan
+from testbed.bodies import HARVESTER_RADIUS_M
 from testbed.scenario import Scenario
 
 WET_ID = "wet0"
-HARVESTER_RADIUS_M = 0.05  # the harvester body of robots/urdf/harvester.urdf
 # Noncooperative robots start at least this far from harvesters, walls, each other and the WET robot.
 START_GAP_M = 0.6
 

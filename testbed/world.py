@@ -26,16 +26,12 @@ import pybullet as pb
 from agents.drive import DriveLimits, wheel_speeds
 from agents.interface import Command
 from planner.models import MIN_DISTANCE_M, EnergyModel, harvested_power_w
+from testbed.bodies import WALL_HEIGHT_M, WALL_THICKNESS_M
 from testbed.scenario import Scenario
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "robots" / "urdf"
 
 WET_ROBOT_ID = "wet0"
-ROBOT_RADIUS_M = 0.18
-HARVESTER_RADIUS_M = 0.05
-HARVESTER_HEIGHT_M = 0.1
-WALL_THICKNESS_M = 0.05
-WALL_HEIGHT_M = 0.3
 WHEEL_RADIUS_M = DriveLimits.wheel_radius_m
 AXLE_M = DriveLimits.axle_m
 
