@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import sys
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import highspy
 import numpy as np
 from scipy import sparse
+
+from planner.highs import quiet_highs, shared_highs
 
 
 class UnreachableHarvesterError(ValueError):
@@ -55,7 +54,7 @@ def allocate_normalised(rate: np.ndarray, shape: tuple[int, int]) -> Allocation:
     lp.a_matrix_.start_ = csc.indptr.astype(np.int32)
     lp.a_matrix_.index_ = csc.indices.astype(np.int32)
     lp.a_matrix_.value_ = csc.data
-    solver = _solver()
+    solver = shared_highs()
     solver.passModel(lp)
     solver.run()
     if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
@@ -66,33 +65,6 @@ def allocate_normalised(rate: np.ndarray, shape: tuple[int, int]) -> Allocation:
                       np.maximum(np.asarray(solution.row_dual), 0.0))
 
 
-_SOLVER: list[highspy.Highs] = []
-
-
-def _solver() -> highspy.Highs:
-    """One HiGHS instance per process, made without its start-up banner on stdout."""
-    if not _SOLVER:
-        with _quiet_stdout():
-            solver = highspy.Highs()
-        solver.setOptionValue("output_flag", False)
-        _SOLVER.append(solver)
-    return _SOLVER[0]
-
-
-@contextmanager
-def _quiet_stdout():
-    # HiGHS prints its banner from C++ straight to file descriptor 1.
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 class DwellLp:
     """The dwell LP over a growing pool of columns, solved for any subset with a warm start.
 
@@ -101,11 +73,8 @@ class DwellLp:
     """
 
     def __init__(self, rows: int):
-        with _quiet_stdout():
-            self._highs = highspy.Highs()
-        self._highs.setOptionValue("output_flag", False)
         # Presolve would redo its work on the whole pool at every solve.
-        self._highs.setOptionValue("presolve", "off")
+        self._highs = quiet_highs(presolve="off")
         self._highs.addRows(rows, np.ones(rows), np.full(rows, highspy.kHighsInf), 0,
                             np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))
         self._rows = rows
@@ -119,10 +88,12 @@ class DwellLp:
     def add(self, rate: np.ndarray) -> np.ndarray:
         """Add columns (rows already divided by the requirement), switched off; their indices."""
         rate = np.asarray(rate, float).reshape(self._rows, -1)
-        csc = sparse.csc_matrix(rate)
+        # Column-wise nonzeros by hand: scipy.sparse's constructor costs more than the solve.
+        cols, rows = np.nonzero(rate.T)
         count = rate.shape[1]
-        self._highs.addCols(count, np.ones(count), np.zeros(count), np.zeros(count), csc.nnz,
-                            csc.indptr[:-1].astype(np.int32), csc.indices.astype(np.int32), csc.data)
+        starts = np.searchsorted(cols, np.arange(count)).astype(np.int32)
+        self._highs.addCols(count, np.ones(count), np.zeros(count), np.zeros(count), len(rows),
+                            starts, rows.astype(np.int32), rate[rows, cols])
         first = len(self._active)
         self._active = np.concatenate([self._active, np.zeros(count, dtype=bool)])
         return np.arange(first, first + count)

@@ -5,9 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linprog
+from scipy.spatial import ConvexHull, QhullError
 from sklearn.cluster import DBSCAN
 
+from planner.highs import INF, solve_dense_lp
 from planner.problem import Problem
 
 # The min-max distance is linearised over this many directions: the radius it reports is
@@ -67,10 +68,13 @@ def chebyshev_centre(
                   for s in ((lo, mid), (mid, hi))]
         found = [h for h in halves if h is not None]
         return min(found, key=lambda h: h[1]) if found else None
+    # Only the hull's corners constrain: distance, sector and clearance all hold for convex
+    # combinations of points that satisfy them.
+    corners = hull_corners(points)
     # Variables (a, b, r): for every point and direction u, u . (c - x) <= r.
-    dirs = np.tile(_DIRECTIONS, (len(points), 1))
+    dirs = np.tile(_DIRECTIONS, (len(corners), 1))
     rows = [np.column_stack([dirs, -np.ones(len(dirs))])]
-    rhs = [np.einsum("ij,ij->i", dirs, np.repeat(points, POLYGON_SIDES, axis=0))]
+    rhs = [np.einsum("ij,ij->i", dirs, np.repeat(corners, POLYGON_SIDES, axis=0))]
     if sector_deg is not None:
         # A hair inside the sector, so that no harvester sits exactly on its edge.
         lo, hi = np.radians(sector_deg) + np.radians(EDGE_SLACK_DEG) * np.array([1.0, -1.0])
@@ -78,20 +82,30 @@ def chebyshev_centre(
         e_hi = np.array([np.cos(hi), np.sin(hi)])
         mid = (lo + hi) / 2.0
         e_mid = np.array([np.cos(mid), np.sin(mid)])
-        for x in points:
+        for x in corners:
             # x - c counter-clockwise of e_lo, clockwise of e_hi, and clearance ahead along e_mid.
             rows.append(np.array([[-e_lo[1], e_lo[0], 0.0], [e_hi[1], -e_hi[0], 0.0], [*e_mid, 0.0]]))
             rhs.append(np.array([e_lo[0] * x[1] - e_lo[1] * x[0], x[0] * e_hi[1] - x[1] * e_hi[0],
                                  e_mid.dot(x) - clearance_m]))
-    box = [(None, None), (None, None), (0, None)]
+    lower, upper = np.array([-INF, -INF, 0.0]), np.full(3, INF)
     if bounds is not None:
-        box = [bounds[0], bounds[1], (0, None)]
-    res = linprog([0.0, 0.0, 1.0], A_ub=np.vstack(rows), b_ub=np.concatenate(rhs), bounds=box,
-                  method="highs")
-    if res.status != 0:
+        lower[:2] = [bounds[0][0], bounds[1][0]]
+        upper[:2] = [bounds[0][1], bounds[1][1]]
+    x = solve_dense_lp(np.array([0.0, 0.0, 1.0]), np.vstack(rows), np.concatenate(rhs), lower, upper)
+    if x is None:
         return None
-    centre = res.x[:2]
+    centre = x[:2]
     return centre, float(np.max(np.linalg.norm(points - centre, axis=1)))
+
+
+def hull_corners(points: np.ndarray) -> np.ndarray:
+    """The corners of the points' convex hull (all points when they are too few or collinear)."""
+    if len(points) < 4:
+        return points
+    try:
+        return points[ConvexHull(points).vertices]
+    except QhullError:
+        return points
 
 
 def repair_anchor(problem: Problem, point: np.ndarray, rounds: int = 12) -> np.ndarray | None:

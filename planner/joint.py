@@ -151,6 +151,13 @@ class _Search:
         """Best reduced cost over beams of every candidate: negative means it would help the LP."""
         return 1.0 - np.einsum("kmn,k->mn", self.cand_rate, s.duals).max(axis=1)
 
+    @staticmethod
+    def lp_floor(s: _State, rc: float = 0.0) -> float:
+        """A lower bound on the LP after dropping any anchors of `s` and adding one candidate of
+        reduced cost `rc`: the old duals, scaled down until that candidate's row fits, stay
+        dual feasible (weak duality)."""
+        return float(s.duals.sum()) / max(1.0, 1.0 - rc)
+
     def gradients(self, s: _State) -> np.ndarray:
         """d(tour time + LP value)/d(anchor position) for every anchor, beams held fixed: (S, 2)."""
         motion = self.problem.motion
@@ -212,7 +219,7 @@ class _Search:
         moved = [repair_anchor(self.problem, p) for p in points]
         return None if any(q is None for q in moved) else np.array(moved)
 
-    def drops(self, s: _State, limit: int) -> list[np.ndarray]:
+    def drops(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
         """Anchors removed, most promising first (travel saved against dwell they carry)."""
         if len(s.points) <= 1:
             return []
@@ -220,9 +227,10 @@ class _Search:
         path = [0, *range(1, len(s.points) + 1), 0]
         saved = [times[path[i], path[i + 1]] + times[path[i + 1], path[i + 2]] - times[path[i], path[i + 2]]
                  - s.dwell[i].sum() for i in range(len(s.points))]
-        return [np.delete(s.points, i, axis=0) for i in np.argsort(saved)[::-1][:limit]]
+        floor = self.lp_floor(s)
+        return [(np.delete(s.points, i, axis=0), floor) for i in np.argsort(saved)[::-1][:limit]]
 
-    def additions(self, s: _State, limit: int) -> list[np.ndarray]:
+    def additions(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
         """Candidates inserted where they cost least, ranked by insertion time + LP promise."""
         rc = self.reduced_costs(s)
         useful = np.nonzero(rc < -1e-9)[0]
@@ -237,9 +245,10 @@ class _Search:
         pos = np.argmin(added, axis=1)
         score = added[np.arange(len(useful)), pos] + rc[useful] * scale
         best = np.argsort(score, kind="stable")[:limit]
-        return [np.insert(s.points, pos[j], self.cands[useful[j]], axis=0) for j in best]
+        return [(np.insert(s.points, pos[j], self.cands[useful[j]], axis=0), self.lp_floor(s, rc[useful[j]]))
+                for j in best]
 
-    def swaps(self, s: _State, limit: int) -> list[np.ndarray]:
+    def swaps(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
         """An anchor replaced in place by a candidate, ranked by travel change + LP promise."""
         rc = self.reduced_costs(s)
         nodes = np.vstack([self.start, s.points, self.start])
@@ -265,7 +274,7 @@ class _Search:
                     seen.add((i, c))
                     pts = s.points.copy()
                     pts[i] = self.cands[c]
-                    moves.append(pts)
+                    moves.append((pts, self.lp_floor(s, rc[c])))
         return moves
 
     def descend(self, s: _State, limit: int, deadline: float | None, relocate: bool = False) -> _State:
@@ -286,10 +295,14 @@ class _Search:
     def _first_improvement(self, s: _State, limit: int) -> _State | None:
         # Moves are evaluated in the order they keep (drop, cheapest insertion, in place), which
         # is cheap; the tour is re-solved only for the move taken.
+        threshold = s.cost * (1 - GAIN)
         for kind in (self.drops, self.additions, self.swaps):
-            for pts in kind(s, limit):
+            for pts, floor in kind(s, limit):
+                # A move whose tour plus LP lower bound cannot gain is not worth its LP.
+                if tour_cost(self.times(pts), list(range(1, len(pts) + 1))) + floor >= threshold:
+                    continue
                 cand = self.state(pts)
-                if cand.cost < s.cost * (1 - GAIN):
+                if cand.cost < threshold:
                     if len(pts) > HELD_KARP_MAX:
                         return cand
                     better = self.state(cand.points, reorder=True)
@@ -338,7 +351,7 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
             best = s
     # Deep drops: an anchor removed and the rest searched again, which escapes optima where
     # one stop fewer only pays once the others have moved.
-    for pts in search.drops(best, budget.moves_per_pass):
+    for pts, _ in search.drops(best, budget.moves_per_pass):
         s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass, deadline)
         if s.cost < best.cost - 1e-9:
             best = s

@@ -37,20 +37,21 @@ def held_karp(times: np.ndarray) -> tuple[list[int], float]:
     n = times.shape[0] - 1
     if n == 0:
         return [], 0.0
-    inner = times[1:, 1:]
+    inner_t = times[1:, 1:].T
     dp = np.full((1 << n, n), np.inf)
     parent = np.full((1 << n, n), -1, dtype=np.int64)
-    for j in range(n):
-        dp[1 << j, j] = times[0, j + 1]
+    bits = 1 << np.arange(n)
+    dp[bits, np.arange(n)] = times[0, 1:]
     by_size = _masks_by_size(n)
     for size in range(2, n + 1):
-        masks = by_size[size]
-        for j in range(n):
-            mj = masks[(masks >> j) & 1 == 1]
-            cand = dp[mj ^ (1 << j)] + inner[:, j]
-            best = np.argmin(cand, axis=1)
-            dp[mj, j] = cand[np.arange(len(mj)), best]
-            parent[mj, j] = best
+        # Every (subset of this size, last node j) at once: cand[m, j, i] ends ... i -> j.
+        masks = by_size[size][:, None]
+        has = (masks & bits) != 0
+        cand = dp[masks ^ bits] + inner_t
+        best = np.argmin(cand, axis=2)
+        value = np.take_along_axis(cand, best[..., None], axis=2)[..., 0]
+        dp[masks, np.arange(n)] = np.where(has, value, np.inf)
+        parent[masks, np.arange(n)] = np.where(has, best, -1)
     full = (1 << n) - 1
     closing = dp[full] + times[1:, 0]
     last = int(np.argmin(closing))
