@@ -8,6 +8,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from sklearn.cluster import DBSCAN
 
+from planner.allocation import UnreachableHarvesterError, allocate
 from planner.highs import INF, solve_dense_lp
 from planner.problem import Problem
 
@@ -159,6 +160,22 @@ def cluster_anchors(problem: Problem, cluster: np.ndarray) -> list[tuple[np.ndar
     return found
 
 
+def _quickest(problem: Problem, cluster: np.ndarray, found: list[tuple[np.ndarray, float, str]]) -> int:
+    """Which of a cluster's centres charges the cluster alone in the least dwell (ties: the
+    smallest worst-case distance): a beam-aware centre beside the cluster often beats the
+    omnidirectional one in its middle that needs every beam."""
+    table = problem.planning_energy.power_table(problem.harvesters[cluster], np.array([f[0] for f in found]))
+    req = np.asarray(problem.requirement_j, float)[cluster]
+
+    def dwell(i: int) -> float:
+        try:
+            return allocate(table[:, i:i + 1, :], req).total_s
+        except UnreachableHarvesterError:
+            return float("inf")
+
+    return min(range(len(found)), key=lambda i: (dwell(i), found[i][1]))
+
+
 def ring_points(problem: Problem) -> np.ndarray:
     """Points beside every harvester, placed so it sits mid-beam or between two beams."""
     c = problem.min_anchor_clearance_m
@@ -188,9 +205,10 @@ def candidate_anchors(problem: Problem) -> Candidates:
     everything = [np.arange(len(problem.harvesters))]
     # Most clusters recur across radii: their centres are computed once.
     centres: dict[tuple[int, ...], list[tuple[np.ndarray, float, str]]] = {}
+    quickest: dict[tuple[int, ...], int] = {}
     # Each DBSCAN radius gives a clustering; so does the whole floor as one cluster (one stop).
     for clusters in [dbscan_clusters(problem.harvesters, eps) for eps in problem.dbscan_eps_m] + [everything]:
-        chosen = []
+        chosen, quick = [], []
         for cluster in clusters:
             key = tuple(int(i) for i in cluster)
             if key not in centres:
@@ -200,10 +218,14 @@ def candidate_anchors(problem: Problem) -> Candidates:
                 points.append(p)
                 kinds.append(kind)
             if found:
-                # The cluster's initial anchor: the centre with the smallest worst-case distance.
-                best = min(range(len(found)), key=lambda i: found[i][1])
-                chosen.append(len(points) - len(found) + best)
-        initial.append(chosen)
+                # The cluster's initial anchor: the centre with the smallest worst-case distance,
+                # and in a second selection the one that charges the cluster quickest.
+                first = len(points) - len(found)
+                chosen.append(first + min(range(len(found)), key=lambda i: found[i][1]))
+                if key not in quickest:
+                    quickest[key] = _quickest(problem, cluster, found)
+                quick.append(first + quickest[key])
+        initial.extend([chosen, quick])
     extra = [(ring_points(problem), "ring"), (grid_points(problem), "grid")]
     for pts, kind in extra:
         ok = pts[problem.anchor_is_allowed(pts)]

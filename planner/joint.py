@@ -1,12 +1,14 @@
 """Joint anchor selection, route and dwell: iterated local search around route + allocation.
 
 Drop, add and swap moves over the candidate anchors, ranked by the LP's reduced costs and
-travel estimates so that only promising ones are solved, descend from several starts (each
-DBSCAN radius's K-Chebyshev anchors, one stop for all, a stop beside each harvester); kicks
-from the best plan so far make it an iterated local search; deep drops re-search without one
-anchor; finally relocation (L-BFGS-B on the gradient the LP's duals give) moves anchors off the
-candidate list to where motion and charging balance. Every random choice comes from the
-problem's seed and every budget is a count, so a seed fixes the plan."""
+travel estimates so that only promising ones are solved (and skipped when the LP's dual bound
+shows they cannot gain), descend from several starts (each DBSCAN radius's K-Chebyshev
+anchors, one stop for all, a stop beside each harvester). The best local optima are then
+polished: kicks (shakes to nearby candidates, or drop-and-add) from the best make it an
+iterated local search; deep drops re-search without one anchor; finally relocation (L-BFGS-B
+on the gradient the LP's duals give) moves anchors off the candidate list to where motion and
+charging balance. Every random choice comes from the problem's seed and every budget is a
+count, so a seed fixes the plan."""
 
 from __future__ import annotations
 
@@ -27,7 +29,11 @@ from planner.route import HELD_KARP_MAX, solve_tour, tour_cost
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
 TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
-STARTS = 6  # descents from the best of the starting selections
+STARTS = 4  # descents from the best of the starting selections
+ELITE = 2  # local optima polished by kicks (the best only), deep drops and relocation
+SHAKE_P = 0.5  # a kick's chance to move anchors to nearby candidates (else drop and add)
+SHAKE_NEAR = 12  # a shaken anchor moves to one of this many nearest candidates
+SHAKE_ADD = 0.5  # a shake's chance to also add a candidate near the moved anchor
 DENSE_START_MAX = 40  # up to this many harvesters, also start from a stop beside each
 POOL_MIN = 400  # columns the LP pool may hold before it is rebuilt ...
 POOL_FACTOR = 4  # ... or this many times the columns of the LP at hand
@@ -101,6 +107,10 @@ class _Search:
             for j, i in enumerate(new):
                 self.pool_cols[keys[i]] = first + j * n
         return np.concatenate([np.arange(self.pool_cols[key], self.pool_cols[key] + n) for key in keys])
+
+    def set_key(self, points: np.ndarray) -> tuple:
+        """A key for a set of anchors, whatever their order."""
+        return tuple(sorted(self._key(p) for p in points))
 
     def times(self, points: np.ndarray) -> np.ndarray:
         nodes = np.vstack([self.start, points])
@@ -310,7 +320,10 @@ class _Search:
         return None
 
     def kick(self, s: _State) -> np.ndarray:
-        """A random perturbation of a good plan: drop one anchor, add one or two candidates."""
+        """A random perturbation of a good plan: a shake, or drop one anchor and add one or two
+        candidates of good reduced cost."""
+        if self.rng.random() < SHAKE_P:
+            return self.shake(s)
         pts = s.points.copy()
         if len(pts) > 1 and self.rng.random() < 0.7:
             pts = np.delete(pts, self.rng.integers(len(pts)), axis=0)
@@ -318,6 +331,20 @@ class _Search:
         pool = np.argsort(rc)[: max(10, len(self.cands) // 20)]
         for c in self.rng.choice(pool, size=1 + int(self.rng.random() < 0.4), replace=False):
             pts = np.vstack([pts, self.cands[c]])
+        return pts
+
+    def shake(self, s: _State) -> np.ndarray:
+        """Move one or two anchors to random candidates nearby, and maybe add one near them."""
+        pts = s.points.copy()
+        moved = self.rng.choice(len(pts), size=min(len(pts), 1 + int(self.rng.random() < 0.5)), replace=False)
+        for i in moved:
+            d = np.linalg.norm(self.cands - pts[i], axis=1)
+            near = np.argsort(d)[1:SHAKE_NEAR + 1]
+            pts[i] = self.cands[self.rng.choice(near)]
+        if self.rng.random() < SHAKE_ADD:
+            d = np.linalg.norm(self.cands - pts[moved[0]], axis=1)
+            near = np.argsort(d)[1:3 * SHAKE_NEAR + 1]
+            pts = np.vstack([pts, self.cands[self.rng.choice(near)]])
         return pts
 
 
@@ -338,25 +365,31 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
         inits.add(tuple(sorted({int(i) for i in np.argmin(d, axis=1)})))
     starts = sorted((search.state(candidates.points[list(init)], reorder=True) for init in sorted(inits)),
                     key=lambda s: s.cost)
-    best = None
+    optima: dict[tuple, _State] = {}
     for s in starts[:STARTS]:
         s = search.descend(s, budget.moves_per_pass, deadline)
-        if best is None or s.cost < best.cost:
-            best = s
-    for _ in range(budget.kicks):
-        if deadline is not None and time.monotonic() > deadline:
-            break
-        s = search.descend(search.state(search.kick(best), reorder=True), budget.moves_per_pass, deadline)
-        if s.cost < best.cost - 1e-9:
-            best = s
-    # Deep drops: an anchor removed and the rest searched again, which escapes optima where
-    # one stop fewer only pays once the others have moved.
-    for pts, _ in search.drops(best, budget.moves_per_pass):
-        s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass, deadline)
-        if s.cost < best.cost - 1e-9:
-            best = s
-    # Relocation is dear (an LP per step): it polishes the best selection, not every one.
-    best = search.descend(best, budget.moves_per_pass, deadline, relocate=True)
+        optima.setdefault(search.set_key(s.points), s)
+    # Deep drops and relocation polish a few of the best local optima, not only the best:
+    # relocation gains more on some plans than on others, and so reorders them. Kicks, the
+    # dearest part, start from the best alone.
+    elite = sorted(optima.values(), key=lambda s: s.cost)[:ELITE]
+    finals = []
+    for rank, best in enumerate(elite):
+        for _ in range(budget.kicks if rank == 0 else 0):
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            s = search.descend(search.state(search.kick(best), reorder=True), budget.moves_per_pass, deadline)
+            if s.cost < best.cost - 1e-9:
+                best = s
+        # Deep drops: an anchor removed and the rest searched again, which escapes optima where
+        # one stop fewer only pays once the others have moved.
+        for pts, _ in search.drops(best, budget.moves_per_pass):
+            s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass, deadline)
+            if s.cost < best.cost - 1e-9:
+                best = s
+        # Relocation is dear (an LP per step): it polishes the elite, not every selection.
+        finals.append(search.descend(best, budget.moves_per_pass, deadline, relocate=True))
+    best = min(finals, key=lambda s: s.cost)
     return finish(problem, "joint", best.points, candidates=candidates.points, t0=t0,
                   extra={"evaluations": search.evaluations})
 
