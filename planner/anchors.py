@@ -8,7 +8,6 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from sklearn.cluster import DBSCAN
 
-from planner.allocation import UnreachableHarvesterError, allocate
 from planner.highs import INF, solve_dense_lp
 from planner.problem import Problem
 
@@ -165,15 +164,13 @@ def _quickest(problem: Problem, cluster: np.ndarray, found: list[tuple[np.ndarra
     smallest worst-case distance): a beam-aware centre beside the cluster often beats the
     omnidirectional one in its middle that needs every beam."""
     table = problem.planning_energy.power_table(problem.harvesters[cluster], np.array([f[0] for f in found]))
-    req = np.asarray(problem.requirement_j, float)[cluster]
-
-    def dwell(i: int) -> float:
-        try:
-            return allocate(table[:, i:i + 1, :], req).total_s
-        except UnreachableHarvesterError:
-            return float("inf")
-
-    return min(range(len(found)), key=lambda i: (dwell(i), found[i][1]))
+    need = np.asarray(problem.requirement_j, float)[cluster][:, None, None] / np.maximum(table, 1e-30)
+    # The dwell when each harvester is charged by its best beam alone: feasible, and cheaper to
+    # rank by than the LP.
+    best = np.argmin(need, axis=2)  # (K, M)
+    beams = table.shape[2]
+    dwell = [sum(np.max(need[best[:, m] == n, m, n], initial=0.0) for n in range(beams)) for m in range(len(found))]
+    return min(range(len(found)), key=lambda m: (dwell[m], found[m][1]))
 
 
 def ring_points(problem: Problem) -> np.ndarray:

@@ -23,20 +23,22 @@ from planner.anchors import Candidates, candidate_anchors, repair_anchor
 from planner.models import motion_times
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
-from planner.route import HELD_KARP_MAX, solve_tour, tour_cost
+from planner.route import solve_tour, tour_cost
 
 # During the search, power below this fraction of a harvester's best candidate power counts as
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
 TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
+STEPS = (0.3, 0.1, 0.03)
+RELOCATE_AGAIN = 2e-3  # relocate again only after a relocation that gained this fraction
 STARTS = 4  # descents from the best of the starting selections
 ELITE = 2  # local optima polished by kicks (the best only), deep drops and relocation
 SHAKE_P = 0.5  # a kick's chance to move anchors to nearby candidates (else drop and add)
 SHAKE_NEAR = 12  # a shaken anchor moves to one of this many nearest candidates
 SHAKE_ADD = 0.5  # a shake's chance to also add a candidate near the moved anchor
 DENSE_START_MAX = 40  # up to this many harvesters, also start from a stop beside each
-POOL_MIN = 400  # columns the LP pool may hold before it is rebuilt ...
-POOL_FACTOR = 4  # ... or this many times the columns of the LP at hand
+POOL_MIN = 200  # columns the LP pool may hold before it is rebuilt ...
+POOL_FACTOR = 2  # ... or this many times the columns of the LP at hand
 # A move must gain at least this fraction of the mission time to be taken.
 GAIN = 1e-4
 
@@ -67,9 +69,12 @@ class _Search:
         # Power columns of every point seen so far, candidates first.
         self.columns = {self._key(p): self.cand_rate[:, i, :] for i, p in enumerate(self.cands)}
         self.start = np.asarray(problem.start, float)
+        # Travel time is distance over speed unless rounds have refined it.
+        motion = problem.motion
+        self.plain_motion = motion.pace is None and not motion.overhead_s and not motion.edges
         self.lp_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
         self.pool = DwellLp(len(self.req))
-        self.pool_cols: dict[tuple, int] = {}
+        self.pool_cols: dict[tuple, np.ndarray] = {}
         self.tour_cache: dict[tuple, tuple[list[int], float]] = {}
         self.evaluations = 0
         self.rng = np.random.default_rng(problem.seed)
@@ -83,9 +88,9 @@ class _Search:
     def _truncate(self, rate: np.ndarray) -> np.ndarray:
         return np.where(rate >= self.floor[:, None, None], rate, 0.0)
 
-    def rate_of(self, points: np.ndarray) -> np.ndarray:
+    def rate_of(self, points: np.ndarray, keys: list[tuple] | None = None) -> np.ndarray:
         """Normalised, truncated power table (K, S, N) for arbitrary anchor points."""
-        keys = [self._key(p) for p in points]
+        keys = keys or [self._key(p) for p in points]
         new = [i for i, key in enumerate(keys) if key not in self.columns]
         if new:
             table = self.energy.power_table(self.problem.harvesters, points[new]) / self.req[:, None, None]
@@ -105,12 +110,18 @@ class _Search:
         if new:
             first = self.pool.add(rate[:, new, :].reshape(rate.shape[0], -1))[0]
             for j, i in enumerate(new):
-                self.pool_cols[keys[i]] = first + j * n
-        return np.concatenate([np.arange(self.pool_cols[key], self.pool_cols[key] + n) for key in keys])
+                self.pool_cols[keys[i]] = np.arange(first + j * n, first + (j + 1) * n)
+        return np.concatenate([self.pool_cols[key] for key in keys])
 
     def set_key(self, points: np.ndarray) -> tuple:
         """A key for a set of anchors, whatever their order."""
         return tuple(sorted(self._key(p) for p in points))
+
+    def tour_time(self, points: np.ndarray) -> float:
+        """Time of the closed tour start -> points (in order) -> start."""
+        path = np.vstack([self.start, points, self.start])
+        return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum() / self.problem.motion.velocity_mps
+                     * self.problem.motion.scale) if self.plain_motion else tour_cost(self.times(points), list(range(1, len(points) + 1)))
 
     def times(self, points: np.ndarray) -> np.ndarray:
         nodes = np.vstack([self.start, points])
@@ -119,12 +130,12 @@ class _Search:
     def lp(self, points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """LP value, dwell (in the given order) and duals for a set of anchors, cached by set."""
         keys = [self._key(p) for p in points]
-        order = sorted(range(len(points)), key=lambda i: keys[i])
+        order = sorted(range(len(points)), key=keys.__getitem__)
         key = tuple(keys[i] for i in order)
         hit = self.lp_cache.get(key)
         if hit is None:
             self.evaluations += 1
-            rate = self.rate_of(points[order])
+            rate = self.rate_of(points[order], list(key))
             k, s, n = rate.shape
             if np.any(rate.reshape(k, -1).max(axis=1, initial=0.0) <= 0):
                 hit = (float("inf"), np.zeros((s, n)), np.zeros(k))
@@ -138,8 +149,9 @@ class _Search:
         dwell[order] = dwell_sorted
         return total, dwell, duals
 
-    def state(self, points: np.ndarray, *, reorder: bool = False) -> _State:
-        """Evaluate anchors in the given order (or in the best order, with `reorder`)."""
+    def state(self, points: np.ndarray, *, reorder: bool = False, tour: float | None = None) -> _State:
+        """Evaluate anchors in the given order (or in the best order, with `reorder`); `tour`,
+        if given, is the time of that order."""
         points = np.asarray(points, float).reshape(-1, 2)
         if reorder and len(points) > 1:
             # The best tour depends on the set alone: solved once per set, in sorted order.
@@ -149,9 +161,8 @@ class _Search:
                 self.tour_cache[key] = solve_tour(self.times(points), list(range(1, len(points) + 1)))
             order, tour = self.tour_cache[key]
             points = points[np.array(order) - 1]
-        else:
-            times = self.times(points)
-            tour = tour_cost(times, list(range(1, len(points) + 1)))
+        elif tour is None:
+            tour = self.tour_time(points)
         total, dwell, duals = self.lp(points) if len(points) else (float("inf"), np.zeros((0, 0)), None)
         return _State(points, tour + total, tour, dwell, duals)
 
@@ -212,7 +223,7 @@ class _Search:
             norm = np.linalg.norm(g)
             if norm < 1e-9:
                 continue
-            for step in (0.3, 0.1, 0.03):
+            for step in STEPS:
                 pts = s2.points.copy()
                 q = repair_anchor(self.problem, pts[i] - step * g / norm)
                 if q is None:
@@ -291,32 +302,33 @@ class _Search:
         """Local search: drop, add or swap while one improves; then (if asked) relocate, and again."""
         while deadline is None or time.monotonic() < deadline:
             moved = self._first_improvement(s, limit)
-            if moved is None and len(s.points) > HELD_KARP_MAX:
-                # Long tours are re-solved (by OR-Tools) only once the moves run out.
+            if moved is None:
+                # The tour is re-solved only once the moves run out: moves keep a good order
+                # (drop, cheapest insertion, in place), and most would not change it.
                 better = self.state(s.points, reorder=True)
                 moved = better if better.cost < s.cost * (1 - GAIN) else None
             if moved is None:
                 moved = self.relocate(s) if relocate and self.relocating else s
                 if moved is s:
                     return s
+                # A relocation that gains little would be followed by one that gains nothing,
+                # at the price of a few dozen LPs.
+                relocate = moved.cost < s.cost * (1 - RELOCATE_AGAIN)
             s = moved
         return s
 
     def _first_improvement(self, s: _State, limit: int) -> _State | None:
-        # Moves are evaluated in the order they keep (drop, cheapest insertion, in place), which
-        # is cheap; the tour is re-solved only for the move taken.
+        # Moves are evaluated in the order they keep (drop, cheapest insertion, in place).
         threshold = s.cost * (1 - GAIN)
         for kind in (self.drops, self.additions, self.swaps):
             for pts, floor in kind(s, limit):
                 # A move whose tour plus LP lower bound cannot gain is not worth its LP.
-                if tour_cost(self.times(pts), list(range(1, len(pts) + 1))) + floor >= threshold:
+                tour = self.tour_time(pts)
+                if tour + floor >= threshold:
                     continue
-                cand = self.state(pts)
+                cand = self.state(pts, tour=tour)
                 if cand.cost < threshold:
-                    if len(pts) > HELD_KARP_MAX:
-                        return cand
-                    better = self.state(cand.points, reorder=True)
-                    return better if better.cost < cand.cost else cand
+                    return cand
         return None
 
     def kick(self, s: _State) -> np.ndarray:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 from functools import cache
 
 import numpy as np
@@ -13,8 +12,8 @@ HELD_KARP_MAX = 12  # exact dynamic programming up to this many stops; OR-Tools 
 
 def tour_cost(times: np.ndarray, order: list[int]) -> float:
     """Time of the closed tour 0 -> order... -> 0."""
-    path = [0, *order, 0]
-    return float(sum(times[a, b] for a, b in itertools.pairwise(path)))
+    path = np.array([0, *order, 0])
+    return float(times[path[:-1], path[1:]].sum())
 
 
 def solve_tour(times: np.ndarray, initial: list[int] | None = None) -> tuple[list[int], float]:

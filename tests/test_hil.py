@@ -63,8 +63,8 @@ def power_samples(rng: np.random.Generator, d: np.ndarray, curve: HarvesterCurve
 def six_problem(layout: str = "clusters") -> Problem:
     """Six harvesters in three pairs (a plan of several stops), or on a ring (charged from afar)."""
     if layout == "clusters":
-        h = np.array([[1.2, 1.0], [1.6, 1.3], [4.2, 1.1], [4.5, 1.6], [2.8, 4.3], [3.3, 4.6]])
-        size = 5.0
+        h = np.array([[1.2, 1.0], [1.6, 1.3], [6.8, 1.1], [7.1, 1.6], [3.8, 6.9], [4.3, 7.2]])
+        size = 8.0
     else:
         ang = np.linspace(0, 2 * np.pi, 6, endpoint=False) + 0.3
         h = np.c_[3 + 2.0 * np.cos(ang), 3 + 2.0 * np.sin(ang)]
@@ -319,7 +319,9 @@ def test_refine_candidates_warm_starts_and_detours(rounds):
     # Every detour point lies beside an end of the slow leg, on the side the robot found room.
     side = (detours - a_) @ normal
     assert np.all(side > 0.1)
-    assert np.all(np.minimum(np.linalg.norm(detours - a_, axis=1), np.linalg.norm(detours - b_, axis=1)) < 0.7)
+    # Shifted by at most 0.6 m, then perhaps pushed off a harvester by up to its clearance.
+    reach = 0.6 + problem.min_anchor_clearance_m
+    assert np.all(np.minimum(np.linalg.norm(detours - a_, axis=1), np.linalg.norm(detours - b_, axis=1)) < reach)
     again = plan_joint(refined, out)
     assert again.total_s <= finish(refined, "joint", first.anchors).total_s * (1 + 1e-6)
 
