@@ -31,7 +31,7 @@ TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
 STEPS = (0.3, 0.1, 0.03)
 RELOCATE_AGAIN = 2e-3  # relocate again only after a relocation that gained this fraction
-STARTS = 4  # descents from the best of the starting selections
+STARTS = 6  # descents from the best of the starting selections
 ELITE = 2  # local optima polished by kicks (the best only), deep drops and relocation
 SHAKE_P = 0.5  # a kick's chance to move anchors to nearby candidates (else drop and add)
 SHAKE_NEAR = 12  # a shaken anchor moves to one of this many nearest candidates
@@ -184,11 +184,11 @@ class _Search:
         motion = self.problem.motion
         nodes = np.vstack([self.start, s.points, self.start])
         grads = np.zeros_like(s.points)
-        for i, p in enumerate(s.points):
-            for q in (nodes[i], nodes[i + 2]):
-                d = np.linalg.norm(p - q)
-                if d > 1e-9:
-                    grads[i] += (p - q) / d / motion.velocity_mps * motion.scale
+        # Each anchor pulls along the unit vectors from its neighbours on the tour.
+        for q in (nodes[:-2], nodes[2:]):
+            diff = s.points - q
+            d = np.linalg.norm(diff, axis=1, keepdims=True)
+            grads += np.where(d > 1e-9, diff / np.maximum(d, 1e-9), 0.0) / motion.velocity_mps * motion.scale
         grad_rate = self.energy.power_gradient(self.problem.harvesters, s.points) / self.req[:, None, None, None]
         # Envelope theorem: d(LP)/d(rate[k, j]) = -duals[k] * dwell[j].
         grads -= np.einsum("k,mn,kmnc->mc", s.duals, s.dwell, grad_rate)
@@ -237,7 +237,10 @@ class _Search:
         return s2 if s2.cost < s.cost * (1 - GAIN) else s
 
     def _projected(self, points: np.ndarray) -> np.ndarray | None:
-        moved = [repair_anchor(self.problem, p) for p in points]
+        ok = self.problem.anchor_is_allowed(points)
+        if ok.all():
+            return points
+        moved = [p if good else repair_anchor(self.problem, p) for p, good in zip(points, ok, strict=True)]
         return None if any(q is None for q in moved) else np.array(moved)
 
     def drops(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
