@@ -6,6 +6,7 @@ Scenarios: paper20 and random clustered ones of 8, 12, 20 and 30 harvesters.
 
 Run from the repository root:
   .venv/bin/python -m benchmarks.grid_reference [--kicks 60 | --minutes 2] [--sizes 8 12 20 30]
+  (`--minutes 2 --sizes` searches paper20 alone for two minutes)
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def main() -> None:
     parser.add_argument("--kicks", type=int, default=60, help="kicks of each grid search (counted: reproducible)")
     parser.add_argument("--minutes", type=float, default=None,
                         help="instead of --kicks, a wall-clock budget for each grid search")
-    parser.add_argument("--sizes", type=int, nargs="+", default=sorted(SEEDS), help="random scenario sizes")
+    parser.add_argument("--sizes", type=int, nargs="*", default=sorted(SEEDS),
+                        help="random scenario sizes (none: paper20 alone)")
     parser.add_argument("--seeds", type=int, default=None, help="seeds per size (default 5, 10, 15, 5)")
     args = parser.parse_args()
     cases = [("paper20", load(ROOT / "scenarios" / "paper20.toml").problem())]

@@ -117,8 +117,11 @@ def test_joint_is_within_two_percent_of_the_exact_milp():
     assert max(gaps) <= 0.02, gaps
 
 
-def test_joint_is_no_worse_than_a_grid_search():
-    problem = random_scenario(8, 2, size_m=6.0).problem()
+@pytest.mark.parametrize("k, seed", [(8, 1), (12, 9)])
+def test_joint_is_no_worse_than_a_grid_search(k, seed):
+    # Both lost to the grid before shake kicks and quickest-centre starts (by 1.8% and 8.6%:
+    # random12-s9 is charged best from one stop beside the floor's harvesters, all in one beam).
+    problem = random_scenario(k, seed).problem()
     joint = plan_joint(problem)
     grid = plan_grid_reference(problem, spacing_m=0.5, kicks=40)
     assert joint.total_s <= grid.total_s * 1.001

@@ -5,6 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
+from planner.allocation import allocate
 from planner.anchors import candidate_anchors, chebyshev_centre, dbscan_clusters
 from planner.models import bearings_deg, in_sector
 from planner.route import held_karp, ortools_tour, solve_tour, tour_cost
@@ -70,3 +71,20 @@ def test_candidates_are_reachable_and_rich():
     assert {"chebyshev-beam", "ring", "grid"} <= set(cands.kinds)
     assert len(cands.points) > 5 * len(problem.harvesters)
     assert all(init for init in cands.initial)
+
+
+def test_one_stop_start_is_the_centre_that_charges_quickest():
+    # random12-s9: every harvester fits one beam from beside the group, which charges them far
+    # sooner than the omnidirectional centre in their middle, which needs every beam.
+    problem = random_scenario(12, 9).problem()
+    cands = candidate_anchors(problem)
+    singles = sorted({init for init in cands.initial if len(init) == 1})
+    assert {cands.kinds[i] for (i,) in singles} == {"chebyshev", "chebyshev-beam"}
+    table = problem.planning_energy.power_table(problem.harvesters, cands.points)
+
+    def dwell(i):
+        return allocate(table[:, i:i + 1, :], problem.requirement_j).total_s
+
+    (omni,) = [i for (i,) in singles if cands.kinds[i] == "chebyshev"]
+    (beam,) = [i for (i,) in singles if cands.kinds[i] == "chebyshev-beam"]
+    assert dwell(beam) < 0.8 * dwell(omni)
