@@ -9,7 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from agents.interface import AgentEvent, Command, Neighbour, Observation
-from testbed.recorder import Recorder
+from testbed.recorder_process import PipedRecorder
 from testbed.report import Event, RoundRecord
 from testbed.roster import WET_ID, orca_params, robot_ids, robot_starts
 from testbed.scenario import Scenario
@@ -42,7 +42,7 @@ class PhysicsRound:
         self.world = World(scenario, robot_starts(scenario, seed), physics_hz=physics_hz,
                            solver_iterations=solver_iterations, gui=gui)
         try:
-            self.recorder = (Recorder(log_path, scenario_text=scenario.text, run=dict(run_meta or {}))
+            self.recorder = (PipedRecorder(log_path, scenario_text=scenario.text, run=dict(run_meta or {}))
                              if log_path else None)
         except BaseException:
             self.world.close()

@@ -41,9 +41,12 @@ _prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
 _prctl.restype = ctypes.c_int
 
 
-def _die_with(parent_pid: int, sig: int) -> Callable[[], None]:
-    # Runs in the forked child before exec: keep it to the bound prctl call and two syscalls.
+def _die_with(parent_pid: int, sig: int, block: bool = False) -> Callable[[], None]:
+    # Runs in the forked child before exec: keep it to the bound prctl call and a few syscalls.
     def preexec() -> None:
+        if block:
+            # The mask survives exec: the signal waits until the child has a handler for it.
+            signal.pthread_sigmask(signal.SIG_BLOCK, {sig})
         _prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)
         if os.getppid() != parent_pid:  # the parent died before prctl took effect
             os._exit(PARENT_GONE_STATUS)
@@ -97,8 +100,12 @@ class Child:
 
 def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
           log_path: str | Path | None = None, cwd: str | Path | None = None,
-          deathsig: int = signal.SIGKILL) -> Child:
-    """Start `argv` in its own session and process group, killed by `deathsig` when this process dies."""
+          deathsig: int = signal.SIGKILL, stdin: int = subprocess.DEVNULL,
+          block_deathsig: bool = False) -> Child:
+    """Start `argv` in its own session and process group, killed by `deathsig` when this process dies.
+
+    `stdin=subprocess.PIPE` gives the parent a pipe to the child in `child.popen.stdin`. With
+    `block_deathsig` the child starts with `deathsig` blocked, to unblock once it handles it."""
     log = None
     if log_path is not None:
         log_path = Path(log_path)
@@ -109,8 +116,8 @@ def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = Non
         # prctl call bound before the fork and a getppid, which is why it is fine with Zenoh's threads.
         popen = subprocess.Popen(
             list(argv), env=None if env is None else dict(env), cwd=cwd,
-            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT if log else None,
-            start_new_session=True, preexec_fn=_die_with(os.getpid(), deathsig))  # noqa: PLW1509
+            stdin=stdin, stdout=log, stderr=subprocess.STDOUT if log else None,
+            start_new_session=True, preexec_fn=_die_with(os.getpid(), deathsig, block_deathsig))  # noqa: PLW1509
     finally:
         if log is not None:
             log.close()

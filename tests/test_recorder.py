@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import jsonschema
@@ -18,6 +19,7 @@ from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.logfile import Log, LogError, read_log
 from testbed.recorder import SCHEMA_FILES, Recorder, _encode, pose_dict, pose_json, schema
+from testbed.recorder_process import PipedRecorder, RecorderDiedError
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_PLAN_SCHEMA = ROOT.parent / "shared" / "schemas" / "plan.schema.json"
@@ -38,9 +40,9 @@ def real_plan(paper20):
     return plan_to_json(plan_scheme(paper20.problem(), "visit-each"), paper20.name)
 
 
-def write_every_topic(path: Path, plan: dict) -> None:
+def write_every_topic(path: Path, plan: dict, recorder=Recorder) -> None:
     """A short log with at least one message on every topic of the contract."""
-    with Recorder(path, scenario_text=SCENARIO_TEXT, run=RUN) as rec:
+    with recorder(path, scenario_text=SCENARIO_TEXT, run=RUN) as rec:
         anchors = [s["anchor"] for s in plan["stops"]]
         rec.scene(0.0, (10.0, 10.0), [(1.0, 2.0), (1.3, 2.4)], anchors,
                   [plan["start"], *anchors, plan["start"]], plan["start"])
@@ -314,3 +316,91 @@ def test_bad_arguments(tmp_path):
         with pytest.raises(ValueError, match="negative"):
             rec.pose(-1.0, "wet0", 0.0, 0.0, 0.0)
     assert isinstance(read_log(tmp_path / "bad.mcap"), Log)
+
+
+# -- the recorder in a process of its own ------------------------------------------------------------
+
+
+def messages(path):
+    with open(path, "rb") as f:
+        return [(c.topic, s.name, m.log_time, m.publish_time, m.data)
+                for s, c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def test_piped_recorder_writes_the_same_log(tmp_path, real_plan):
+    write_every_topic(tmp_path / "here.mcap", real_plan)
+    write_every_topic(tmp_path / "piped.mcap", real_plan, recorder=PipedRecorder)
+    here, piped = read_log(tmp_path / "here.mcap"), read_log(tmp_path / "piped.mcap")
+    assert not piped.truncated
+    assert piped.scenario_text == here.scenario_text and piped.run == here.run
+    assert messages(tmp_path / "piped.mcap") == messages(tmp_path / "here.mcap")
+
+
+PIPED_CHILD = textwrap.dedent("""
+    import sys, time
+    from testbed.recorder_process import PipedRecorder
+    rec = PipedRecorder(sys.argv[1], scenario_text="name = 'crash'", run={"name": "crash"})
+    print("recorder", rec.pid, flush=True)
+    for k in range(3000):  # 100 simulated seconds at 30 Hz: it is killed long before the end
+        rec.pose(k / 30, "wet0", 0.01 * k, 1.0, 0.0)
+        print(k, flush=True)
+        time.sleep(0.002)
+    time.sleep(60)
+""")
+
+
+def start_piped_child(path, after=80):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    child = subprocess.Popen([sys.executable, "-c", PIPED_CHILD, str(path)], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, text=True)
+    recorder_pid = int(child.stdout.readline().split()[1])
+    for line in child.stdout:
+        if int(line) >= after:  # 80: 2.67 s simulated, several batches sent
+            return child, recorder_pid
+    raise AssertionError("the child stopped writing")
+
+
+def gone(pid, within_s):
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        try:
+            if Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
+                return True
+        except OSError:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.mark.parametrize("after", [80, 16])
+def test_sigkill_of_the_writer_leaves_a_complete_log(tmp_path, after):
+    # 16 poses in, the recorder process has most likely not finished starting: its death signal
+    # waits, blocked, until it can finish the log.
+    path = tmp_path / "parent-killed.mcap"
+    child, recorder_pid = start_piped_child(path, after)
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    # The recorder sees its input end (or its death signal), finishes the log and exits.
+    assert gone(recorder_pid, within_s=2.0)
+    log = read_log(path)
+    assert not log.truncated
+    times = [t for t, _ in log.topic("/truth/wet0/pose")]
+    # Everything sent before the kill, in batches of half a simulated second, is there.
+    assert len(times) >= after - 15 and times == pytest.approx([k / 30 for k in range(len(times))])
+
+
+def test_a_killed_recorder_is_a_clear_error_and_its_log_stays_readable(tmp_path):
+    path = tmp_path / "recorder-killed.mcap"
+    rec = PipedRecorder(path, scenario_text="s", run={"name": "r"})
+    try:
+        for k in range(90):
+            rec.pose(k / 30, "wet0", 0.0, 0.0, 0.0)
+        time.sleep(0.5)  # the batches so far are written and flushed
+        os.kill(rec.pid, signal.SIGKILL)
+        with pytest.raises(RecorderDiedError, match=rf"recorder process \(pid {rec.pid}\)"):
+            for k in range(90, 3000):
+                rec.pose(k / 30, "wet0", 0.0, 0.0, 0.0)
+    finally:
+        rec.close()
+    log = read_log(path)
+    assert log.truncated and len(log.topic("/truth/wet0/pose")) >= 30
