@@ -119,9 +119,11 @@ class _Search:
 
     def tour_time(self, points: np.ndarray) -> float:
         """Time of the closed tour start -> points (in order) -> start."""
+        if not self.plain_motion:
+            return tour_cost(self.times(points), list(range(1, len(points) + 1)))
         path = np.vstack([self.start, points, self.start])
-        return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum() / self.problem.motion.velocity_mps
-                     * self.problem.motion.scale) if self.plain_motion else tour_cost(self.times(points), list(range(1, len(points) + 1)))
+        length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+        return float(length / self.problem.motion.velocity_mps * self.problem.motion.scale)
 
     def times(self, points: np.ndarray) -> np.ndarray:
         nodes = np.vstack([self.start, points])
