@@ -66,9 +66,11 @@ class PipedRecorder(Recorder):
             self._pipe.flush()
         except (BrokenPipeError, OSError) as err:
             self._closed = True
+            status = self._child.wait(1.0)
+            if status is not None:
+                self._child.popen.wait()  # reap it: close() will have nothing left to do
             raise RecorderDiedError(f"{self.path}: the recorder process (pid {self.pid}) is gone "
-                                    f"(exit status {self._child.wait(1.0)}); the log holds what it "
-                                    f"flushed") from err
+                                    f"(exit status {status}); the log holds what it flushed") from err
 
     # Messages travel unencoded: pickling a tuple of floats costs less than writing its JSON,
     # which the child does instead. Each item: (t_ns, kind, topic or robot id, schema, payload).
