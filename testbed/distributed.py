@@ -125,8 +125,11 @@ def physics_main(connect: str, run: str) -> int:
 
         config = fetch_config(bus, PHYSICS)
         scenario = loads(config["scenario"], config["scenario_file"])
+        # The log is written here, not by a recorder process: every core is already busy with a
+        # robot process, so the offload gains little, and with one more process competing two
+        # rounds of a demo's ten lost a lease.
         physics = PhysicsRound(scenario, config["plan"], seed=config["seed"], round_no=config["round"],
-                               log_path=config["log"], run_meta=config["run_meta"])
+                               log_path=config["log"], run_meta=config["run_meta"], recorder_process=False)
         holder["physics"] = physics
         try:
             record = _serve(bus, scenario, physics, config)

@@ -9,6 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from agents.interface import AgentEvent, Command, Neighbour, Observation
+from testbed.recorder import Recorder
 from testbed.recorder_process import PipedRecorder
 from testbed.report import Event, RoundRecord
 from testbed.roster import WET_ID, orca_params, robot_ids, robot_starts
@@ -30,7 +31,9 @@ class PhysicsRound:
 
     def __init__(self, scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,
                  log_path: str | None = None, run_meta: Mapping | None = None,
-                 physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False):
+                 physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
+                 recorder_process: bool = True):
+        # recorder_process: write the log from a process of its own (PipedRecorder), or here.
         self.scenario = scenario
         self.plan = dict(plan)
         self.seed = seed
@@ -42,7 +45,8 @@ class PhysicsRound:
         self.world = World(scenario, robot_starts(scenario, seed), physics_hz=physics_hz,
                            solver_iterations=solver_iterations, gui=gui)
         try:
-            self.recorder = (PipedRecorder(log_path, scenario_text=scenario.text, run=dict(run_meta or {}))
+            writer = PipedRecorder if recorder_process else Recorder
+            self.recorder = (writer(log_path, scenario_text=scenario.text, run=dict(run_meta or {}))
                              if log_path else None)
         except BaseException:
             self.world.close()

@@ -258,10 +258,9 @@ def test_sigkill_of_the_orchestrator_ends_every_child(tmp_path):
         orchestrator.wait()
     time.sleep(2.0)
     assert not [k for k in kids if alive(k)]
-    # The physics server's recorder process, its child, has finished the log and gone too.
-    assert find_process("testbed.recorder_process", str(log_path)) is None
+    # What was logged up to the last flush stays readable.
     log = read_log(log_path)
-    assert log.topic("/truth/wet0/pose")
+    assert log.truncated and log.topic("/truth/wet0/pose")
 
 
 def test_wetbed_run_distributed_writes_report(tmp_path, report_validator):
