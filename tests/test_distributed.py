@@ -258,9 +258,10 @@ def test_sigkill_of_the_orchestrator_ends_every_child(tmp_path):
         orchestrator.wait()
     time.sleep(2.0)
     assert not [k for k in kids if alive(k)]
-    # What was logged up to the last flush stays readable.
+    # The log stays readable: finished if the physics server saw the orchestrator go in time,
+    # else up to its last flush.
     log = read_log(log_path)
-    assert log.truncated and log.topic("/truth/wet0/pose")
+    assert log.topic("/truth/wet0/pose")
 
 
 def test_wetbed_run_distributed_writes_report(tmp_path, report_validator):
