@@ -29,7 +29,7 @@ from planner.route import solve_tour, tour_cost
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
 TRUNCATE_FRACTION = 0.005
 RELOCATE_EVALUATIONS = 10
-STEPS = (0.3, 0.1, 0.03)
+RELOCATE_STEPS_M = (0.3, 0.1, 0.03)  # one anchor at a time: steps tried along its gradient
 RELOCATE_AGAIN = 2e-3  # relocate again only after a relocation that gained this fraction
 STARTS = 6  # descents from the best of the starting selections
 ELITE = 2  # local optima polished by kicks (the best only), deep drops and relocation
@@ -225,7 +225,7 @@ class _Search:
             norm = np.linalg.norm(g)
             if norm < 1e-9:
                 continue
-            for step in STEPS:
+            for step in RELOCATE_STEPS_M:
                 pts = s2.points.copy()
                 q = repair_anchor(self.problem, pts[i] - step * g / norm)
                 if q is None:
