@@ -275,6 +275,7 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
 def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
     from testbed.hil import run_hil
     from testbed.logfile import LogError
+    from testbed.orchestrator import RoundSetupError
     from testbed.report import report
 
     if args.rounds < 1:
@@ -289,6 +290,8 @@ def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
         return _error(str(err), EXIT_BAD_INPUT)
     except UnreachableHarvesterError as err:
         return _error(f"{scenario.path}: {err}", EXIT_BAD_INPUT)
+    except RoundSetupError as err:
+        return _error(f"{err}; the logs of earlier rounds are in {log_dir}", EXIT_FAULT)
     except KeyboardInterrupt:
         print(f"\nwetbed: interrupted; the logs written so far ({log_dir}) stay readable", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -66,7 +66,21 @@ def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str]) -> list[Job]:
 
 
 def run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int, speed: float) -> Outcome:
-    """Execute one job (in a worker process or in this one)."""
+    """Execute one job (in a worker process or in this one); a distributed round whose processes
+    did not come up is tried once more, then reported as not run."""
+    from testbed.orchestrator import RoundSetupError
+
+    for attempt in (1, 2):
+        try:
+            return _run_job(scenario_text, scenario_file, job, log_dir, hil_rounds, speed)
+        except RoundSetupError as err:
+            if attempt == 2:
+                return Outcome(job, None, None, None, f"round did not start (twice): {err}")
+    raise AssertionError("unreachable")
+
+
+def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int,
+             speed: float) -> Outcome:
     scenario = loads(scenario_text, scenario_file)
     problem = dataclasses.replace(scenario.problem(), seed=job.seed)
     power = scenario.uav.power_w if job.scheme == "uav" else scenario.wet_robot.motion_power_w
