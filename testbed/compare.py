@@ -70,13 +70,14 @@ def run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_
     did not come up is tried once more, then reported as not run."""
     from testbed.orchestrator import RoundSetupError
 
-    for attempt in (1, 2):
-        try:
-            return _run_job(scenario_text, scenario_file, job, log_dir, hil_rounds, speed)
-        except RoundSetupError as err:
-            if attempt == 2:
-                return Outcome(job, None, None, None, f"round did not start (twice): {err}")
-    raise AssertionError("unreachable")
+    try:
+        return _run_job(scenario_text, scenario_file, job, log_dir, hil_rounds, speed)
+    except RoundSetupError:
+        pass
+    try:
+        return _run_job(scenario_text, scenario_file, job, log_dir, hil_rounds, speed)
+    except RoundSetupError as err:
+        return Outcome(job, None, None, None, f"round did not start (twice): {err}")
 
 
 def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int,
