@@ -110,6 +110,11 @@ class UwbFilter:
         return float(self.kf.x[1, 0]), float(self.kf.x[3, 0])
 
     @property
+    def position_sigma_m(self) -> float:
+        """The largest standard deviation of the position estimate, m."""
+        return largest_sigma(self.kf.P[0, 0], self.kf.P[0, 2], self.kf.P[2, 2])
+
+    @property
     def position_covariance(self) -> np.ndarray:
         """2x2 covariance of (x, y), m^2 (a copy)."""
         return self.kf.P[np.ix_([0, 2], [0, 2])].copy()
@@ -125,3 +130,10 @@ class UwbFilter:
             "yaw_rad": float(yaw_rad),
             "cov_xy": self.position_covariance.tolist(),
         }
+
+
+def largest_sigma(var_x: float, cov_xy: float, var_y: float) -> float:
+    """The largest standard deviation of a 2x2 covariance [[var_x, cov_xy], [cov_xy, var_y]]."""
+    # The larger eigenvalue in closed form: numpy's eigvalsh costs ~20 us, paid per neighbour per tick.
+    mean, half = 0.5 * (var_x + var_y), 0.5 * (var_x - var_y)
+    return math.sqrt(max(mean + math.hypot(half, cov_xy), 0.0))

@@ -2,18 +2,23 @@
 
 from __future__ import annotations
 
-from planner.anchors import candidate_anchors, exact_candidates
-from planner.baselines import plan_fixed, plan_sequential, plan_uav, plan_visit_each
-from planner.exact import solve_exact
-from planner.joint import plan_joint
-from planner.plan import Plan
-from planner.problem import Problem
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from planner.plan import Plan
+    from planner.problem import Problem
 
 SCHEMES = ("joint", "sequential", "visit-each", "fixed", "exact", "uav")
 
 
 def plan_scheme(problem: Problem, scheme: str) -> Plan:
     """The plan of one named scheme."""
+    # Imported here so that `SCHEMES` costs nothing: robot processes parse the same command line.
+    from planner.anchors import candidate_anchors, exact_candidates
+    from planner.baselines import plan_fixed, plan_sequential, plan_uav, plan_visit_each
+    from planner.exact import solve_exact
+    from planner.joint import plan_joint
+
     if scheme == "joint":
         return plan_joint(problem)
     if scheme == "sequential":

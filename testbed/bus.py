@@ -30,6 +30,8 @@ ORCHESTRATOR = "orchestrator"  # the liveliness name the orchestrator declares; 
 LEASE_MS = 1000
 KEEP_ALIVE = 4  # keep-alive messages per lease: one every 250 ms
 OPEN_TIMEOUT_MS = 1000
+CONNECT_TIMEOUT_S = 15.0
+ROUTER_PORT_TRIES = 3
 MAILBOX_CAPACITY = 10_000
 
 _FORBIDDEN = set("*$#?/ ")
@@ -42,11 +44,14 @@ class BusError(RuntimeError):
 
 # -- configs -------------------------------------------------------------------------------------
 
-def _config(mode: str, listen: list[str], connect: list[str]) -> zenoh.Config:
+def _config(mode: str, listen: list[str], connect: list[str], connect_timeout_ms: int = 0) -> zenoh.Config:
     conf = {
         "mode": mode,
         "listen": {"endpoints": listen},
-        "connect": {"endpoints": connect},
+        # A client's first connect is tried once by default: dozens of processes starting at once on
+        # two cores can miss the router's 1 s handshake window, so a client retries for a while.
+        "connect": {"endpoints": connect, "timeout_ms": connect_timeout_ms, "exit_on_failure": True,
+                    "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}},
         # Loopback-only by default: no multicast discovery, no gossip of other peers' addresses.
         # delay 0: with nothing to scout, a router's open would still wait the default 500 ms for peers.
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
@@ -65,11 +70,12 @@ def router_config(listen: list[str] | None = None) -> zenoh.Config:
     return _config("router", list(listen) if listen else [endpoint(free_port())], [])
 
 
-def client_config(connect: list[str]) -> zenoh.Config:
-    """A client session's config: connects to `connect` (the orchestrator's router), no scouting."""
+def client_config(connect: list[str], timeout_s: float = CONNECT_TIMEOUT_S) -> zenoh.Config:
+    """A client session's config: connects to `connect` (the orchestrator's router), retrying for
+    `timeout_s`; no scouting."""
     if not connect:
         raise BusError("a client needs at least one endpoint to connect to")
-    return _config("client", [], list(connect))
+    return _config("client", [], list(connect), connect_timeout_ms=max(int(timeout_s * 1000), 0))
 
 
 def free_port() -> int:
@@ -178,12 +184,20 @@ class Bus:
     @classmethod
     def router(cls, run: str, listen: list[str] | None = None) -> Bus:
         """The orchestrator's router session (see `router_config`)."""
-        return cls(router_config(listen), run)
+        if listen:
+            return cls(router_config(listen), run)
+        for _ in range(ROUTER_PORT_TRIES - 1):
+            try:
+                return cls(router_config(), run)
+            except BusError:
+                pass  # the port free a moment ago was taken since (a parallel round, an ephemeral port)
+        return cls(router_config(), run)
 
     @classmethod
-    def client(cls, run: str, connect: list[str] | str) -> Bus:
-        """A client session connected to the orchestrator's router."""
-        return cls(client_config([connect] if isinstance(connect, str) else list(connect)), run)
+    def client(cls, run: str, connect: list[str] | str, timeout_s: float = CONNECT_TIMEOUT_S) -> Bus:
+        """A client session connected to the orchestrator's router (trying for `timeout_s`)."""
+        endpoints = [connect] if isinstance(connect, str) else list(connect)
+        return cls(client_config(endpoints, timeout_s), run)
 
     def __enter__(self) -> Self:
         return self

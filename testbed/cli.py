@@ -11,11 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.allocation import UnreachableHarvesterError
-from planner.baselines import BeyondReachError, mission_energy_j
 from planner.plan import Plan, plan_to_json
 from planner.problem import Problem
-from planner.schemes import SCHEMES, plan_scheme
+from planner.schemes import SCHEMES
 from testbed.scenario import Scenario, ScenarioError, load
 
 EXIT_OK, EXIT_FAULT, EXIT_BAD_INPUT = 0, 1, 2
@@ -197,6 +195,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def _planned(scenario: Scenario, problem: Problem, scheme: str) -> tuple[Plan | None, int]:
     """The scheme's plan, or None and the exit status after saying why there is none."""
+    from planner.allocation import UnreachableHarvesterError
+    from planner.baselines import BeyondReachError
+    from planner.schemes import plan_scheme
+
     try:
         return plan_scheme(problem, scheme), EXIT_OK
     except BeyondReachError as err:
@@ -273,6 +275,7 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
 
 
 def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
+    from planner.allocation import UnreachableHarvesterError
     from testbed.hil import run_hil
     from testbed.logfile import LogError
     from testbed.orchestrator import RoundSetupError
@@ -467,6 +470,8 @@ def _error(text: str, status: int) -> int:
 
 def summary(problem: Problem, plan: Plan) -> str:
     """A short human-readable table of one plan."""
+    from planner.baselines import mission_energy_j
+
     margin = np.min(plan.energy_j / problem.requirement_j) - 1.0
     margin = 0.0 if abs(margin) < 5e-5 else margin  # solver tolerance, not a shortfall
     title = f"{problem.name}: scheme {plan.scheme}, {len(plan.anchors)} stops, {len(problem.harvesters)} harvesters"

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from agents.estimator import UwbFilter
+from agents.estimator import UwbFilter, largest_sigma
 from agents.interface import AgentEvent, Command, Neighbour, Observation
 from testbed.bus import Bus
 from testbed.clocks import LocalClock, Timer, clock_seed
@@ -46,6 +46,8 @@ CONFIG_TIMEOUT_S = 30.0
 # A robot that hears no /clock for this long (wall) stops extrapolating simulated time.
 CLOCK_STALE_S = 0.5
 UNCERTAINTY_SIGMAS = 1.0
+# A robot sleeps to its next tick, but wakes at least this often (wall) to follow simulated time.
+MAX_SLEEP_S = 0.05
 
 
 def rng_for(seed: int, name: str) -> np.random.Generator:
@@ -232,11 +234,6 @@ def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
 # --- a robot's process ---------------------------------------------------------------------------
 
 
-def _sigma(cov_xy: np.ndarray) -> float:
-    """The largest standard deviation of a 2x2 position covariance."""
-    return float(np.sqrt(max(np.linalg.eigvalsh(cov_xy).max(), 0.0)))
-
-
 class SimClock:
     """A process's view of simulated time: the last /clock message, extrapolated at the run's speed."""
 
@@ -289,7 +286,8 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
     sim = SimClock()
     fixes, others = Inbox(), Inbox()
     stop = threading.Event()
-    latest: dict[str, tuple[float, dict]] = {}  # other robot -> (local receipt time, estimate)
+    # other robot -> (local arrival time, x, y, vx, vy, largest position sigma)
+    latest: dict[str, tuple[float, float, float, float, float, float]] = {}
 
     clock_box = bus.mailbox("/clock")
     fix_box = bus.mailbox(f"/robots/{robot_id}/uwb")
@@ -313,13 +311,18 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
     filter_local: float | None = None
     compass: tuple[float, float] | None = None  # (local time, yaw)
     yaw_rate = 0.0
+    speed = max(float(config["speed"]), 1e-6)
     while not stop.is_set():
         collect()
         now = sim.now()
         if now is None:
-            time.sleep(0.005)
+            stop.wait(0.005)
             continue
         local = clock.local(now)
+        if not timer.due(local):
+            # Sleep to the tick: with dozens of robot processes on two cores, polling is what costs.
+            stop.wait(min(max((timer.next_sim_s - now) / speed, 0.0), MAX_SLEEP_S))
+            continue
         for _, msg in fixes.due(now):
             stamp = float(msg["stamp_local_s"])
             if filter_local is not None:
@@ -327,24 +330,25 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
             estimator.update(msg["x_m"], msg["y_m"])
             filter_local = stamp
             compass = (stamp, float(msg["yaw_rad"]))
-        for _, (other, msg) in others.due(now):
-            latest[other] = (local, msg)
-        if not timer.due(local) or filter_local is None or compass is None:
-            time.sleep(min(max((timer.next_sim_s - now) / max(config["speed"], 1e-6), 0.0), 0.005))
-            continue
+        for arrive, (other, msg) in others.due(now):
+            (vxx, vxy), (_, vyy) = msg["cov_xy"]
+            latest[other] = (clock.local(arrive), msg["x_m"], msg["y_m"], msg["vx_mps"], msg["vy_mps"],
+                             largest_sigma(vxx, vxy, vyy))
         timer.advance()
+        if filter_local is None or compass is None:
+            continue  # no fix yet: nothing to steer by
         estimator.predict(max(local - filter_local, 0.0))
         filter_local = local
         # The compass is read at the fix; since then the robot has turned at the rate it commanded.
         yaw = compass[1] + yaw_rate * (local - compass[0])
         # Neither robot knows where either is better than its filter does: each other robot is
-        # made larger by UNCERTAINTY_SIGMAS standard deviation of both position estimates.
-        own_sigma = _sigma(estimator.position_covariance)
+        # made larger by UNCERTAINTY_SIGMAS standard deviation of both position estimates, and moved
+        # on at its estimated velocity from the moment its estimate arrived.
+        own_sigma = estimator.position_sigma_m
         neighbours = tuple(
-            Neighbour(o, (m["x_m"] + m["vx_mps"] * (local - t0), m["y_m"] + m["vy_mps"] * (local - t0)),
-                      (m["vx_mps"], m["vy_mps"]),
-                      radius + UNCERTAINTY_SIGMAS * (own_sigma + _sigma(np.asarray(m["cov_xy"], float))))
-            for o, (t0, m) in sorted(latest.items()))
+            Neighbour(o, (x + vx * (local - t0), y + vy * (local - t0)), (vx, vy),
+                      radius + UNCERTAINTY_SIGMAS * (own_sigma + sigma))
+            for o, (t0, x, y, vx, vy, sigma) in sorted(latest.items()))
         command = agent.step(Observation(estimator.position, yaw, estimator.velocity, neighbours), local)
         yaw_rate = command.omega_rps
         if net.deliver():

@@ -4,6 +4,7 @@ import json
 import os
 import select
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -246,7 +247,43 @@ def test_close_is_idempotent_and_survives_exceptions():
 def test_unreachable_router_or_busy_port_is_a_clear_error(router):
     t0 = time.monotonic()
     with pytest.raises(BusError, match=r"could not connect to tcp/127\.0\.0\.1:\d+"):
-        Bus.client("t", endpoint(free_port()))
-    assert time.monotonic() - t0 < 2.0
+        Bus.client("t", endpoint(free_port()), timeout_s=1.0)
+    assert time.monotonic() - t0 < 3.0
     with pytest.raises(BusError, match="could not listen on"):
         Bus.router("t", router.listen)
+
+
+def test_client_started_before_its_router_connects_once_the_router_listens():
+    port = free_port()
+    opened: list[Bus] = []
+    client = threading.Thread(target=lambda: opened.append(Bus.client("t", endpoint(port), timeout_s=10.0)))
+    client.start()
+    time.sleep(0.7)
+    assert not opened  # still trying: nothing listens yet
+    with Bus.router("t", [endpoint(port)]) as late_router:
+        client.join(timeout=10.0)
+        assert opened, "the client did not connect to a router that came up late"
+        with opened[0] as bus:
+            got = threading.Event()
+            late_router.subscribe("/ping", lambda topic, msg: got.set())
+            deadline = time.monotonic() + 5.0
+            while not got.is_set() and time.monotonic() < deadline:
+                bus.publish("/ping", {"n": 1})
+                time.sleep(0.05)
+            assert got.is_set()
+
+
+def test_router_takes_another_port_when_its_free_port_was_taken(monkeypatch):
+    taken = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    busy = taken.getsockname()[1]
+    ports = iter([busy])
+    real = busmod.free_port
+    # The race it guards against: another process takes the port between free_port() and the bind.
+    monkeypatch.setattr(busmod, "free_port", lambda: next(ports, None) or real())
+    try:
+        with Bus.router("t") as bus:
+            assert bus.listen and bus.listen[0] != endpoint(busy)
+    finally:
+        taken.close()
