@@ -309,7 +309,14 @@ class Bus:
         for reply in replies:
             if reply.ok is not None:
                 return decode(reply.ok.payload)
-            raise BusError(f"{ctl_key(self.run, path)}: {decode(reply.err.payload).get('error')}")
+            try:
+                error = decode(reply.err.payload).get("error")
+            except ValueError:
+                # Not a handler's error but Zenoh's own (its payload is plain text, "Timeout"): the
+                # queryable did not answer in time, which a loaded machine makes routine.
+                _log.debug("%s: %s", ctl_key(self.run, path), reply.err.payload.to_string())
+                return None
+            raise BusError(f"{ctl_key(self.run, path)}: {error}")
         return None
 
 

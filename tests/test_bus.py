@@ -178,6 +178,9 @@ def test_get_times_out_to_none_and_handler_errors_raise(router):
         assert time.monotonic() - t0 < 1.0
         with pytest.raises(BusError, match="KeyError"):
             agent.get("start", request={"id": "x"})
+        # A handler slower than the asker's timeout: Zenoh answers with its own (non-JSON) error.
+        router.queryable("slow", lambda path, request: time.sleep(0.6) or {"late": True})
+        assert agent.get("slow", timeout_s=0.2) is None
 
 
 def test_liveliness_appears_and_goes_on_close_kill_and_hang(router):
