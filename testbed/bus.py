@@ -36,6 +36,8 @@ MAILBOX_CAPACITY = 10_000
 
 _FORBIDDEN = set("*$#?/ ")
 _log = logging.getLogger(__name__)
+# RUST_LOG=zenoh=debug (say) shows Zenoh's own log on stderr, in every process of a run.
+zenoh.try_init_log_from_env()
 
 
 class BusError(RuntimeError):
@@ -262,6 +264,14 @@ class Bus:
         sub = self._keep(self.session.declare_subscriber(key(self.run, topic), zenoh.handlers.RingChannel(capacity)))
         return Mailbox(self.run, sub)
 
+    def close_mailbox(self, box: Mailbox) -> None:
+        """Stop a mailbox's subscription (a robot leaving a region of the floor, say)."""
+        with self._lock:
+            if box.subscriber in self._entities:
+                self._entities.remove(box.subscriber)
+        if not self.session.is_closed():
+            box.subscriber.undeclare()
+
     def declare_alive(self, name: str) -> zenoh.LivelinessToken:
         """Declare this process alive as `name` until the token is undeclared or the session ends."""
         return self._keep(self.session.liveliness().declare_token(alive_key(self.run, name)))
@@ -325,13 +335,13 @@ class Mailbox:
 
     def __init__(self, run: str, subscriber: zenoh.Subscriber):
         self.run = run
-        self._subscriber = subscriber
+        self.subscriber = subscriber
 
     def drain(self, limit: int = 100_000) -> list[tuple[str, dict]]:
         """Every message waiting, oldest first, as (topic, message)."""
         out = []
         while len(out) < limit:
-            sample = self._subscriber.try_recv()
+            sample = self.subscriber.try_recv()
             if sample is None:
                 break
             out.append((topic_of(self.run, sample.key_expr), decode(sample.payload)))

@@ -8,7 +8,8 @@ They share nothing but Zenoh messages (testbed/bus.py), as the paper's robots sh
 - an agent process runs the same agent object as centralized mode (testbed/roster.py), stepped by a
   timer on its own drifting, jittery clock; it sees its position only through a Kalman filter over its
   UWB fixes, its heading from the compass carried forward by its own yaw-rate commands, and other
-  robots only through the estimates they publish.
+  robots only through the estimates they publish, heard from those within its reach
+  (testbed/regions.py).
 
 Every message between processes is delayed by the scenario's one-way latency (in simulated time, on
 top of the transport's own) and dropped with its drop probability, except round events and control,
@@ -32,6 +33,7 @@ from agents.interface import AgentEvent, Command, Neighbour, Observation
 from testbed.bus import Bus
 from testbed.clocks import LocalClock, Timer, clock_seed
 from testbed.processes import exit_with_parent
+from testbed.regions import NearEstimates, cell_of, cell_topic
 from testbed.report import record_to_json
 from testbed.roster import WET_ID, make_agent, orca_params
 from testbed.scenario import Scenario, loads
@@ -39,13 +41,16 @@ from testbed.sensors import Compass, Network, UwbSensor
 
 PHYSICS = "physics"
 CLOCK_HZ = 20  # /clock messages per simulated second (robots extrapolate between them)
-# Robots share their estimates at this fraction of their control rate: every message is forwarded to
-# every other robot, and at 10 times real time the router's load grows with the square of the robots.
+# Robots share their estimates at this fraction of their control rate: at 10 times real time the
+# router forwards each to every robot within reach (testbed/regions.py) 50 times a wall second.
 ESTIMATE_EVERY_TICKS = 2
 CONFIG_TIMEOUT_S = 30.0
 # A robot that hears no /clock for this long (wall) stops extrapolating simulated time.
 CLOCK_STALE_S = 0.5
 UNCERTAINTY_SIGMAS = 1.0
+REACH_MARGIN_M = 0.5
+# An estimate this old (local seconds since it arrived) is dropped: its robot went out of reach.
+NEIGHBOUR_STALE_S = 1.0
 # A robot sleeps to its next tick, but wakes at least this often (wall) to follow simulated time.
 MAX_SLEEP_S = 0.05
 
@@ -176,6 +181,7 @@ def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
     bus.subscribe("/ctl/start", on_start)
     bus.declare_alive(PHYSICS)
     state.start.wait()
+    physics.start_clock()  # the real-time factor is the round's, not the processes' start-up's
 
     world = physics.world
     ids = physics.ids
@@ -291,7 +297,8 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
 
     clock_box = bus.mailbox("/clock")
     fix_box = bus.mailbox(f"/robots/{robot_id}/uwb")
-    estimate_box = bus.mailbox("/robots/*/estimate")
+    # Only robots within ORCA's reach matter; the margin covers their motion between estimates.
+    near = NearEstimates(bus, orca_params(scenario, robot_id).neighbour_dist_m + REACH_MARGIN_M)
 
     def collect() -> None:
         """Take what arrived: the latest simulated time, own fixes and others' estimates."""
@@ -300,8 +307,7 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
             sim.heard(ticks[-1][1]["sim_s"], ticks[-1][1]["speed"])
         for _, msg in fix_box.drain():
             fixes.put(msg["_sent_sim_s"] + msg["_latency_s"], msg)
-        for topic, msg in estimate_box.drain():
-            other = topic.split("/")[2]
+        for other, msg in near.drain():
             if other != robot_id:
                 others.put(msg["_sent_sim_s"] + msg["_latency_s"], (other, msg))
 
@@ -334,6 +340,8 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
             (vxx, vxy), (_, vyy) = msg["cov_xy"]
             latest[other] = (clock.local(arrive), msg["x_m"], msg["y_m"], msg["vx_mps"], msg["vy_mps"],
                              largest_sigma(vxx, vxy, vyy))
+        for other in [o for o, entry in latest.items() if local - entry[0] > NEIGHBOUR_STALE_S]:
+            del latest[other]  # gone out of reach (or silent): no longer extrapolated
         timer.advance()
         if filter_local is None or compass is None:
             continue  # no fix yet: nothing to steer by
@@ -345,6 +353,7 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
         # made larger by UNCERTAINTY_SIGMAS standard deviation of both position estimates, and moved
         # on at its estimated velocity from the moment its estimate arrived.
         own_sigma = estimator.position_sigma_m
+        near.follow(*estimator.position)
         neighbours = tuple(
             Neighbour(o, (x + vx * (local - t0), y + vy * (local - t0)), (vx, vy),
                       radius + UNCERTAINTY_SIGMAS * (own_sigma + sigma))
@@ -356,8 +365,9 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
                 "stamp_local_s": local, "v_mps": command.v_mps, "omega_rps": command.omega_rps,
                 "_sent_sim_s": now, "_latency_s": net.latency_s()})
         if timer.ticks % ESTIMATE_EVERY_TICKS == 0 and net.deliver():
-            bus.publish(f"/robots/{robot_id}/estimate", {
-                **estimator.estimate(yaw, local), "_sent_sim_s": now, "_latency_s": net.latency_s()})
+            estimate = {**estimator.estimate(yaw, local), "_sent_sim_s": now, "_latency_s": net.latency_s()}
+            bus.publish(f"/robots/{robot_id}/estimate", estimate)  # for the log
+            bus.publish(cell_topic(cell_of(*estimator.position), robot_id), estimate)  # for the robots near
         for event in agent.drain_events():
             bus.publish(f"/robots/{robot_id}/events", {"kind": event.kind, "stop": event.stop,
                                                        "detail": event.detail, "stamp_local_s": local})

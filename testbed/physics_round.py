@@ -62,6 +62,10 @@ class PhysicsRound:
         self._closed = False
         self._record_start()
 
+    def start_clock(self) -> None:
+        """Count wall time from now: a distributed round starts once every process is up."""
+        self._wall0 = time.monotonic()
+
     # --- recording -----------------------------------------------------------------------------
 
     def _record_start(self) -> None:

@@ -4,6 +4,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -155,3 +156,19 @@ def test_log_sampling_keeps_the_contract_rates_at_any_physics_rate(small, plan, 
         assert power % pose == 0 and energy % pose == 0
     finally:
         physics.close()
+
+
+def test_wall_time_counts_from_the_rounds_start_not_the_set_up(small, plan):
+    from testbed.physics_round import PhysicsRound
+
+    physics = PhysicsRound(small, plan, seed=3)
+    try:
+        time.sleep(0.5)  # a distributed round waits here for every process to come up
+        physics.start_clock()
+        for _ in range(24):
+            physics.step()
+        record = physics.finish(False, "stopped by the test")
+    finally:
+        physics.close()
+    assert record.sim_s == pytest.approx(0.1)
+    assert record.wall_s < 0.5
