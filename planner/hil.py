@@ -40,9 +40,10 @@ MIN_LEG_M = 0.05
 # The overhead is fitted from this many legs of distinct lengths on; below, only the factor.
 MIN_LEGS_FOR_OVERHEAD = 4
 MIN_LENGTH_RATIO = 1.5  # longest / shortest leg, for the overhead to be identifiable
-# The two-parameter fit must cut the leave-one-out error by this much to be "clearly better".
-OVERHEAD_GAIN = 0.8
 SCALE_BOUNDS = (0.2, 20.0)
+# Beside an overhead, the factor is not below 1: no leg is driven faster than top speed, and a fit
+# that says so has let the overhead absorb part of the distance.
+AFFINE_SCALE_MIN = 1.0
 PACE_RIDGE = 0.05  # pulls a cell's pace towards 1 with the weight of this much squared leg fraction
 PACE_BOUNDS = (0.5, 4.0)
 MIN_CHANNEL_SAMPLES = 8
@@ -123,27 +124,11 @@ def _fit_factor(x: np.ndarray, t: np.ndarray, loss: str) -> float:
 
 
 def _fit_affine(x: np.ndarray, t: np.ndarray, loss: str) -> tuple[float, float]:
-    """(a, b) minimising relative error of a + b * x against t, a >= 0."""
-    b0 = float(np.clip(np.median(t / x), *SCALE_BOUNDS))
+    """(a, b) minimising relative error of a + b * x against t, a >= 0, b >= AFFINE_SCALE_MIN."""
+    b0 = float(np.clip(np.median(t / x), AFFINE_SCALE_MIN, SCALE_BOUNDS[1]))
     res = least_squares(lambda p: (p[0] + p[1] * x - t) / t, [0.0, b0],
-                        bounds=([0.0, SCALE_BOUNDS[0]], [np.inf, SCALE_BOUNDS[1]]), loss=loss, f_scale=0.05)
+                        bounds=([0.0, AFFINE_SCALE_MIN], [np.inf, SCALE_BOUNDS[1]]), loss=loss, f_scale=0.05)
     return float(res.x[0]), float(res.x[1])
-
-
-def _loo_error(x: np.ndarray, t: np.ndarray, loss: str, affine: bool) -> float:
-    """Leave-one-out relative error of the one- or two-parameter fit: RMS, or median for robust losses."""
-    errors = []
-    for i in range(len(x)):
-        keep = np.arange(len(x)) != i
-        if affine:
-            a, b = _fit_affine(x[keep], t[keep], loss)
-        else:
-            a, b = 0.0, _fit_factor(x[keep], t[keep], loss)
-        errors.append((a + b * x[i] - t[i]) / t[i])
-    if loss != "linear":
-        # A robust fit is judged robustly, or the one outlier it resists decides for it.
-        return float(np.median(np.abs(errors)))
-    return float(np.sqrt(np.mean(np.square(errors))))
 
 
 def fit_leg_times(
@@ -152,16 +137,17 @@ def fit_leg_times(
     """(overhead_s, factor) of measured = overhead + factor * straight-line time.
 
     Relative residuals (noise grows with leg time, and short edges matter to the planner as much
-    as long ones). `overhead` None decides by leave-one-out error: the overhead is fitted only
-    when there are enough legs of distinct lengths and it clearly predicts held-out legs better.
+    as long ones). `overhead` None fits the overhead whenever there are enough legs of distinct
+    lengths to tell it from the factor: a robot that stops at every anchor pays a fixed time per leg
+    (braking, turning to the beam, accelerating), which the factor alone spreads over the metres
+    and so prices long legs too high and extra stops too low.
     """
     x = np.asarray(straight_s, float)
     t = np.asarray(measured_s, float)
     if not len(x):
         raise ValueError("no legs to fit")
-    identifiable = len(x) >= MIN_LEGS_FOR_OVERHEAD and x.max() >= MIN_LENGTH_RATIO * x.min()
     if overhead is None:
-        overhead = identifiable and (_loo_error(x, t, loss, True) < OVERHEAD_GAIN * _loo_error(x, t, loss, False))
+        overhead = len(x) >= MIN_LEGS_FOR_OVERHEAD and x.max() >= MIN_LENGTH_RATIO * x.min()
     if overhead and len(x) >= 2:
         return _fit_affine(x, t, loss)
     return 0.0, _fit_factor(x, t, loss)
@@ -195,7 +181,8 @@ def fit_pace(
 
     One linear least-squares solve in relative residuals, a ridge pulling each cell's pace
     towards 1 (cells no leg crosses stay at 1, so undriven regions take the common factor).
-    `overhead` None fits the overhead only when it clearly predicts held-out legs better.
+    `overhead` None fits the overhead whenever the legs can tell it from the factor (as
+    `fit_leg_times`).
     """
     shape = (max(1, int(np.ceil(extent_m[0] / cell_m))), max(1, int(np.ceil(extent_m[1] / cell_m))))
     flat = PaceGrid(cell_m, tuple(tuple(1.0 for _ in range(shape[1])) for _ in range(shape[0])))
@@ -204,21 +191,11 @@ def fit_pace(
     t = np.array([s for _, _, s in legs])
     frac = np.array([_segment_fractions(flat, a, b) for a, b in ends])
     if overhead is None:
-        identifiable = len(x) >= MIN_LEGS_FOR_OVERHEAD and x.max() >= MIN_LENGTH_RATIO * x.min()
-        overhead = identifiable and _pace_loo(x, t, frac, True) < OVERHEAD_GAIN * _pace_loo(x, t, frac, False)
+        overhead = len(x) >= MIN_LEGS_FOR_OVERHEAD and x.max() >= MIN_LENGTH_RATIO * x.min()
     a, b, delta = _pace_solve(x, t, frac, bool(overhead))
     b = float(np.clip(b, *SCALE_BOUNDS))
     pace = np.clip(1.0 + delta / b, *PACE_BOUNDS).reshape(shape)
     return a, b, PaceGrid(cell_m, tuple(tuple(float(v) for v in row) for row in pace))
-
-
-def _pace_loo(x: np.ndarray, t: np.ndarray, frac: np.ndarray, with_a: bool) -> float:
-    errors = []
-    for i in range(len(x)):
-        keep = np.arange(len(x)) != i
-        a, b, delta = _pace_solve(x[keep], t[keep], frac[keep], with_a)
-        errors.append((a + x[i] * (b + frac[i] @ delta) - t[i]) / t[i])
-    return float(np.sqrt(np.mean(np.square(errors))))
 
 
 def refit_motion(

@@ -124,8 +124,8 @@ def test_refit_motion_without_overhead_learns_the_factor():
     pts = rng.uniform(0.5, 4.5, (8, 2))
     legs = [(tuple(a), tuple(b), 1.5 * np.linalg.norm(b - a) / V) for a, b in itertools.pairwise(pts)]
     refined = refit_motion(MotionModel(V), Measurements(legs=legs))
-    assert refined.overhead_s == 0.0  # not clearly better, so not fitted
-    assert refined.scale == pytest.approx(1.5, rel=1e-6)
+    assert refined.overhead_s == pytest.approx(0.0, abs=1e-3)  # a world without one gets none
+    assert refined.scale == pytest.approx(1.5, rel=1e-4)
     # Two legs are too few for an overhead: the factor only.
     few = refit_motion(MotionModel(V), Measurements(legs=chained_legs(pts[:3], rng)))
     assert few.overhead_s == 0.0 and few.scale > INFLATION
@@ -301,8 +301,9 @@ def test_refine_candidates_warm_starts_and_detours(rounds):
                                                                          problem.start]))]
     paths[i] = path
     slow = dataclasses.replace(m, legs=tuple(legs), paths=tuple(paths))
-    # Least squares lets the one detour inflate every edge; the robust loss recovers the world.
-    assert refit(problem, slow).motion.scale > 1.7
+    # Least squares lets the one detour distort the fit; the robust loss recovers the world.
+    plain = refit(problem, slow).motion
+    assert abs(plain.scale - INFLATION) > 0.1 or abs(plain.overhead_s - OVERHEAD_S) > 0.5
     refined = refit(problem, slow, loss="soft_l1")
     assert refined.motion.scale == pytest.approx(INFLATION, abs=0.1)
     assert refined.motion.overhead_s == pytest.approx(OVERHEAD_S, abs=0.5)
