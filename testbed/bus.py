@@ -53,7 +53,7 @@ def _config(mode: str, listen: list[str], connect: list[str], connect_timeout_ms
         # A client's first connect is tried once by default: dozens of processes starting at once on
         # two cores can miss the router's 1 s handshake window, so a client retries for a while.
         "connect": {"endpoints": connect, "timeout_ms": connect_timeout_ms, "exit_on_failure": True,
-                    "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}},
+                    "retry": {"period_init_ms": 100, "period_max_ms": 250, "period_increase_factor": 2}},
         # Loopback-only by default: no multicast discovery, no gossip of other peers' addresses.
         # delay 0: with nothing to scout, a router's open would still wait the default 500 ms for peers.
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},

@@ -102,15 +102,8 @@ def test_republish_replays_the_topics_on_zenoh_at_their_pace_and_stops_on_ctrl_c
                              str(speed), "--listen", endpoint(port), "--run", "rp", "--wait", "3"],
                             cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 20
-        bus = None
-        while bus is None and time.monotonic() < deadline:
-            try:
-                bus = Bus.client("rp", endpoint(port))
-            except Exception:  # noqa: BLE001 -- the router is not up yet
-                time.sleep(0.2)
-        assert bus is not None
-        with bus:
+        # The client keeps trying until the replay's router is up.
+        with Bus.client("rp", endpoint(port), timeout_s=20.0) as bus:
             def on_pose(topic, msg):
                 with lock:
                     received.append((time.monotonic(), topic, msg))
