@@ -1,6 +1,7 @@
 """Shared fixtures: the contract schemas and the paper scenario."""
 
 import json
+import signal
 from pathlib import Path
 
 import jsonschema
@@ -30,3 +31,9 @@ def report_validator():
     """A validator for wetbed.report/1 from ../shared/schemas."""
     schema = json.loads((SCHEMAS / "report.schema.json").read_text())
     return jsonschema.Draft202012Validator(schema)
+
+
+def default_sigint() -> None:
+    """Give a child Ctrl-C's default action: a shell starts background jobs with SIGINT ignored,
+    which every child inherits (a test suite run with `&` would otherwise never see Ctrl-C)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

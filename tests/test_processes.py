@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import default_sigint
 
 from testbed.bus import ORCHESTRATOR, Bus
 from testbed.processes import PARENT_GONE_STATUS, Supervisor, spawn
@@ -60,7 +61,7 @@ def wait_for_file_line(path: Path, timeout_s: float = 10.0) -> str:
 def start(argv: list[str]) -> subprocess.Popen:
     """A helper process of the test itself (not under test), in its own session like a terminal's job."""
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                            start_new_session=True, cwd=ROOT)
+                            start_new_session=True, cwd=ROOT, preexec_fn=default_sigint)  # noqa: PLW1509
 
 
 def test_spawn_own_session_group_log_and_deathsig(tmp_path):

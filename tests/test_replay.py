@@ -10,6 +10,7 @@ import time
 import jsonschema
 import numpy as np
 import pytest
+from conftest import default_sigint
 
 from testbed.bus import Bus, endpoint, free_port
 from testbed.logfile import read_log
@@ -100,7 +101,8 @@ def test_republish_replays_the_topics_on_zenoh_at_their_pace_and_stops_on_ctrl_c
     lock = threading.Lock()
     proc = subprocess.Popen([sys.executable, "-m", "testbed", "replay", "run.mcap", "--republish", "--speed",
                              str(speed), "--listen", endpoint(port), "--run", "rp", "--wait", "3"],
-                            cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)  # noqa: PLW1509
     try:
         # The client keeps trying until the replay's router is up.
         with Bus.client("rp", endpoint(port), timeout_s=20.0) as bus:
