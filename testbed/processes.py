@@ -11,8 +11,9 @@ Three layers make sure no child outlives the orchestrator:
 - A child started by hand on another host has no such parent: `exit_with_parent` ends it when the
   orchestrator's liveliness token disappears.
 
-Ctrl-C: every child runs in its own session, so the terminal's SIGINT reaches only the orchestrator;
-its KeyboardInterrupt unwinds through the supervisor's `with` block, which stops the children.
+Ctrl-C: every child runs in its own process group (most in their own session too), so the terminal's
+SIGINT, sent to its foreground group, reaches only the orchestrator; its KeyboardInterrupt unwinds
+through the supervisor's `with` block, which stops the children.
 """
 
 from __future__ import annotations
@@ -41,12 +42,15 @@ _prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
 _prctl.restype = ctypes.c_int
 
 
-def _die_with(parent_pid: int, sig: int, block: bool = False) -> Callable[[], None]:
+def _die_with(parent_pid: int, sig: int, block: bool = False, background: bool = False) -> Callable[[], None]:
     # Runs in the forked child before exec: keep it to the bound prctl call and a few syscalls.
     def preexec() -> None:
-        if block:
-            # The mask survives exec: the signal waits until the child has a handler for it.
-            signal.pthread_sigmask(signal.SIG_BLOCK, {sig})
+        blocked = ({sig} if block else set()) | ({signal.SIGTTOU} if background else set())
+        if blocked:
+            # The mask survives exec. `sig` waits until the child has a handler for it; with SIGTTOU
+            # blocked, a child in a background group of the terminal's session writes to the terminal
+            # even under `stty tostop`, instead of being stopped.
+            signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
         _prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)
         if os.getppid() != parent_pid:  # the parent died before prctl took effect
             os._exit(PARENT_GONE_STATUS)
@@ -101,11 +105,14 @@ class Child:
 def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
           log_path: str | Path | None = None, cwd: str | Path | None = None,
           deathsig: int = signal.SIGKILL, stdin: int = subprocess.DEVNULL,
-          block_deathsig: bool = False) -> Child:
+          block_deathsig: bool = False, own_session: bool = True) -> Child:
     """Start `argv` in its own session and process group, killed by `deathsig` when this process dies.
 
     `stdin=subprocess.PIPE` gives the parent a pipe to the child in `child.popen.stdin`. With
-    `block_deathsig` the child starts with `deathsig` blocked, to unblock once it handles it."""
+    `block_deathsig` the child starts with `deathsig` blocked, to unblock once it handles it.
+    `own_session=False` keeps the child in this process's session, in its own process group (still
+    out of the terminal's reach for Ctrl-C): Linux's autogroup scheduler shares the CPU between
+    sessions first, so children that stay in one session compete for it as one."""
     log = None
     if log_path is not None:
         log_path = Path(log_path)
@@ -117,7 +124,8 @@ def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = Non
         popen = subprocess.Popen(
             list(argv), env=None if env is None else dict(env), cwd=cwd,
             stdin=stdin, stdout=log, stderr=subprocess.STDOUT if log else None,
-            start_new_session=True, preexec_fn=_die_with(os.getpid(), deathsig, block_deathsig))  # noqa: PLW1509
+            **({"start_new_session": True} if own_session else {"process_group": 0}),
+            preexec_fn=_die_with(os.getpid(), deathsig, block_deathsig, background=not own_session))  # noqa: PLW1509
     finally:
         if log is not None:
             log.close()
@@ -181,11 +189,12 @@ class Supervisor:
                 self._previous_sigterm = None
 
     def spawn(self, argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
-              log_path: str | Path | None = None, cwd: str | Path | None = None) -> Child:
+              log_path: str | Path | None = None, cwd: str | Path | None = None,
+              own_session: bool = True) -> Child:
         """Spawn a child (see `spawn`) and supervise it."""
         if self._stopping:
             raise RuntimeError("the supervisor is stopping")
-        child = spawn(argv, name, env=env, log_path=log_path, cwd=cwd)
+        child = spawn(argv, name, env=env, log_path=log_path, cwd=cwd, own_session=own_session)
         self.children.append(child)
         return child
 

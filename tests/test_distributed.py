@@ -107,6 +107,7 @@ def test_robots_see_noisy_fixes_on_their_own_clocks(round_one):
 def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, tmp_path):
     log = tmp_path / "killed.mcap"
     victims = []
+    sessions = {}
 
     def kill_nc0_when_running():
         # Once the round runs (the log grows past its header), find nc0 by its command line, as a
@@ -123,6 +124,8 @@ def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, t
                 except OSError:
                     continue
                 if b"agent" in cmd and b"nc0" in cmd and b"--role" in cmd:
+                    physics = find_process("physics", "--run")
+                    sessions.update(nc0=os.getsid(int(pid)), physics=(os.getsid(physics), physics))
                     os.kill(int(pid), signal.SIGKILL)
                     victims.append(int(pid))
                     return
@@ -133,6 +136,9 @@ def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, t
     record = run_distributed(small, plan, seed=small.seed, log_path=str(log), speed=SPEED)
     killer.join()
     assert victims
+    # Robots share the orchestrator's session (one CPU group under autogroup); the server has its own.
+    assert sessions["nc0"] == os.getsid(0)
+    assert sessions["physics"][0] == sessions["physics"][1]
     assert not record.completed
     assert "nc0" in record.fault and str(victims[0]) in record.fault
     assert not any(alive(p) for _, p in record.processes[1:])

@@ -77,6 +77,18 @@ def test_spawn_own_session_group_log_and_deathsig(tmp_path):
     assert log.read_text().split() == [str(child.pid), str(child.pid), str(int(signal.SIGKILL))]
 
 
+def test_spawn_in_this_session_keeps_its_own_group_and_writes_in_the_background(tmp_path):
+    probe = ("import os, signal\n"
+             "print(os.getpgid(0), os.getsid(0), signal.SIGTTOU in signal.pthread_sigmask(signal.SIG_BLOCK, []),"
+             " flush=True)\n")
+    log = tmp_path / "probe.log"
+    child = spawn([sys.executable, "-c", probe], "probe", log_path=log, own_session=False)
+    assert child.wait(10.0) == 0
+    # Its own group (out of the terminal's Ctrl-C), our session; SIGTTOU blocked so `stty tostop`
+    # cannot stop it for writing to the terminal from a background group.
+    assert log.read_text().split() == [str(child.pid), str(os.getsid(0)), "True"]
+
+
 def test_stop_all_ends_child_and_grandchild(tmp_path):
     with Supervisor(grace_s=1.0) as sup:
         child = sup.spawn(helper("parent.py", "family"), "family", log_path=tmp_path / "family.log", cwd=ROOT)
