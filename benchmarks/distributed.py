@@ -7,7 +7,9 @@ Part 2 (--robots 5 10 20 40): the real-time factor distributed mode reaches when
 time, and whether it holds real time when asked for 1, against centralized mode, for a fixed stretch of
 simulated time, as the number of noncooperative robot processes grows (on a floor grown so they fit).
 Asking for far more than the machine can give makes every robot process spin to catch up, and on two
-cores that starves Zenoh's own threads until leases expire.
+cores that starves Zenoh's own threads until leases expire. Beside each distributed run, where the time
+went: the cores the physics server, the robot processes together and this process (the orchestrator,
+with the Zenoh router) used over the round, from /proc.
 
 Run from the repository root: .venv/bin/python -m benchmarks.distributed [--seeds 5] [--robots 5 10 20 40]
 """
@@ -15,12 +17,15 @@ Run from the repository root: .venv/bin/python -m benchmarks.distributed [--seed
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import tempfile
+import threading
 import time
 import tomllib
 from pathlib import Path
+from typing import Self
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
@@ -91,10 +96,60 @@ def part1(base: dict, seeds: int, tmp: Path) -> None:
               f"{sum(e['collisions']['wet_robot'] for e in entries):8d}")
 
 
+class CoreUse:
+    """Samples the CPU time of this process's children by kind (physics server, robots) from /proc."""
+
+    def __init__(self, period_s: float = 0.25) -> None:
+        self._period = period_s
+        self._seen: dict[int, tuple[str, float]] = {}  # pid -> (kind, cpu seconds so far)
+        self.samples: list[tuple[float, float, float, float]] = []  # (wall, physics, robots, self)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> Self:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        tick = os.sysconf("SC_CLK_TCK")
+        me = os.getpid()
+        while not self._stop.is_set():
+            for name in os.listdir("/proc"):
+                if not name.isdigit():
+                    continue
+                try:
+                    stat = Path(f"/proc/{name}/stat").read_text().rsplit(")", 1)[1].split()
+                    if int(stat[1]) != me:
+                        continue
+                    cmd = Path(f"/proc/{name}/cmdline").read_bytes().split(b"\0")
+                except (OSError, IndexError):
+                    continue
+                kind = "physics" if b"physics" in cmd else "robots" if b"agent" in cmd else None
+                if kind is not None:
+                    self._seen[int(name)] = (kind, (int(stat[11]) + int(stat[12])) / tick)
+            times = os.times()
+            self.samples.append((time.monotonic(),
+                                 sum(c for k, c in self._seen.values() if k == "physics"),
+                                 sum(c for k, c in self._seen.values() if k == "robots"),
+                                 times.user + times.system))
+            self._stop.wait(self._period)
+
+    def cores(self, since: float) -> tuple[float, float, float]:
+        """Cores used by the physics server, the robots and this process from wall time `since` on."""
+        start = min(self.samples, key=lambda s: abs(s[0] - since))
+        end = self.samples[-1]
+        span = max(end[0] - start[0], 1e-9)
+        return tuple((b - a) / span for a, b in zip(start[1:], end[1:], strict=True))
+
+
 def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
     """Real-time factor against the number of robot processes."""
     print(f"\n{'robots':>6} {'floor m':>7} {'centralized x':>13} {'asked':>5} {'distributed x':>13} "
-          f"{'completed':>9} {'wall s':>6}")
+          f"{'completed':>9} {'wall s':>6} {'physics cores':>13} {'robot cores':>11} {'orchestrator':>12}")
     for count in robots:
         side = max(10.0, 10.0 * (count / 5) ** 0.5)
         data = with_tables(base, noncooperative={"count": count}, testbed={"max_round_s": sim_s},
@@ -104,13 +159,18 @@ def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
         central = run_centralized(scenario, plan, seed=1, log_path=None)
         for asked in (10.0, 1.0):
             t0 = time.monotonic()
-            dist = run_distributed(scenario, plan, seed=1, log_path=str(tmp / f"scale-{count}-{asked:g}.mcap"),
-                                   speed=asked)
-            wall = time.monotonic() - t0
+            with CoreUse() as use:
+                dist = run_distributed(scenario, plan, seed=1,
+                                       log_path=str(tmp / f"scale-{count}-{asked:g}.mcap"), speed=asked)
+                ended = time.monotonic()
+            wall = ended - t0
+            # Over the round itself (its wall time counts from its start), not the processes' start-up.
+            physics, robot, orchestrator = use.cores(ended - dist.wall_s)
             # The round ends at max_round_s by design; any other end is a fault of the run.
             ran = dist.fault is not None and "max_round_s" in dist.fault
             print(f"{count:>6} {side:7.1f} {central.sim_s / central.wall_s:13.1f} {asked:5.0f} "
-                  f"{dist.sim_s / max(dist.wall_s, 1e-9):13.1f} {'yes' if ran else 'no':>9} {wall:6.1f}"
+                  f"{dist.sim_s / max(dist.wall_s, 1e-9):13.2f} {'yes' if ran else 'no':>9} {wall:6.1f} "
+                  f"{physics:13.2f} {robot:11.2f} {orchestrator:12.2f}"
                   + ("" if ran else f"  ({dist.fault})"), flush=True)
 
 
