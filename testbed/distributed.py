@@ -2,7 +2,8 @@
 
 They share nothing but Zenoh messages (testbed/bus.py), as the paper's robots shared only ROS topics:
 - the physics server owns the one PyBullet client (through PhysicsRound, as centralized mode does),
-  paces simulated time at `speed` times wall time, publishes `/clock`, each robot's UWB fix (with a
+  paces simulated time at `speed` times wall time (and never more than MAX_ROBOT_LAG_S ahead of the
+  slowest robot), publishes `/clock` with the speed it achieves, each robot's UWB fix (with a
   noisy compass heading) stamped on that robot's own clock, and applies the latest velocity command
   it has from each robot. Truth goes only to the log.
 - an agent process runs the same agent object as centralized mode (testbed/roster.py), stepped by a
@@ -41,18 +42,30 @@ from testbed.sensors import Compass, Network, UwbSensor
 
 PHYSICS = "physics"
 CLOCK_HZ = 20  # /clock messages per simulated second (robots extrapolate between them)
+# The server waits while a robot's latest command was sent more than this long ago (simulated
+# seconds; a robot commands every control tick): a machine that cannot keep up slows the world
+# instead of starving robots into ticking late, which no real robot does.
+MAX_ROBOT_LAG_S = 0.5
+# /clock carries the speed the server achieves, smoothed over about this many messages, so robots
+# extrapolate simulated time at the rate it really goes.
+SPEED_SMOOTHING = 10
 # Robots share their estimates at this fraction of their control rate: at 10 times real time the
 # router forwards each to every robot within reach (testbed/regions.py) 50 times a wall second.
 ESTIMATE_EVERY_TICKS = 2
 CONFIG_TIMEOUT_S = 30.0
-# A robot that hears no /clock for this long (wall) stops extrapolating simulated time.
+# A robot extrapolates simulated time from the last /clock it heard for at most this long (wall),
 CLOCK_STALE_S = 0.5
+# and at most this far (simulated seconds, five /clock periods): further, a robot of a world slower
+# than it was asked to be ticks ahead of the world it acts in, and forty of them flood two cores
+# with ticks the world never sees.
+CLOCK_AHEAD_S = 5.0 / CLOCK_HZ
 UNCERTAINTY_SIGMAS = 1.0
 REACH_MARGIN_M = 0.5
 # An estimate this old (local seconds since it arrived) is dropped: its robot went out of reach.
 NEIGHBOUR_STALE_S = 1.0
 # A robot sleeps to its next tick, but wakes at least this often (wall) to follow simulated time.
 MAX_SLEEP_S = 0.05
+MIN_SLEEP_S = 0.001
 
 
 def rng_for(seed: int, name: str) -> np.random.Generator:
@@ -160,12 +173,19 @@ def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
     estimates = bus.mailbox("/robots/*/estimate")
     events = bus.mailbox(f"/robots/{WET_ID}/events")
 
+    last_sent: dict[str, float] = {}  # robot -> simulated time its latest command was sent
+
     def collect() -> None:
         """Queue what arrived for delivery at its emulated arrival time."""
         for inbox, box in ((state.commands, commands), (state.estimates, estimates)):
             for topic, msg in box.drain():
-                inbox.put(msg.get("_sent_sim_s", state.sim_s) + msg.get("_latency_s", 0.0),
-                          (topic.split("/")[2], msg))
+                robot_id = topic.split("/")[2]
+                sent = msg.get("_sent_sim_s", state.sim_s)
+                if inbox is state.commands:
+                    last_sent[robot_id] = max(last_sent.get(robot_id, sent), sent)
+                    if msg.get("_lost"):
+                        continue
+                inbox.put(sent + msg.get("_latency_s", 0.0), (robot_id, msg))
         for _, msg in events.drain():
             state.events.put(state.sim_s, msg)
 
@@ -192,10 +212,15 @@ def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
     clock_every = max(1, world.physics_hz // CLOCK_HZ)
     limit = scenario.testbed.max_round_s
     wall0 = time.monotonic()
+    achieved, last_clock = speed, (0.0, wall0)
     while True:
         t = world.time_s
         state.sim_s = t
         collect()
+        # Only robots that have commanded at all gate the world: each starts once it hears /clock.
+        while last_sent and t - min(last_sent.values()) > MAX_ROBOT_LAG_S and state.stop is None:
+            time.sleep(MIN_SLEEP_S)
+            collect()
         if state.stop is not None:
             return physics.finish(False, state.stop)
         for _, (robot_id, msg) in state.commands.due(t):
@@ -216,7 +241,12 @@ def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
                                          f"{limit:g} s")
         steps = world.steps
         if steps % clock_every == 0:
-            bus.publish("/clock", {"sim_s": t, "speed": speed})
+            wall = time.monotonic()
+            if t > last_clock[0]:
+                rate = (t - last_clock[0]) / max(wall - last_clock[1], 1e-6)
+                achieved = min(speed, achieved + (rate - achieved) / SPEED_SMOOTHING)
+            last_clock = (t, wall)
+            bus.publish("/clock", {"sim_s": t, "speed": achieved})
         if steps % uwb_every == 0:
             for i in ids:
                 x, y, yaw = world.pose(i)
@@ -241,7 +271,7 @@ def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
 
 
 class SimClock:
-    """A process's view of simulated time: the last /clock message, extrapolated at the run's speed."""
+    """A process's view of simulated time: the last /clock message, extrapolated at its speed."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -254,12 +284,27 @@ class SimClock:
         with self._lock:
             self._sim, self._wall, self._speed = sim_s, time.monotonic(), speed
 
+    def wall_until(self, sim_s: float) -> float:
+        """Wall seconds until simulated time reaches `sim_s`, as far as this process can tell.
+
+        Beyond what it may extrapolate only the next /clock can tell: then it is the wait for
+        that, at least MIN_SLEEP_S, so a process never spins on a world that stalls."""
+        with self._lock:
+            if self._sim is None:
+                return MAX_SLEEP_S
+            elapsed = time.monotonic() - self._wall
+            wait = (sim_s - self._sim) / self._speed - elapsed
+            if sim_s - self._sim > CLOCK_AHEAD_S or elapsed + wait > CLOCK_STALE_S:
+                return max(1.0 / (CLOCK_HZ * self._speed) - elapsed, MIN_SLEEP_S)
+            return max(wait, 0.0)
+
     def now(self) -> float | None:
         """Simulated time now as far as this process can tell (None before the first /clock)."""
         with self._lock:
             if self._sim is None:
                 return None
-            return self._sim + min(time.monotonic() - self._wall, CLOCK_STALE_S) * self._speed
+            elapsed = min(time.monotonic() - self._wall, CLOCK_STALE_S)
+            return self._sim + min(elapsed * self._speed, CLOCK_AHEAD_S)
 
 
 def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
@@ -317,7 +362,6 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
     filter_local: float | None = None
     compass: tuple[float, float] | None = None  # (local time, yaw)
     yaw_rate = 0.0
-    speed = max(float(config["speed"]), 1e-6)
     while not stop.is_set():
         collect()
         now = sim.now()
@@ -327,7 +371,7 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
         local = clock.local(now)
         if not timer.due(local):
             # Sleep to the tick: with dozens of robot processes on two cores, polling is what costs.
-            stop.wait(min(max((timer.next_sim_s - now) / speed, 0.0), MAX_SLEEP_S))
+            stop.wait(min(sim.wall_until(timer.next_sim_s), MAX_SLEEP_S))
             continue
         for _, msg in fixes.due(now):
             stamp = float(msg["stamp_local_s"])
@@ -360,10 +404,11 @@ def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None
             for o, (t0, x, y, vx, vy, sigma) in sorted(latest.items()))
         command = agent.step(Observation(estimator.position, yaw, estimator.velocity, neighbours), local)
         yaw_rate = command.omega_rps
-        if net.deliver():
-            bus.publish(f"/robots/{robot_id}/cmd_vel", {
-                "stamp_local_s": local, "v_mps": command.v_mps, "omega_rps": command.omega_rps,
-                "_sent_sim_s": now, "_latency_s": net.latency_s()})
+        # A command the emulated network loses still travels, marked lost: the server does not apply
+        # it, but learns how far this robot has got (MAX_ROBOT_LAG_S).
+        bus.publish(f"/robots/{robot_id}/cmd_vel", {
+            "stamp_local_s": local, "v_mps": command.v_mps, "omega_rps": command.omega_rps,
+            "_sent_sim_s": now, "_latency_s": net.latency_s(), "_lost": not net.deliver()})
         if timer.ticks % ESTIMATE_EVERY_TICKS == 0 and net.deliver():
             estimate = {**estimator.estimate(yaw, local), "_sent_sim_s": now, "_latency_s": net.latency_s()}
             bus.publish(f"/robots/{robot_id}/estimate", estimate)  # for the log

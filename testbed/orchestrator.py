@@ -82,10 +82,10 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
         bus.declare_alive(ORCHESTRATOR)
         supervisor.spawn([sys.executable, "-m", "testbed", "physics", "--connect", connect, "--run", run],
                          PHYSICS)
-        # The robots stay in this session and the physics server has its own, so where Linux groups
-        # the CPU by session (autogroup), the server gets a core's fair share against all robots
-        # together, not one share in 42. At 40 robots on 2 cores that took the round from 0.86 to 1.0
-        # times real time (BENCHMARKS.md).
+        # The robots stay in this session and the physics server has its own: where Linux shares
+        # the CPU between sessions first (autogroup), the server then gets a fair share against all
+        # robots together, not one share in 42. At 40 robots on 2 cores that took the round from
+        # 0.86 to about 1.0 times real time (BENCHMARKS.md).
         for robot_id in ids:
             if robot_id not in external:
                 supervisor.spawn(agent_command(robot_id, connect, run), robot_id, own_session=False)

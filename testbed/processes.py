@@ -119,8 +119,9 @@ def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = Non
         log_path.parent.mkdir(parents=True, exist_ok=True)
         log = open(log_path, "ab")  # noqa: SIM115 -- the child holds its own copy; ours closes below
     try:
-        # preexec_fn is unsafe with threads when it takes locks (imports, logging); ours only makes a
-        # prctl call bound before the fork and a getppid, which is why it is fine with Zenoh's threads.
+        # preexec_fn is unsafe with threads when it takes locks (imports, logging); ours only makes
+        # syscalls (the signal mask, a prctl call bound before the fork, getppid), which is why it is
+        # fine with Zenoh's threads.
         popen = subprocess.Popen(
             list(argv), env=None if env is None else dict(env), cwd=cwd,
             stdin=stdin, stdout=log, stderr=subprocess.STDOUT if log else None,

@@ -14,6 +14,7 @@ import pytest
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
+from testbed.distributed import CLOCK_AHEAD_S, CLOCK_HZ, MAX_ROBOT_LAG_S, MAX_SLEEP_S, MIN_SLEEP_S, SimClock
 from testbed.logfile import read_log
 from testbed.orchestrator import agent_command, run_distributed
 from testbed.report import report
@@ -196,7 +197,29 @@ def test_a_hung_robot_or_a_dead_physics_server_stops_the_round_within_two_second
     # Detected and every process ended within 2 s (a lease is 1 s), with a little slack for a busy machine.
     assert ended - sent["t"] < 2.5
     assert not any(alive(p) for _, p in record.processes[1:])
-    assert read_log(log).topic("/truth/wet0/pose")
+    readable = read_log(log)
+    assert readable.topic("/truth/wet0/pose")
+    if name == "nc1":
+        # The world waited for the stopped robot: it ran on no further than MAX_ROBOT_LAG_S (and a
+        # latency) past nc1's last command, where free-running at 20 times real time it would have
+        # gone on for 20 simulated seconds a wall second until the lease ran out.
+        last_command = readable.topic("/robots/nc1/cmd_vel")[-1][0]
+        last_truth = readable.poses("wet0")[-1, 0]
+        assert last_truth - last_command < MAX_ROBOT_LAG_S + 0.25
+
+
+def test_the_sim_clock_extrapolates_a_little_and_never_asks_to_spin():
+    clock = SimClock()
+    assert clock.now() is None and clock.wall_until(1.0) == MAX_SLEEP_S
+    clock.heard(10.0, 2.0)
+    assert 10.0 <= clock.now() < 10.01
+    # Within reach of extrapolation: the wall time it takes at the world's speed.
+    assert clock.wall_until(10.1) == pytest.approx(0.05, abs=0.01)
+    assert clock.wall_until(9.0) == 0.0
+    # Beyond it (a world that stalls, or a tick far ahead), wait for the next /clock, never 0.
+    assert MIN_SLEEP_S <= clock.wall_until(10.0 + 2 * CLOCK_AHEAD_S) <= 1.0 / (CLOCK_HZ * 2.0)
+    time.sleep(0.02)
+    assert clock.now() == pytest.approx(10.04, abs=0.02)
 
 
 def test_a_robot_that_never_appears_is_a_clear_timeout(small, plan, tmp_path):
