@@ -8,13 +8,13 @@ import jsonschema
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCHEMAS = ROOT.parent / "shared" / "schemas"
+SCHEMAS = ROOT / "testbed" / "schemas"  # the project's own copies of the format schemas
 
 
 @pytest.fixture(scope="session")
 def plan_validator():
-    """A validator for wetbed.plan/1 from ../shared/schemas."""
-    schema = json.loads((SCHEMAS / "plan.schema.json").read_text())
+    """A validator for wetbed.plan/1, from the project's copy of its schema."""
+    schema = json.loads((SCHEMAS / "wetbed.plan.json").read_text())
     return jsonschema.Draft202012Validator(schema)
 
 
@@ -28,8 +28,8 @@ def paper20():
 
 @pytest.fixture(scope="session")
 def report_validator():
-    """A validator for wetbed.report/1 from ../shared/schemas."""
-    schema = json.loads((SCHEMAS / "report.schema.json").read_text())
+    """A validator for wetbed.report/1, from the project's copy of its schema."""
+    schema = json.loads((SCHEMAS / "wetbed.report.json").read_text())
     return jsonschema.Draft202012Validator(schema)
 
 

@@ -22,7 +22,8 @@ from testbed.recorder import SCHEMA_FILES, Recorder, _encode, pose_dict, pose_js
 from testbed.recorder_process import PipedRecorder, RecorderDiedError
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_PLAN_SCHEMA = ROOT.parent / "shared" / "schemas" / "plan.schema.json"
+# The reference the project copies its format schemas from, when it lies beside the repository.
+REFERENCE_SCHEMAS = ROOT.parent / "shared" / "schemas"
 
 RUN = {
     "name": "test-run",
@@ -168,10 +169,14 @@ def test_fast_pose_encoding_is_exactly_json():
     assert b"NaN" in pose_json(0, float("nan"), 0.0, 0.0)
 
 
-def test_vendored_plan_schema_matches_shared():
-    if not SHARED_PLAN_SCHEMA.exists():
-        pytest.skip("../shared is not beside the repository")
-    assert schema("wetbed.plan/1") == json.loads(SHARED_PLAN_SCHEMA.read_text())
+@pytest.mark.parametrize("ours, reference", [("wetbed.plan.json", "plan.schema.json"),
+                                              ("wetbed.plan2.json", "plan2.schema.json"),
+                                              ("wetbed.report.json", "report.schema.json")])
+def test_vendored_format_schemas_match_the_reference(ours, reference):
+    if not (REFERENCE_SCHEMAS / reference).exists():
+        pytest.skip("the reference schemas are not beside the repository")
+    vendored = ROOT / "testbed" / "schemas" / ours
+    assert json.loads(vendored.read_text()) == json.loads((REFERENCE_SCHEMAS / reference).read_text())
 
 
 def test_foxglove_schemas_are_self_contained():
