@@ -18,6 +18,9 @@ def test_a_log_of_version_0_1_replays_to_the_report_that_version_wrote(tmp_path,
     assert res.returncode == 0, res.stderr
     replayed = json.loads((tmp_path / "new.json").read_text())
     report_validator.validate(replayed)
-    assert replayed == json.loads((FIXTURES / "v0.1-report.json").read_text())
+    original = json.loads((FIXTURES / "v0.1-report.json").read_text())
+    assert [r.pop("log") for r in replayed["rounds"]] == ["old.mcap"]
+    [r.pop("log") for r in original["rounds"]]
+    assert replayed == original
     assert (tmp_path / "old.png").stat().st_size > 10_000
     assert "satisfied 3/3" in res.stdout
