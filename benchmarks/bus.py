@@ -27,7 +27,7 @@ import threading
 import time
 from pathlib import Path
 
-from testbed.bus import AliveSet, Bus, encode, key
+from testbed.transport.bus import AliveSet, Bus, encode, key
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = "bench"

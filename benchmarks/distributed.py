@@ -29,11 +29,11 @@ from typing import Self
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed.centralized import run_centralized
-from testbed.orchestrator import run_distributed
-from testbed.report import round_report
-from testbed.rounds import execute_round
-from testbed.scenario import scenario_from_dict
+from testbed.config.scenario import scenario_from_dict
+from testbed.experiments.round import execute_round
+from testbed.log.report import round_report
+from testbed.runners.centralized import run_centralized
+from testbed.runners.orchestrator import run_distributed
 
 ROOT = Path(__file__).resolve().parents[1]
 IDEAL = {

@@ -17,8 +17,8 @@ from pathlib import Path
 
 from planner.joint import plan_joint
 from planner.reference import plan_grid_reference
-from testbed.generate import random_scenario
-from testbed.scenario import load
+from testbed.config.generate import random_scenario
+from testbed.config.scenario import load
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = {8: 5, 12: 10, 20: 15, 30: 5}

@@ -13,7 +13,7 @@ from planner.anchors import candidate_anchors, exact_candidates
 from planner.baselines import plan_sequential, plan_visit_each
 from planner.exact import solve_exact
 from planner.joint import plan_joint
-from testbed.generate import random_scenario
+from testbed.config.generate import random_scenario
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """The recorder's cost: paper20 in centralized mode without a log, with the log written in
-process (testbed.recorder.Recorder) and by a process of its own (the testbed's choice,
-testbed.recorder_process.PipedRecorder). Prints the real-time factor of each and the cost.
+process (testbed.log.recorder.Recorder) and by a process of its own (the testbed's choice,
+testbed.log.recorder_process.PipedRecorder). Prints the real-time factor of each and the cost.
 
 Run from the repository root: .venv/bin/python -m benchmarks.recorder [--repeats 2] [--seed 1]
 """
@@ -16,11 +16,11 @@ from pathlib import Path
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed import physics_round
-from testbed.centralized import run_centralized
-from testbed.recorder import Recorder
-from testbed.recorder_process import PipedRecorder
-from testbed.scenario import load
+from testbed.config.scenario import load
+from testbed.log.recorder import Recorder
+from testbed.log.recorder_process import PipedRecorder
+from testbed.runners.centralized import run_centralized
+from testbed.sim import physics_round
 
 ROOT = Path(__file__).resolve().parents[1]
 WRITERS = {"no log": None, "in process": Recorder, "own process": PipedRecorder}

@@ -25,11 +25,11 @@ from agents.drive import wheel_speeds
 from benchmarks.testbed_physics import CIRCLE
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed.centralized import run_centralized
-from testbed.report import round_report
-from testbed.roster import robot_starts
-from testbed.scenario import Scenario, load
-from testbed.world import WHEEL_TORQUE_NM, World
+from testbed.config.roster import robot_starts
+from testbed.config.scenario import Scenario, load
+from testbed.log.report import round_report
+from testbed.runners.centralized import run_centralized
+from testbed.sim.world import WHEEL_TORQUE_NM, World
 
 ROOT = Path(__file__).resolve().parents[1]
 

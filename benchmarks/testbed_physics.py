@@ -24,8 +24,8 @@ import pybullet
 
 from agents.drive import wheel_speeds, wrap_angle
 from agents.interface import Command
-from testbed.scenario import Scenario, load
-from testbed.world import DEFAULT_SOLVER_ITERATIONS, DEFAULT_SOLVER_RESIDUAL, WHEEL_TORQUE_NM, World
+from testbed.config.scenario import Scenario, load
+from testbed.sim.world import DEFAULT_SOLVER_ITERATIONS, DEFAULT_SOLVER_RESIDUAL, WHEEL_TORQUE_NM, World
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -21,7 +21,7 @@ def plan_validator():
 @pytest.fixture(scope="session")
 def paper20():
     """The paper scenario, loaded from scenarios/paper20.toml."""
-    from testbed.scenario import load
+    from testbed.config.scenario import load
 
     return load(ROOT / "scenarios" / "paper20.toml")
 

@@ -14,8 +14,8 @@ from agents.interface import Agent, AgentEvent, Command, Neighbour, Observation
 from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed.roster import floor_of, make_agent, robot_ids, robot_starts
-from testbed.scenario import scenario_from_dict
+from testbed.config.roster import floor_of, make_agent, robot_ids, robot_starts
+from testbed.config.scenario import scenario_from_dict
 
 SCENARIO = scenario_from_dict({
     "name": "agents", "seed": 5, "area": {"size_m": [5.0, 5.0]}, "wet_robot": {"start": [0.5, 0.5]},

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from testbed import bus as busmod
-from testbed.bus import (
+from testbed.transport import bus as busmod
+from testbed.transport.bus import (
     AliveSet,
     Bus,
     BusError,
@@ -230,7 +230,7 @@ def test_a_bus_with_callbacks_never_hangs_interpreter_exit(router, mode, status)
 
 def test_a_forgotten_bus_is_closed_at_exit():
     # zenoh-python joins a non-daemon callback thread at exit: without the pre-join hook this hangs.
-    code = ("from testbed.bus import Bus\n"
+    code = ("from testbed.transport.bus import Bus\n"
             "bus = Bus.router('forgot')\n"
             "bus.subscribe('/**', lambda t, m: None)\n"
             "bus.declare_alive('me')\n")

@@ -12,11 +12,11 @@ import pytest
 from planner.models import harvested_power_w, received_power_w
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed.centralized import run_centralized
-from testbed.logfile import read_log
-from testbed.report import report
-from testbed.scenario import scenario_from_dict, to_toml
-from testbed.world import beam_half_width_rad
+from testbed.config.scenario import scenario_from_dict, to_toml
+from testbed.log.reader import read_log
+from testbed.log.report import report
+from testbed.runners.centralized import run_centralized
+from testbed.sim.world import beam_half_width_rad
 
 SMALL = {
     "name": "small-testbed",
@@ -147,7 +147,7 @@ def test_wetbed_run_fault_exits_1_and_still_writes_the_report(tmp_path):
 
 @pytest.mark.parametrize("hz", [60, 100, 240])
 def test_log_sampling_keeps_the_contract_rates_at_any_physics_rate(small, plan, hz):
-    from testbed.physics_round import PhysicsRound
+    from testbed.sim.physics_round import PhysicsRound
 
     physics = PhysicsRound(small, plan, seed=3, physics_hz=hz)
     try:
@@ -159,7 +159,7 @@ def test_log_sampling_keeps_the_contract_rates_at_any_physics_rate(small, plan, 
 
 
 def test_wall_time_counts_from_the_rounds_start_not_the_set_up(small, plan):
-    from testbed.physics_round import PhysicsRound
+    from testbed.sim.physics_round import PhysicsRound
 
     physics = PhysicsRound(small, plan, seed=3)
     try:

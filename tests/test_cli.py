@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from testbed.scenario import to_toml
+from testbed.config.scenario import to_toml
 
 
 def run(*args, cwd=None):

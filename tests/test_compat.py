@@ -14,7 +14,8 @@ def test_a_log_of_version_0_1_replays_to_the_report_that_version_wrote(tmp_path,
     distributed --log ... --report ...` at commit f3bb833, before the platform refactor."""
     shutil.copy(FIXTURES / "v0.1-distributed.mcap", tmp_path / "old.mcap")
     res = subprocess.run([sys.executable, "-m", "testbed", "replay", "old.mcap", "--report", "new.json",
-                          "--plot", "old.png"], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+                          "--plot", "old.png"], check=False, capture_output=True, text=True,
+                         cwd=tmp_path, timeout=120)
     assert res.returncode == 0, res.stderr
     replayed = json.loads((tmp_path / "new.json").read_text())
     report_validator.validate(replayed)

@@ -14,12 +14,19 @@ import pytest
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed.distributed import CLOCK_AHEAD_S, CLOCK_HZ, MAX_ROBOT_LAG_S, MAX_SLEEP_S, MIN_SLEEP_S, SimClock
-from testbed.logfile import read_log
-from testbed.orchestrator import agent_command, run_distributed
-from testbed.report import report
-from testbed.rounds import execute_round
-from testbed.scenario import scenario_from_dict, to_toml
+from testbed.config.scenario import scenario_from_dict, to_toml
+from testbed.experiments.round import execute_round
+from testbed.log.reader import read_log
+from testbed.log.report import report
+from testbed.runners.distributed import (
+    CLOCK_AHEAD_S,
+    CLOCK_HZ,
+    MAX_ROBOT_LAG_S,
+    MAX_SLEEP_S,
+    MIN_SLEEP_S,
+    SimClock,
+)
+from testbed.runners.orchestrator import agent_command, run_distributed
 
 SMALL = {
     "name": "small-distributed",
@@ -223,7 +230,7 @@ def test_the_sim_clock_extrapolates_a_little_and_never_asks_to_spin():
 
 
 def test_a_robot_that_never_appears_is_a_clear_timeout(small, plan, tmp_path):
-    from testbed.orchestrator import RoundSetupError
+    from testbed.runners.orchestrator import RoundSetupError
 
     t0 = time.monotonic()
     with pytest.raises(RoundSetupError, match="nc1 did not come up within 3 s"):

@@ -16,8 +16,8 @@ from agents.estimator import (
     process_noise,
     transition,
 )
-from testbed.scenario import UwbConfig
-from testbed.sensors import UwbSensor
+from testbed.config.scenario import UwbConfig
+from testbed.sim.sensors import UwbSensor
 
 SCHEMA = Path(__file__).resolve().parents[1] / "testbed" / "schemas" / "wetbed.Estimate.json"
 

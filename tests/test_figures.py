@@ -12,7 +12,7 @@ import pytest
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
-from testbed.figures import plot_comparison, plot_plan
+from testbed.viz.figures import plot_comparison, plot_plan
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

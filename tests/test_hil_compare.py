@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
-from testbed.hil import run_hil
-from testbed.report import legs
-from testbed.scenario import scenario_from_dict, to_toml
+from testbed.config.scenario import scenario_from_dict, to_toml
+from testbed.experiments.hil import run_hil
+from testbed.log.report import legs
 
 TINY = {
     "name": "tiny-hil",

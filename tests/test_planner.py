@@ -14,7 +14,7 @@ from planner.models import bearings_deg, harvested_power_w, in_sector, received_
 from planner.plan import plan_to_json
 from planner.reference import plan_grid_reference
 from planner.schemes import SCHEMES, plan_scheme
-from testbed.generate import random_scenario
+from testbed.config.generate import random_scenario
 
 FAST_SCHEMES = [s for s in SCHEMES if s != "exact"]
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from conftest import default_sigint
 
-from testbed.bus import ORCHESTRATOR, Bus
-from testbed.processes import PARENT_GONE_STATUS, Supervisor, spawn
+from testbed.transport.bus import ORCHESTRATOR, Bus
+from testbed.transport.processes import PARENT_GONE_STATUS, Supervisor, spawn
 
 ROOT = Path(__file__).resolve().parents[1]
 HELPERS = ROOT / "tests" / "helpers"

@@ -17,9 +17,9 @@ from mcap.reader import make_reader
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed.logfile import Log, LogError, read_log
-from testbed.recorder import SCHEMA_FILES, Recorder, _encode, pose_dict, pose_json, schema
-from testbed.recorder_process import PipedRecorder, RecorderDiedError
+from testbed.log.reader import Log, LogError, read_log
+from testbed.log.recorder import SCHEMA_FILES, Recorder, _encode, pose_dict, pose_json, schema
+from testbed.log.recorder_process import PipedRecorder, RecorderDiedError
 
 ROOT = Path(__file__).resolve().parents[1]
 # The reference the project copies its format schemas from, when it lies beside the repository.
@@ -206,7 +206,7 @@ def test_flush_puts_the_open_chunk_on_disk(tmp_path):
 
 CHILD = textwrap.dedent("""
     import sys, time
-    from testbed.recorder import Recorder
+    from testbed.log.recorder import Recorder
     rec = Recorder(sys.argv[1], scenario_text="name = 'crash'", run={"name": "crash"}, flush_every_s=1.0)
     for k in range(300):  # 10 simulated seconds at 30 Hz: it is killed long before the end
         t = k / 30
@@ -343,7 +343,7 @@ def test_piped_recorder_writes_the_same_log(tmp_path, real_plan):
 
 PIPED_CHILD = textwrap.dedent("""
     import sys, time
-    from testbed.recorder_process import PipedRecorder
+    from testbed.log.recorder_process import PipedRecorder
     rec = PipedRecorder(sys.argv[1], scenario_text="name = 'crash'", run={"name": "crash"})
     print("recorder", rec.pid, flush=True)
     for k in range(3000):  # 100 simulated seconds at 30 Hz: it is killed long before the end

@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from testbed.bus import Bus
-from testbed.regions import CELL_M, NearEstimates, cell_of, cell_topic, cells_within, robot_of
+from testbed.runners.regions import CELL_M, NearEstimates, cell_of, cell_topic, cells_within, robot_of
+from testbed.transport.bus import Bus
 
 
 def test_cells_within_is_exactly_the_cells_the_reach_touches():

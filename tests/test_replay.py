@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from conftest import default_sigint
 
-from testbed.bus import Bus, endpoint, free_port
-from testbed.logfile import read_log
-from testbed.recorder import schema
-from testbed.scenario import to_toml
+from testbed.config.scenario import to_toml
+from testbed.log.reader import read_log
+from testbed.log.recorder import schema
+from testbed.transport.bus import Bus, endpoint, free_port
 
 SMALL = {
     "name": "small-replay",

@@ -9,7 +9,7 @@ from planner.allocation import allocate
 from planner.anchors import candidate_anchors, chebyshev_centre, dbscan_clusters
 from planner.models import bearings_deg, in_sector
 from planner.route import held_karp, ortools_tour, solve_tour, tour_cost
-from testbed.generate import random_scenario
+from testbed.config.generate import random_scenario
 
 
 def _times(n, seed, asymmetric=True):

@@ -12,7 +12,7 @@ import pytest
 
 from planner.models import Channel, Codebook, HarvesterCurve
 from planner.problem import Problem, SearchBudget
-from testbed.scenario import (
+from testbed.config.scenario import (
     ScenarioError,
     free_space_pathloss_1m_db,
     load,

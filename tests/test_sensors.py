@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.clocks import LocalClock, Timer, clock_seed
-from testbed.scenario import ClockConfig, NetworkConfig, UwbConfig
-from testbed.sensors import COMPASS_SIGMA_RAD, Compass, Network, UwbFix, UwbSensor, wrap_angle
+from testbed.config.scenario import ClockConfig, NetworkConfig, UwbConfig
+from testbed.sim.clocks import LocalClock, Timer, clock_seed
+from testbed.sim.sensors import COMPASS_SIGMA_RAD, Compass, Network, UwbFix, UwbSensor, wrap_angle
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -117,7 +117,7 @@ def test_timer_rejects_a_non_positive_period():
 def test_clock_seed_is_the_same_in_another_process():
     names = ["physics", "wet0", "nc3"]
     here = [clock_seed(42, name) for name in names]
-    code = ("import sys; from testbed.clocks import clock_seed; "
+    code = ("import sys; from testbed.sim.clocks import clock_seed; "
             f"print(*[clock_seed(42, n) for n in {names!r}])")
     env = dict(os.environ, PYTHONHASHSEED="12345")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,

@@ -12,9 +12,9 @@ import pytest
 from agents.drive import wrap_angle
 from agents.interface import Command
 from planner.models import bearings_deg, harvested_power_w, in_sector, received_power_w
-from testbed.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
-from testbed.scenario import Scenario, scenario_from_dict
-from testbed.world import SEPARATION_S, World, beam_half_width_rad
+from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
+from testbed.config.scenario import Scenario, scenario_from_dict
+from testbed.sim.world import SEPARATION_S, World, beam_half_width_rad
 
 HZ = 100
 

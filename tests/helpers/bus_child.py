@@ -13,8 +13,8 @@ import json
 import sys
 import time
 
-from testbed.bus import Bus
-from testbed.processes import exit_with_parent
+from testbed.transport.bus import Bus
+from testbed.transport.processes import exit_with_parent
 
 
 def _busy(bus: Bus) -> None:

@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-from testbed.bus import ORCHESTRATOR, Bus
-from testbed.processes import Supervisor, spawn
+from testbed.transport.bus import ORCHESTRATOR, Bus
+from testbed.transport.processes import Supervisor, spawn
 
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 STUBBORN = [sys.executable, __file__, "stubborn"]

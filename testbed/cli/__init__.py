@@ -14,7 +14,7 @@ import numpy as np
 from planner.plan import Plan, plan_to_json
 from planner.problem import Problem
 from planner.schemes import SCHEMES
-from testbed.scenario import Scenario, ScenarioError, load
+from testbed.config.scenario import Scenario, ScenarioError, load
 
 EXIT_OK, EXIT_FAULT, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_INTERRUPTED = 130
@@ -167,11 +167,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = _parser().parse_args(argv)
     if args.command == "agent":
-        from testbed.distributed import agent_main
+        from testbed.runners.distributed import agent_main
 
         return agent_main(args.role, args.robot_id, args.connect, args.run)
     if args.command == "physics":
-        from testbed.distributed import physics_main
+        from testbed.runners.distributed import physics_main
 
         return physics_main(args.connect, args.run)
     if args.command == "replay":
@@ -219,7 +219,7 @@ def _plan(scenario: Scenario, args: argparse.Namespace) -> int:
         _write_json(args.out, plan_to_json(plan, scenario.name))
         print(f"plan written to {args.out}")
     if args.plot:
-        from testbed.figures import plot_plan
+        from testbed.viz.figures import plot_plan
 
         plot_plan(problem, plan, args.plot, title=f"{scenario.name}: {plan.scheme}")
         print(f"route figure written to {args.plot}")
@@ -227,8 +227,8 @@ def _plan(scenario: Scenario, args: argparse.Namespace) -> int:
 
 
 def _run(scenario: Scenario, args: argparse.Namespace) -> int:
-    from testbed.orchestrator import RoundSetupError
-    from testbed.rounds import execute_round
+    from testbed.experiments.round import execute_round
+    from testbed.runners.orchestrator import RoundSetupError
 
     external = [e for e in args.external.split(",") if e]
     if args.mode == "centralized" and (external or args.listen):
@@ -255,7 +255,7 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"\nwetbed: interrupted; the log written so far ({log}) stays readable", file=sys.stderr)
         return EXIT_INTERRUPTED
-    from testbed.report import leg_table, report
+    from testbed.log.report import leg_table, report
 
     document = report(scenario.name, args.mode, seed, [record])
     entry = document["rounds"][0]
@@ -276,10 +276,10 @@ def _run(scenario: Scenario, args: argparse.Namespace) -> int:
 
 def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
     from planner.allocation import UnreachableHarvesterError
-    from testbed.hil import run_hil
-    from testbed.logfile import LogError
-    from testbed.orchestrator import RoundSetupError
-    from testbed.report import report
+    from testbed.experiments.hil import run_hil
+    from testbed.log.reader import LogError
+    from testbed.log.report import report
+    from testbed.runners.orchestrator import RoundSetupError
 
     if args.rounds < 1:
         return _error(f"--rounds must be at least 1, got {args.rounds}", EXIT_BAD_INPUT)
@@ -308,7 +308,7 @@ def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
     if args.report:
         _write_json(args.report, document)
         print(f"report written to {args.report}")
-    from testbed.figures import plot_hil
+    from testbed.viz.figures import plot_hil
 
     figure = args.plot or str(log_dir / "hil.png")
     plot_hil(scenario.area.size_m, scenario.harvester_array(), document["rounds"], figure,
@@ -318,8 +318,8 @@ def _hil(scenario: Scenario, args: argparse.Namespace) -> int:
 
 
 def _compare(scenario: Scenario, args: argparse.Namespace) -> int:
-    from testbed.compare import compare, summarise, table_text
-    from testbed.figures import plot_compare
+    from testbed.experiments.compare import compare, summarise, table_text
+    from testbed.viz.figures import plot_compare
 
     modes = [m for m in args.modes.split(",") if m]
     unknown = [m for m in modes if m not in COMPARE_MODES]
@@ -352,7 +352,7 @@ def _compare(scenario: Scenario, args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     scenario_path = root / "scenarios" / "paper20.toml"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -384,9 +384,9 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from testbed.logfile import LogError, read_log
-    from testbed.replay import record_from_log
-    from testbed.report import leg_table, report
+    from testbed.log.reader import LogError, read_log
+    from testbed.log.replay import record_from_log
+    from testbed.log.report import leg_table, report
 
     try:
         log = read_log(args.log)
@@ -408,8 +408,8 @@ def _replay(args: argparse.Namespace) -> int:
         _write_json(args.report, document)
         print(f"report written to {args.report}")
     if args.plot:
-        from testbed.figures import plot_replay
-        from testbed.scenario import loads
+        from testbed.config.scenario import loads
+        from testbed.viz.figures import plot_replay
 
         scenario = loads(log.scenario_text or "", args.log) if log.scenario_text else None
         plot_replay(log, entry, args.plot, area_m=scenario.area.size_m if scenario else None,
@@ -421,8 +421,8 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _republish(log, args: argparse.Namespace, run_name: str) -> int:
-    from testbed.bus import Bus
-    from testbed.replay import republish
+    from testbed.log.replay import republish
+    from testbed.transport.bus import Bus
 
     if args.speed <= 0:
         return _error(f"--speed must be positive, got {args.speed:g}", EXIT_BAD_INPUT)
@@ -450,8 +450,8 @@ def _round_line(entry: dict) -> str:
 
 
 def _plot_run(scenario: Scenario, entry: dict, mode: str, log: str, path: str) -> None:
-    from testbed.figures import plot_run
-    from testbed.logfile import read_log
+    from testbed.log.reader import read_log
+    from testbed.viz.figures import plot_run
 
     recorded = read_log(log)
     trajectories = {i: recorded.poses(i) for i in recorded.robot_ids()}

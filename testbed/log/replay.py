@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.hil import Measurements
-from testbed.logfile import Log
-from testbed.report import Event, RoundRecord, leg_points, leg_spans
+from testbed.log.reader import Log
+from testbed.log.report import Event, RoundRecord, leg_points, leg_spans
 
 SUMMARY_TOPIC = "/round/summary"
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # the scenario module pulls in the planner; these modules need only its types
-    from testbed.scenario import NetworkConfig, UwbConfig
+    from testbed.config.scenario import NetworkConfig, UwbConfig
 
 COMPASS_SIGMA_RAD = math.radians(1.0)  # a calibrated IMU/magnetometer yaw indoors
 LATENCY_JITTER_FRACTION = 0.1  # mean of the exponential queueing delay, as a fraction of the latency

@@ -1,7 +1,7 @@
 """The MCAP log written by a process of its own, so that compression and mcap's record packing
 run on another core than the simulation; the caller only encodes JSON and pipes batches.
 
-`PipedRecorder` has the Recorder's interface. Its child, `python -m testbed.recorder_process
+`PipedRecorder` has the Recorder's interface. Its child, `python -m testbed.log.recorder_process
 --log PATH`, reads pickled batches from its stdin and writes them with a `Recorder`. When the
 parent dies, by any signal, the child sees the end of its input (or PR_SET_PDEATHSIG's SIGTERM),
 finishes the log and exits: the log is then complete, not merely readable up to a flush.
@@ -19,7 +19,7 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
-from testbed.recorder import Recorder, _ns, pose_json
+from testbed.log.recorder import Recorder, _ns, pose_json
 
 # Batches leave every this much simulated time, and the child flushes as often: a kill of both
 # processes loses at most one batch in the pipe plus one unflushed in the child, one second.
@@ -47,9 +47,9 @@ class PipedRecorder(Recorder):
         self._lock = threading.Lock()
         self._closed = False
         # Imported here: the child runs this module too, and needs neither Zenoh nor the bus.
-        from testbed.processes import spawn
+        from testbed.transport.processes import spawn
 
-        self._child = spawn([sys.executable, "-m", "testbed.recorder_process", "--log", str(self.path),
+        self._child = spawn([sys.executable, "-m", "testbed.log.recorder_process", "--log", str(self.path),
                              "--flush-every-s", repr(flush_every_s)],
                             "recorder", stdin=subprocess.PIPE, deathsig=signal.SIGTERM, block_deathsig=True)
         self._pipe = self._child.popen.stdin

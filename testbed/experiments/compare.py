@@ -21,7 +21,7 @@ from pathlib import Path
 from planner.allocation import UnreachableHarvesterError
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
-from testbed.scenario import Scenario, loads
+from testbed.config.scenario import Scenario, loads
 
 ROWS = ("fixed", "visit-each", "sequential", "joint", "joint+hil", "exact", "uav")
 MODES = ("perfect", "centralized", "distributed")
@@ -68,7 +68,7 @@ def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str]) -> list[Job]:
 def run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int, speed: float) -> Outcome:
     """Execute one job (in a worker process or in this one); a distributed round whose processes
     did not come up is tried once more, then reported as not run."""
-    from testbed.orchestrator import RoundSetupError
+    from testbed.runners.orchestrator import RoundSetupError
 
     try:
         return _run_job(scenario_text, scenario_file, job, log_dir, hil_rounds, speed)
@@ -88,7 +88,7 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
     log = str(Path(log_dir) / f"{job.scheme}-{job.mode}-seed{job.seed}.mcap")
     try:
         if job.scheme == "joint+hil":
-            from testbed.hil import run_hil
+            from testbed.experiments.hil import run_hil
 
             mode = "centralized" if job.mode == "perfect" else job.mode
             result = run_hil(scenario, mode=mode, rounds=hil_rounds, seed=job.seed,
@@ -113,7 +113,7 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
         return Outcome(job, None, None, None, f"beyond reach: {err}")
     if job.mode == "perfect":
         return Outcome(job, plan.total_s, plan.total_s * power, True)
-    from testbed.rounds import execute_round
+    from testbed.experiments.round import execute_round
 
     record = execute_round(scenario, plan_to_json(plan, scenario.name), mode=job.mode, seed=job.seed,
                            log_path=log, speed=speed, show_progress=False)
@@ -121,7 +121,7 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
 
 
 def _measured(job: Job, record, power_w: float) -> Outcome:
-    from testbed.report import mission_times
+    from testbed.log.report import mission_times
 
     mission = mission_times(record)[0]
     satisfied = bool((record.energy_j >= record.requirement_j * (1 - 1e-6)).all())

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from testbed.scenario import Scenario, scenario_from_dict
+from testbed.config.scenario import Scenario, scenario_from_dict
 
 # paper20's density: 20 harvesters on 100 square metres.
 HARVESTERS_PER_M2 = 0.2

@@ -17,7 +17,7 @@ from typing import Any, Self
 import numpy as np
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-from testbed.bodies import HARVESTER_HEIGHT_M, HARVESTER_RADIUS_M, WALL_HEIGHT_M, WALL_THICKNESS_M
+from testbed.config.bodies import HARVESTER_HEIGHT_M, HARVESTER_RADIUS_M, WALL_HEIGHT_M, WALL_THICKNESS_M
 
 # Schema name in the file -> vendored file in testbed/schemas/ (README.md there says where each came from).
 SCHEMA_FILES: dict[str, str] = {

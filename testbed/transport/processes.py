@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Self
 
-from testbed.bus import ORCHESTRATOR, Bus
+from testbed.transport.bus import ORCHESTRATOR, Bus
 
 PR_SET_PDEATHSIG = 1
 PARENT_GONE_STATUS = 3  # exit status of a child that ended because its orchestrator went away

@@ -12,8 +12,8 @@ from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
 from agents.paths import FloorPaths
 from agents.wet import WetAgent, WetConfig, stops_from_plan
-from testbed.bodies import HARVESTER_RADIUS_M
-from testbed.scenario import Scenario
+from testbed.config.bodies import HARVESTER_RADIUS_M
+from testbed.config.scenario import Scenario
 
 WET_ID = "wet0"
 # Noncooperative robots start at least this far from harvesters, walls, each other and the WET robot.

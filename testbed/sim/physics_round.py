@@ -9,12 +9,12 @@ from collections.abc import Mapping
 import numpy as np
 
 from agents.interface import AgentEvent, Command, Neighbour, Observation
-from testbed.recorder import Recorder
-from testbed.recorder_process import PipedRecorder
-from testbed.report import Event, RoundRecord
-from testbed.roster import WET_ID, orca_params, robot_ids, robot_starts
-from testbed.scenario import Scenario
-from testbed.world import World
+from testbed.config.roster import WET_ID, orca_params, robot_ids, robot_starts
+from testbed.config.scenario import Scenario
+from testbed.log.recorder import Recorder
+from testbed.log.recorder_process import PipedRecorder
+from testbed.log.report import Event, RoundRecord
+from testbed.sim.world import World
 
 POSE_HZ = 30
 POWER_HZ = 10

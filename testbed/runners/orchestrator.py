@@ -14,12 +14,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from testbed.bus import ORCHESTRATOR, AliveSet, Bus, endpoint, free_port
-from testbed.distributed import PHYSICS, process_config
-from testbed.processes import Supervisor
-from testbed.report import RoundRecord, record_from_json
-from testbed.roster import WET_ID, robot_ids
-from testbed.scenario import Scenario
+from testbed.config.roster import WET_ID, robot_ids
+from testbed.config.scenario import Scenario
+from testbed.log.report import RoundRecord, record_from_json
+from testbed.runners.distributed import PHYSICS, process_config
+from testbed.transport.bus import ORCHESTRATOR, AliveSet, Bus, endpoint, free_port
+from testbed.transport.processes import Supervisor
 
 # For processes this orchestrator spawns: each imports numpy, scipy and Zenoh (about a CPU second),
 # all at once on however few cores there are.
@@ -139,8 +139,8 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
 def _record_from_log(scenario: Scenario, plan: Mapping, round_no: int, log_path: str | None, fault: str,
                      processes: tuple) -> RoundRecord:
     """What can be said of a round whose physics server died: its log up to the last flush."""
-    from testbed.logfile import LogError, read_log
-    from testbed.replay import record_from_log
+    from testbed.log.reader import LogError, read_log
+    from testbed.log.replay import record_from_log
 
     try:
         record = record_from_log(read_log(log_path)) if log_path else None

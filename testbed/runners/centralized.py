@@ -5,10 +5,10 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Mapping
 
-from testbed.physics_round import PhysicsRound
-from testbed.report import RoundRecord
-from testbed.roster import WET_ID, make_agent
-from testbed.scenario import Scenario
+from testbed.config.roster import WET_ID, make_agent
+from testbed.config.scenario import Scenario
+from testbed.log.report import RoundRecord
+from testbed.sim.physics_round import PhysicsRound
 
 
 def run_centralized(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,

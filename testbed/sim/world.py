@@ -26,10 +26,10 @@ import pybullet as pb
 from agents.drive import DriveLimits, wheel_speeds
 from agents.interface import Command
 from planner.models import MIN_DISTANCE_M, EnergyModel, harvested_power_w
-from testbed.bodies import WALL_HEIGHT_M, WALL_THICKNESS_M
-from testbed.scenario import Scenario
+from testbed.config.bodies import WALL_HEIGHT_M, WALL_THICKNESS_M
+from testbed.config.scenario import Scenario
 
-URDF_DIR = Path(__file__).resolve().parents[1] / "robots" / "urdf"
+URDF_DIR = Path(__file__).resolve().parents[2] / "robots" / "urdf"
 
 WET_ROBOT_ID = "wet0"
 WHEEL_RADIUS_M = DriveLimits.wheel_radius_m

@@ -1,6 +1,6 @@
 """Hardware-in-the-loop rounds: plan, execute in the testbed, refit the models from the round's log, plan again.
 
-Each round writes its own MCAP log; the next round's models come from the logs alone (testbed/replay.py
+Each round writes its own MCAP log; the next round's models come from the logs alone (testbed/log/replay.py
 reads the measurements, planner/hil.py refits): measured legs become edges of the motion-time model and
 the rest are scaled by a fitted factor, the channel and harvester curves are fitted to the logged power
 samples, and the candidate list is refined around the last plan and away from slow legs.
@@ -20,11 +20,11 @@ from planner.hil import Measurements, combine, plan_changed, refine_candidates, 
 from planner.joint import plan_joint
 from planner.plan import Plan, make_plan, plan_to_json
 from planner.problem import Problem
-from testbed.logfile import read_log
-from testbed.replay import measurements, record_from_log
-from testbed.report import RoundRecord
-from testbed.rounds import execute_round
-from testbed.scenario import Scenario
+from testbed.config.scenario import Scenario
+from testbed.experiments.round import execute_round
+from testbed.log.reader import read_log
+from testbed.log.replay import measurements, record_from_log
+from testbed.log.report import RoundRecord
 
 
 @dataclass(frozen=True)

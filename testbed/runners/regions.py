@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from testbed.bus import Bus, Mailbox
+from testbed.transport.bus import Bus, Mailbox
 
 CELL_M = 4.5  # ORCA's 4 m neighbour distance and a margin: a robot's reach touches about 8 cells
 # A cell is dropped only this far beyond the reach, so a robot on a border does not flap.

@@ -9,12 +9,12 @@ from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
-from testbed.centralized import run_centralized
-from testbed.orchestrator import run_distributed
-from testbed.progress import ProgressBar
-from testbed.report import RoundRecord
-from testbed.roster import robot_ids
-from testbed.scenario import Scenario
+from testbed.config.roster import robot_ids
+from testbed.config.scenario import Scenario
+from testbed.log.report import RoundRecord
+from testbed.runners.centralized import run_centralized
+from testbed.runners.orchestrator import run_distributed
+from testbed.viz.progress import ProgressBar
 
 
 def run_metadata(scenario: Scenario, mode: str, seed: int, round_no: int) -> dict:
@@ -48,8 +48,8 @@ def execute_round(scenario: Scenario, plan: Mapping, *, mode: str, seed: int, lo
             bar.close(bar.last_s)
     if log_path is not None and Path(log_path).exists():
         # The report comes from the log, as `wetbed replay` rebuilds it: one way to measure a round.
-        from testbed.logfile import read_log
-        from testbed.replay import record_from_log
+        from testbed.log.reader import read_log
+        from testbed.log.replay import record_from_log
 
         from_log = record_from_log(read_log(log_path))
         record = replace(from_log, log=log_path, processes=record.processes or from_log.processes)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # the scenario module pulls in the planner; these modules need only its types
-    from testbed.scenario import ClockConfig
+    from testbed.config.scenario import ClockConfig
 
 
 @dataclass(frozen=True)

@@ -1,16 +1,16 @@
 """Distributed mode's two kinds of process: the physics server and a robot's agent process.
 
-They share nothing but Zenoh messages (testbed/bus.py), as the paper's robots shared only ROS topics:
+They share nothing but Zenoh messages (testbed/transport/bus.py), as the paper's robots shared only ROS topics:
 - the physics server owns the one PyBullet client (through PhysicsRound, as centralized mode does),
   paces simulated time at `speed` times wall time (and never more than MAX_ROBOT_LAG_S ahead of the
   slowest robot), publishes `/clock` with the speed it achieves, each robot's UWB fix (with a
   noisy compass heading) stamped on that robot's own clock, and applies the latest velocity command
   it has from each robot. Truth goes only to the log.
-- an agent process runs the same agent object as centralized mode (testbed/roster.py), stepped by a
+- an agent process runs the same agent object as centralized mode (testbed/config/roster.py), stepped by a
   timer on its own drifting, jittery clock; it sees its position only through a Kalman filter over its
   UWB fixes, its heading from the compass carried forward by its own yaw-rate commands, and other
   robots only through the estimates they publish, heard from those within its reach
-  (testbed/regions.py).
+  (testbed/runners/regions.py).
 
 Every message between processes is delayed by the scenario's one-way latency (in simulated time, on
 top of the transport's own) and dropped with its drop probability, except round events and control,
@@ -31,14 +31,14 @@ import zenoh
 
 from agents.estimator import UwbFilter, largest_sigma
 from agents.interface import AgentEvent, Command, Neighbour, Observation
-from testbed.bus import Bus
-from testbed.clocks import LocalClock, Timer, clock_seed
-from testbed.processes import exit_with_parent
-from testbed.regions import NearEstimates, cell_of, cell_topic
-from testbed.report import record_to_json
-from testbed.roster import WET_ID, make_agent, orca_params
-from testbed.scenario import Scenario, loads
-from testbed.sensors import Compass, Network, UwbSensor
+from testbed.config.roster import WET_ID, make_agent, orca_params
+from testbed.config.scenario import Scenario, loads
+from testbed.log.report import record_to_json
+from testbed.runners.regions import NearEstimates, cell_of, cell_topic
+from testbed.sim.clocks import LocalClock, Timer, clock_seed
+from testbed.sim.sensors import Compass, Network, UwbSensor
+from testbed.transport.bus import Bus
+from testbed.transport.processes import exit_with_parent
 
 PHYSICS = "physics"
 CLOCK_HZ = 20  # /clock messages per simulated second (robots extrapolate between them)
@@ -50,7 +50,7 @@ MAX_ROBOT_LAG_S = 0.5
 # extrapolate simulated time at the rate it really goes.
 SPEED_SMOOTHING = 10
 # Robots share their estimates at this fraction of their control rate: at 10 times real time the
-# router forwards each to every robot within reach (testbed/regions.py) 50 times a wall second.
+# router forwards each to every robot within reach (testbed/runners/regions.py) 50 times a wall second.
 ESTIMATE_EVERY_TICKS = 2
 CONFIG_TIMEOUT_S = 30.0
 # A robot extrapolates simulated time from the last /clock it heard for at most this long (wall),
@@ -141,7 +141,7 @@ def physics_main(connect: str, run: str) -> int:
     with Bus.client(run, connect) as bus:
         holder: dict[str, object] = {}
         exit_with_parent(bus, on_exit=lambda: holder["physics"].close() if "physics" in holder else None)
-        from testbed.physics_round import PhysicsRound  # only this process needs PyBullet
+        from testbed.sim.physics_round import PhysicsRound  # only this process needs PyBullet
 
         config = fetch_config(bus, PHYSICS)
         scenario = loads(config["scenario"], config["scenario_file"])

@@ -1,0 +1,1 @@
+"""Zenoh plumbing (sessions, keys, the bus) and spawning and supervising processes."""

@@ -1,0 +1,1 @@
+"""Faces: figures (PNG) and the terminal progress bar."""
