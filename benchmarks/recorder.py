@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     scenario = load(ROOT / "scenarios" / "paper20.toml")
-    plan = plan_to_json(plan_scheme(scenario.problem(), "joint"), scenario.name)
+    plan = plan_to_json(plan_scheme("joint", scenario.problem()), scenario.name)
     print(f"machine: {platform.machine()}, python {platform.python_version()}")
     factors: dict[str, list[float]] = {name: [] for name in WRITERS}
     with tempfile.TemporaryDirectory() as tmp:

@@ -68,7 +68,7 @@ def main() -> None:
             base, noncooperative=dataclasses.replace(base.noncooperative, behaviour=behaviour))
         rows = []
         for seed in range(1, args.seeds + 1):
-            plan = plan_to_json(plan_scheme(dataclasses.replace(scenario.problem(), seed=seed), "joint"),
+            plan = plan_to_json(plan_scheme("joint", scenario.problem(), seed=seed),
                                 scenario.name)
             log = tmp / f"{behaviour}-{seed}.mcap"
             entry = round_report(run_centralized(scenario, plan, seed=seed, log_path=str(log)))
@@ -86,7 +86,7 @@ def main() -> None:
               f"WET-robot collisions {sum(e['collisions']['wet_robot'] for e, _ in rows)}, "
               f"all collisions {sum(e['collisions']['total'] for e, _ in rows)}")
     if first is None:
-        plan = plan_to_json(plan_scheme(base.problem(), "joint"), base.name)
+        plan = plan_to_json(plan_scheme("joint", base.problem()), base.name)
         log = tmp / "speed.mcap"
         first = (base, plan, base.seed, round_report(run_centralized(base, plan, seed=base.seed,
                                                                       log_path=str(log))))

@@ -22,7 +22,7 @@ SCENARIO = scenario_from_dict({
     "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9]]}, "noncooperative": {"count": 2},
     "planner": {"search_kicks": 1},
 })
-PLAN = plan_to_json(plan_scheme(SCENARIO.problem(), "joint"), SCENARIO.name)
+PLAN = plan_to_json(plan_scheme("joint", SCENARIO.problem()), SCENARIO.name)
 LIMITS = DriveLimits()
 
 

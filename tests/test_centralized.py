@@ -36,7 +36,7 @@ def small():
 
 @pytest.fixture(scope="module")
 def plan(small):
-    return plan_to_json(plan_scheme(small.problem(), "joint"), small.name)
+    return plan_to_json(plan_scheme("joint", small.problem()), small.name)
 
 
 @pytest.fixture(scope="module")

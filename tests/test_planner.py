@@ -60,7 +60,7 @@ def check_plan(scenario, plan, validator):
 @pytest.fixture(scope="module")
 def paper20_plans(paper20):
     problem = paper20.problem()
-    return {scheme: plan_scheme(problem, scheme) for scheme in FAST_SCHEMES}
+    return {scheme: plan_scheme(scheme, problem) for scheme in FAST_SCHEMES}
 
 
 @pytest.mark.parametrize("scheme", FAST_SCHEMES)
@@ -93,7 +93,7 @@ def test_random_scenarios_every_scheme_is_feasible_and_joint_wins_most(plan_vali
     for seed in seeds:
         scenario = random_scenario(10, seed, planner={"search_kicks": 3})
         problem = scenario.problem()
-        plans = {s: plan_scheme(problem, s) for s in ("joint", "sequential", "visit-each", "fixed")}
+        plans = {s: plan_scheme(s, problem) for s in ("joint", "sequential", "visit-each", "fixed")}
         for plan in plans.values():
             check_plan(scenario, plan, plan_validator)
         wins += plans["joint"].total_s < min(plans["sequential"].total_s, plans["visit-each"].total_s)

@@ -38,7 +38,7 @@ SCENARIO_TEXT = 'name = "tiny"\n[area]\nsize_m = [4.0, 3.0]\n'
 @pytest.fixture(scope="module")
 def real_plan(paper20):
     """A real wetbed.plan/1 document from the planner (the fast visit-each scheme)."""
-    return plan_to_json(plan_scheme(paper20.problem(), "visit-each"), paper20.name)
+    return plan_to_json(plan_scheme("visit-each", paper20.problem()), paper20.name)
 
 
 def write_every_topic(path: Path, plan: dict, recorder=Recorder) -> None:

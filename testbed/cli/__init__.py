@@ -200,7 +200,7 @@ def _planned(scenario: Scenario, problem: Problem, scheme: str) -> tuple[Plan | 
     from planner.schemes import plan_scheme
 
     try:
-        return plan_scheme(problem, scheme), EXIT_OK
+        return plan_scheme(scheme, problem), EXIT_OK
     except BeyondReachError as err:
         return None, _error(f"{scenario.path}: scheme {scheme}: {err}", EXIT_FAULT)
     except UnreachableHarvesterError as err:

@@ -108,7 +108,7 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
 
             plan = solve_exact(problem, exact_candidates(candidate_anchors(problem)), time_limit_s=EXACT_LIMIT_S)
         else:
-            plan = plan_scheme(problem, job.scheme)
+            plan = plan_scheme(job.scheme, problem)
     except UnreachableHarvesterError as err:
         return Outcome(job, None, None, None, f"beyond reach: {err}")
     if job.mode == "perfect":
