@@ -8,10 +8,11 @@ import highspy
 import numpy as np
 from scipy import sparse
 
+from planner.errors import BadInputError
 from planner.highs import quiet_highs, shared_highs
 
 
-class UnreachableHarvesterError(ValueError):
+class UnreachableHarvesterError(BadInputError):
     """Some harvester receives no power from any anchor and beam on offer."""
 
     def __init__(self, indices: list[int]):

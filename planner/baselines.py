@@ -17,6 +17,8 @@ from planner.problem import Problem
 class BeyondReachError(UnreachableHarvesterError):
     """A fixed transmitter cannot charge some harvester at all (below the EH's sensitivity)."""
 
+    exit_code = 1  # the scenario is fine; this scheme cannot serve it
+
     def __init__(self, indices: list[int]):
         super().__init__(indices)
         names = ", ".join(f"harvesters.positions[{i}]" for i in indices)

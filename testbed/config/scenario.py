@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from planner.errors import BadInputError
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
 from planner.problem import Problem, SearchBudget
 
@@ -44,7 +45,7 @@ def _show(value: object) -> str:
     return text if len(text) <= _MAX_SHOWN else text[: _MAX_SHOWN - 3] + "..."
 
 
-class ScenarioError(Exception):
+class ScenarioError(BadInputError):
     """A scenario that cannot be used; str() is one line naming the file and the dotted key."""
 
     def __init__(

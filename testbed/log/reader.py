@@ -19,12 +19,14 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from planner.errors import BadInputError
+
 _ROBOT_TOPIC = re.compile(r"^/(?:truth|robots)/([^/]+)/")
 # What mcap's StreamReader raises on a record cut off by the end of the file (or on bytes that are no MCAP).
 _BAD_RECORD = (McapError, struct.error, ValueError, EOFError, zstandard.ZstdError)
 
 
-class LogError(Exception):
+class LogError(BadInputError):
     """A file that is not a readable MCAP log; the message names the file."""
 
 

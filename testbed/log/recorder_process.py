@@ -19,6 +19,7 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
+from planner.errors import FaultError
 from testbed.log.recorder import Recorder, _ns, pose_json
 
 # Batches leave every this much simulated time, and the child flushes as often: a kill of both
@@ -29,7 +30,7 @@ LINGER_S = 1.0  # after the parent's death, how long its input is read before we
 _BYTES, _OBJECT, _POSE = 0, 1, 2
 
 
-class RecorderDiedError(RuntimeError):
+class RecorderDiedError(FaultError):
     """The recorder process is gone; the log holds what it flushed."""
 
 

@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from planner.errors import FaultError
 from testbed.config.roster import WET_ID, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord, record_from_json
@@ -30,7 +31,7 @@ RESULT_TIMEOUT_S = 10.0
 STOP_GRACE_S = 2.0
 
 
-class RoundSetupError(RuntimeError):
+class RoundSetupError(FaultError):
     """A round that could not start: a process did not come up in time."""
 
 

@@ -25,6 +25,8 @@ from typing import Any, Self
 
 import zenoh
 
+from planner.errors import FaultError
+
 PREFIX = "wetbed"
 ORCHESTRATOR = "orchestrator"  # the liveliness name the orchestrator declares; children watch it
 LEASE_MS = 1000
@@ -40,7 +42,7 @@ _log = logging.getLogger(__name__)
 zenoh.try_init_log_from_env()
 
 
-class BusError(RuntimeError):
+class BusError(FaultError):
     """A query was answered with an error, or a key or name is not valid."""
 
 
