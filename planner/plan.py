@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.errors import BadInputError
 from planner.models import MotionModel, harvested_energy_j, motion_times
 from planner.problem import Problem
 
@@ -29,6 +31,7 @@ class Plan:
     candidates: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     solve_s: float = 0.0
     extra: dict = field(default_factory=dict)
+    scenario: str = ""  # the problem's name: what plan_to_json writes as "scenario" unless told
 
     @property
     def motion_s(self) -> float:
@@ -82,18 +85,19 @@ def make_plan(
         candidates=np.zeros((0, 2)) if candidates is None else np.asarray(candidates, float),
         solve_s=solve_s,
         extra=dict(extra or {}),
+        scenario=problem.name,
     )
 
 
-def plan_to_json(plan: Plan, scenario: str) -> dict:
-    """The plan in the `wetbed.plan/1` format of CONTRACTS.md."""
+def plan_to_json(plan: Plan, scenario: str | None = None) -> dict:
+    """The plan in the `wetbed.plan/1` format (docs/formats.md); `scenario` defaults to the plan's own."""
     stops = []
     for anchor, dwell in zip(plan.anchors, plan.dwell_s):
         beams = [{"beam": int(n), "seconds": float(s)} for n, s in enumerate(dwell) if s > 0]
         stops.append({"anchor": [float(anchor[0]), float(anchor[1])], "dwell": beams})
     return {
         "format": PLAN_FORMAT,
-        "scenario": scenario,
+        "scenario": plan.scenario if scenario is None else scenario,
         "scheme": plan.scheme,
         "start": [float(plan.start[0]), float(plan.start[1])],
         "velocity_mps": float(plan.velocity_mps),
@@ -105,4 +109,41 @@ def plan_to_json(plan: Plan, scenario: str) -> dict:
             "legs_s": [float(x) for x in plan.legs_s],
             "energy_j": [float(x) for x in plan.energy_j],
         },
+        **({"paths": plan.extra["paths"]} if "paths" in plan.extra else {}),
     }
+
+
+def plan_from_json(data: Mapping, *, beams: int, harvesters: int | None = None) -> Plan:
+    """A `wetbed.plan/1` document as the typed plan, as it is (predictions read, not recomputed).
+
+    `beams` is the codebook's size; a malformed document raises a BadInputError naming the field."""
+    try:
+        return _plan_from_json(data, beams, harvesters)
+    except (KeyError, TypeError, ValueError, IndexError) as err:
+        if isinstance(err, BadInputError):
+            raise
+        raise BadInputError(f"not a {PLAN_FORMAT} plan: {type(err).__name__}: {err}") from None
+
+
+def _plan_from_json(data: Mapping, beams: int, harvesters: int | None) -> Plan:
+    if data.get("format") != PLAN_FORMAT:
+        raise BadInputError(f"plan format is {data.get('format')!r}, expected {PLAN_FORMAT!r}")
+    stops = data["stops"]
+    anchors = np.array([s["anchor"] for s in stops], float).reshape(-1, 2)
+    dwell = np.zeros((len(stops), beams))
+    for i, stop in enumerate(stops):
+        for d in stop["dwell"]:
+            if not 0 <= int(d["beam"]) < beams:
+                raise BadInputError(f"plan stop {i + 1}: beam {d['beam']} is not one of the {beams} beams")
+            dwell[i, int(d["beam"])] += float(d["seconds"])
+    predicted = data["predicted"]
+    legs = np.asarray(predicted["legs_s"], float)
+    energy = np.asarray(predicted["energy_j"], float)
+    if len(legs) != len(stops) + 1:
+        raise BadInputError(f"plan predicted.legs_s has {len(legs)} legs for {len(stops)} stops")
+    if harvesters is not None and len(energy) != harvesters:
+        raise BadInputError(f"plan predicted.energy_j has {len(energy)} entries for {harvesters} harvesters")
+    extra = {"paths": data["paths"]} if "paths" in data else {}
+    return Plan(scheme=str(data["scheme"]), start=np.asarray(data["start"], float), anchors=anchors,
+                dwell_s=dwell, legs_s=legs, energy_j=energy, velocity_mps=float(data["velocity_mps"]),
+                extra=extra, scenario=str(data.get("scenario", "")))

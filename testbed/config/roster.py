@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -12,6 +15,7 @@ from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
 from agents.paths import FloorPaths
 from agents.wet import WetAgent, WetConfig, stops_from_plan
+from planner.plugins import PluginError, load_reference
 from testbed.config.bodies import HARVESTER_RADIUS_M
 from testbed.config.scenario import Scenario
 
@@ -63,22 +67,65 @@ def orca_params(scenario: Scenario, robot_id: str) -> OrcaParams:
     return OrcaParams(max_speed_mps=top)
 
 
-def make_agent(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) -> Agent:
-    """The agent object for one robot: the same object in centralized and distributed mode."""
+def agent_kwargs(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) -> dict[str, Any]:
+    """The keyword arguments a robot's agent class is constructed with: the built-in one's or a plug-in's."""
     floor = floor_of(scenario)
     period = 1.0 / scenario.testbed.control_hz
     if robot_id == WET_ID:
         # Against robots that do not avoid, the WET robot takes the whole avoidance on itself.
         share = 0.5 if scenario.noncooperative.behaviour == "reciprocal" else 1.0
-        responsibility = {other: share for other in robot_ids(scenario)[1:]}
         config = WetConfig(arrival_tolerance_m=scenario.testbed.arrival_tolerance_m,
                            orca=orca_params(scenario, robot_id), control_period_s=period)
-        return WetAgent(stops_from_plan(plan, scenario.transmitter.codebook.sectors_deg),
-                        scenario.wet_robot.start, floor, config, responsibility, WET_ID,
-                        seed=robot_seed(seed, robot_id), paths=FloorPaths(floor, config.orca.radius_m))
+        return {"stops": stops_from_plan(plan, scenario.transmitter.codebook.sectors_deg),
+                "start": tuple(scenario.wet_robot.start), "floor": floor, "config": config,
+                "responsibility": {other: share for other in robot_ids(scenario)[1:]}, "robot_id": WET_ID,
+                "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m)}
     if robot_id not in robot_ids(scenario):
         raise ValueError(f"no robot {robot_id!r} in scenario {scenario.name}")
-    config = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),
+    wander = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),
                           control_period_s=period)
-    return NoncooperativeAgent(robot_id, floor, robot_seed(seed, robot_id), config,
-                               paths=FloorPaths(floor, config.orca.radius_m))
+    return {"robot_id": robot_id, "floor": floor, "seed": robot_seed(seed, robot_id), "config": wander,
+            "paths": FloorPaths(floor, wander.orca.radius_m)}
+
+
+def agent_reference(scenario: Scenario, robot_id: str) -> str | None:
+    """The plug-in class a robot runs (`[wet_robot] agent` or `[noncooperative] agent`), None for the built-in."""
+    table = scenario.wet_robot if robot_id == WET_ID else scenario.noncooperative
+    return getattr(table, "agent", None)
+
+
+def agent_class(scenario: Scenario, robot_id: str) -> type:
+    """The class of a robot's agent: the built-in one, or the plug-in the scenario names."""
+    ref = agent_reference(scenario, robot_id)
+    if ref is None:
+        return WetAgent if robot_id == WET_ID else NoncooperativeAgent
+    base = Path(scenario.path).parent if scenario.path else Path(".")
+    cls = load_reference(ref, base_dir=base)
+    if not isinstance(cls, type):
+        raise PluginError(f"agent plug-in {ref!r} is not a class")
+    required = set(agent_kwargs_names(robot_id))
+    try:
+        inspect.signature(cls).bind(**dict.fromkeys(required))
+    except TypeError as err:
+        raise PluginError(f"agent plug-in {ref!r} must accept the keyword arguments "
+                          f"{', '.join(sorted(required))}: {err}") from None
+    for method in ("step", "drain_events"):
+        if not callable(getattr(cls, method, None)):
+            raise PluginError(f"agent plug-in {ref!r} has no method {method}()")
+    return cls
+
+
+def agent_kwargs_names(robot_id: str) -> tuple[str, ...]:
+    """The names of the keyword arguments an agent class of this robot's role gets: the built-in's."""
+    return tuple(inspect.signature(WetAgent if robot_id == WET_ID else NoncooperativeAgent).parameters)
+
+
+def check_agent_classes(scenario: Scenario) -> None:
+    """Resolve every agent plug-in the scenario names, so a bad one fails before anything starts."""
+    for robot_id in robot_ids(scenario)[:2]:
+        agent_class(scenario, robot_id)
+
+
+def make_agent(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) -> Agent:
+    """The agent object for one robot: the same object in centralized and distributed mode."""
+    return agent_class(scenario, robot_id)(**agent_kwargs(scenario, plan, robot_id, seed))

@@ -41,6 +41,42 @@ class RoundRecord:
     log: str | None = None
     uwb_rmse_m: Mapping[str, float] | None = field(default=None)
 
+    @property
+    def mission_s(self) -> float:
+        """Simulated seconds from the round's start to arrival back at the start."""
+        return mission_times(self)[0]
+
+    @property
+    def motion_s(self) -> float:
+        """Mission time not spent dwelling (turning included)."""
+        return mission_times(self)[1]
+
+    @property
+    def charging_s(self) -> float:
+        """Time spent dwelling."""
+        return mission_times(self)[2]
+
+    @property
+    def satisfied(self) -> tuple[bool, ...]:
+        """Per harvester, in scenario order: whether it received its requirement."""
+        # Within a part in a million of the requirement counts: the plan's own LP tolerance.
+        return tuple(bool(e >= r * (1 - 1e-6)) for e, r in zip(np.asarray(self.energy_j, float),
+                                                                 self.requirement_j, strict=True))
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second."""
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def legs(self) -> list[dict]:
+        """Each leg driven, planned against measured (the report's `legs`)."""
+        return legs(self)
+
+    def to_json(self) -> dict:
+        """This round as an entry of a wetbed.report/1 document's `rounds`."""
+        return round_report(self)
+
 
 def mission_times(record: RoundRecord) -> tuple[float, float, float]:
     """(mission, motion, charging) seconds: the mission ends on arrival back at the start."""
@@ -107,14 +143,13 @@ def round_report(record: RoundRecord) -> dict:
         "charging_s": charging,
         "legs": legs(record),
         "energy_j": [float(e) for e in energy],
-        # Within a part in a million of the requirement counts: the plan's own LP tolerance.
-        "satisfied": [bool(e >= r * (1 - 1e-6)) for e, r in zip(energy, record.requirement_j, strict=True)],
+        "satisfied": list(record.satisfied),
         "collisions": {"wet_robot": int(record.collisions["wet_robot"]), "total": int(record.collisions["total"])},
         "min_clearance_m": float(record.min_clearance_m),
         "processes": [{"name": n, "pid": int(p)} for n, p in record.processes],
         "sim_s": record.sim_s,
         "wall_s": record.wall_s,
-        "realtime_factor": record.sim_s / record.wall_s if record.wall_s > 0 else 0.0,
+        "realtime_factor": record.realtime_factor,
         "log": record.log,
     }
     if record.uwb_rmse_m is not None:
