@@ -10,6 +10,7 @@ Importing it loads neither PyBullet nor Zenoh: each function imports what it nee
 """
 
 from planner.errors import BadInputError, FaultError, WetbedError
+from planner.plugins import PluginError
 from testbed.api import (
     Comparison,
     load_scenario,
@@ -22,7 +23,24 @@ from testbed.api import (
     run_hil,
     run_round,
 )
+from testbed.checks import AgentCheck, AgentCheckError, check_agent
 
-__all__ = ["BadInputError", "Comparison", "FaultError", "WetbedError", "load_scenario", "make_plan",
-           "plan_from_json", "plan_to_json", "read_log", "report_from_log", "run_compare", "run_hil",
-           "run_round"]
+__all__ = [
+    "AgentCheck",
+    "AgentCheckError",
+    "BadInputError",
+    "Comparison",
+    "FaultError",
+    "PluginError",
+    "WetbedError",
+    "check_agent",
+    "load_scenario",
+    "make_plan",
+    "plan_from_json",
+    "plan_to_json",
+    "read_log",
+    "report_from_log",
+    "run_compare",
+    "run_hil",
+    "run_round",
+]
