@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "wetbed needs Python 3.11 (pybullet wheels)"'
@@ -21,6 +21,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/python -m pytest -q
+
+# The first tier only (tests marked `unit`: no Zenoh processes, no whole commands), in under a minute.
+test-fast: $(STAMP)
+	$(VENV)/bin/python -m pytest -q -m unit
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.planner

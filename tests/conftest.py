@@ -37,3 +37,21 @@ def default_sigint() -> None:
     """Give a child Ctrl-C's default action: a shell starts background jobs with SIGINT ignored,
     which every child inherits (a test suite run with `&` would otherwise never see Ctrl-C)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+TIERS = ("unit", "process", "e2e")
+# A test file's tier (pyproject.toml describes them), unless the file or the test says otherwise;
+# a file not named here is `unit`, the tier `make test-fast` runs.
+FILE_TIERS = {
+    "test_bus.py": "process", "test_distributed.py": "process", "test_processes.py": "process",
+    "test_regions.py": "process", "test_recorder.py": "process",
+    "test_centralized.py": "e2e", "test_cli.py": "e2e", "test_compat.py": "e2e", "test_examples.py": "e2e",
+    "test_hil_compare.py": "e2e", "test_replay.py": "e2e",
+}
+
+
+def pytest_collection_modifyitems(items):
+    """Give every test exactly one tier."""
+    for item in items:
+        if not any(item.get_closest_marker(tier) for tier in TIERS):
+            item.add_marker(getattr(pytest.mark, FILE_TIERS.get(item.path.name, "unit")))
