@@ -13,10 +13,15 @@ import pytest
 from planner.models import Channel, Codebook, HarvesterCurve
 from planner.problem import Problem, SearchBudget
 from testbed.config.scenario import (
+    REQUIRED,
+    UNITLESS,
+    SameAs,
     ScenarioError,
     free_space_pathloss_1m_db,
     load,
+    loads,
     scenario_from_dict,
+    scenario_keys,
     to_toml,
 )
 
@@ -250,6 +255,14 @@ BAD = [
     ({"transmitter.beams_deg": [[0, 20]], "planner.beam_margin_deg": 10}, "planner.beam_margin_deg"),
     # choices
     ({"noncooperative.behaviour": "chaotic"}, "noncooperative.behaviour"),
+    # plug-in agents: the form only
+    ({"wet_robot.agent": "agents.mine"}, "wet_robot.agent"),
+    ({"wet_robot.agent": "agents/mine.py:"}, "wet_robot.agent"),
+    ({"wet_robot.agent": ""}, "wet_robot.agent"),
+    ({"wet_robot.agent": 7}, "wet_robot.agent"),
+    ({"noncooperative.agent": ":Wanderer"}, "noncooperative.agent"),
+    ({"noncooperative.agent": "agents.mine:not-a-name"}, "noncooperative.agent"),
+    ({"noncooperative.agent": ["agents.mine:Wanderer"]}, "noncooperative.agent"),
 ]
 
 
@@ -326,3 +339,86 @@ def test_long_values_are_shortened_in_messages() -> None:
     with pytest.raises(ScenarioError) as info:
         scenario_from_dict(changed({"oops": many}))
     assert info.value.key == "oops" and len(str(info.value)) < 400
+
+
+@pytest.mark.parametrize("ref", [
+    "agents.mine:Charger", "mine:Charger", "agents/mine.py:Charger", "../plugins/my_agent.py:_Agent2",
+])
+def test_agent_plugins_are_kept_as_written(ref: str) -> None:
+    s = scenario_from_dict(changed({"wet_robot.agent": ref, "noncooperative.agent": ref}))
+    assert s.wet_robot.agent == ref and s.noncooperative.agent == ref
+    assert scenario_from_dict(BASE).wet_robot.agent is None
+    assert scenario_from_dict(BASE).noncooperative.agent is None
+
+
+def test_bad_agent_plugin_message() -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"wet_robot.agent": "agents.mine"}), file="s.toml")
+    assert str(info.value) == ("s.toml: wet_robot.agent: expected a plug-in class as 'package.module:Class' "
+                               "or 'path/to/file.py:Class', got 'agents.mine'")
+
+
+def test_path_kept_for_relative_plugin_files(tmp_path: Path) -> None:
+    text = MINIMAL.replace("start = [0.5, 0.5]", 'start = [0.5, 0.5]\nagent = "robots/charger.py:Charger"')
+    path = write(tmp_path, text)
+    s = load(path)
+    assert s.wet_robot.agent == "robots/charger.py:Charger"
+    assert s.path == str(path) and s.base_dir() == tmp_path
+    assert loads(text, str(path)).path == str(path)
+    assert loads(text, str(path)).base_dir() == tmp_path
+    assert loads(text, "shown.toml", path=str(path)).path == str(path)
+    assert loads(text).path is None and loads(text, "<log>").path is None
+    assert loads(text).base_dir() == Path(".")
+    assert scenario_from_dict(BASE).path is None
+
+
+def test_missing_harvesters_table_is_named() -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"harvesters": DELETE}), file="s.toml")
+    assert str(info.value) == "s.toml: harvesters: expected a table (the key is required), got nothing"
+
+
+def test_unknown_key_lists_the_agent_key() -> None:
+    with pytest.raises(ScenarioError, match=r"count, max_speed_mps, behaviour, agent\)"):
+        scenario_from_dict(changed({"noncooperative.agnet": "x:Y"}))
+
+
+KEYS = list(scenario_keys())
+
+
+def test_every_key_has_a_unit_and_a_meaning() -> None:
+    names = [k.key for k in KEYS]
+    assert len(names) == len(set(names))
+    for k in KEYS:
+        assert isinstance(k.unit, str) and k.unit.strip(), k.key
+        assert isinstance(k.doc, str) and k.doc.strip() and "\n" not in k.doc, k.key
+        assert k.expected, k.key
+    units = {k.key: k.unit for k in KEYS}
+    assert units["wet_robot.max_speed_mps"] == "m/s" and units["noncooperative.count"] == UNITLESS
+    assert {"wet_robot.agent", "noncooperative.agent", "transmitter.beams_deg"} <= set(names)
+
+
+def test_listed_defaults_are_the_loaders() -> None:
+    listed = {k.key: k.default for k in KEYS}
+    assert [k for k, d in listed.items() if d is REQUIRED] == [
+        "name", "area.size_m", "wet_robot.start", "harvesters.positions"]
+    assert listed["wet_robot.agent"] is None and listed["planner.time_limit_s"] is None
+    assert listed["transmitter.beams_deg"] == Codebook().sectors_deg
+    assert listed["world.channel.exponent"] == SameAs("channel.exponent")
+    assert str(listed["world.harvester_model.tau"]) == "same as harvesters.model.tau"
+    base = scenario_from_dict(BASE)
+    for k in KEYS:
+        if k.default is REQUIRED or k.default is None or isinstance(k.default, SameAs):
+            continue
+        s = scenario_from_dict(changed({k.key: k.default}))
+        if k.key == "channel.pathloss_1m_db":  # the loader's default follows the frequency
+            assert s.channel.pathloss_1m_db == pytest.approx(base.channel.pathloss_1m_db, abs=1e-4)
+        else:
+            assert s == base, k.key
+
+
+@pytest.mark.parametrize("name", [k.key for k in KEYS])
+def test_every_listed_key_is_read_under_its_name(name: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({name: {"not": "a value"}}))
+    assert info.value.key == name

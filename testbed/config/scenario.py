@@ -2,7 +2,12 @@
 
 The format is fixed by CONTRACTS.md, "Scenario file (TOML)". Project additions: [planner]
 wall_clearance_m, dbscan_eps_m, grid_spacing_m, search_kicks, search_moves_per_pass,
-time_limit_s, and the table [uav] (speed_mps, power_w) for the UAV baseline.
+time_limit_s, the table [uav] (speed_mps, power_w) for the UAV baseline, and [wet_robot] agent,
+[noncooperative] agent (plug-in agent classes).
+
+Every key is one dataclass field: its type, and a KeySpec in its metadata (unit, meaning,
+bounds, checks against keys read before it), say what the file may hold. One walker reads a
+TOML table against a dataclass; `scenario_keys()` lists every key for the documentation.
 """
 
 from __future__ import annotations
@@ -12,20 +17,26 @@ import math
 import numbers
 import re
 import tomllib
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import MISSING, Field, dataclass, field, fields, is_dataclass, replace
+from functools import cache
 from pathlib import Path
-from typing import Any
+from types import UnionType
+from typing import Any, NamedTuple, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
 from planner.errors import BadInputError
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
+from planner.plugins import PluginError, split_reference
 from planner.problem import Problem, SearchBudget
 
 Point = tuple[float, float]
 
 BEHAVIOURS = ("reciprocal", "oblivious")
+
+# The unit of a key that has none (counts, ratios, names, seeds).
+UNITLESS = "-"
 
 # Marks a required key (as a default) and an absent value (as what was got).
 _MISSING: Any = object()
@@ -69,6 +80,97 @@ class ScenarioError(BadInputError):
         super().__init__(message)
 
 
+# --- how keys are declared --------------------------------------------------------------------
+
+# A cross-key check: (the value read, the scenario's tables read so far) -> None when fine, else
+# what was expected.
+Check = Callable[[Any, Mapping[str, Any]], str | None]
+
+
+@dataclass(frozen=True)
+class KeySpec:
+    """How one key is read beyond its field's type: unit, meaning, bounds, choices and a check."""
+
+    unit: str
+    doc: str
+    gt: float | None = None  # bounds and check apply to each item of a list of any length
+    ge: float | None = None
+    le: float | None = None
+    choices: tuple[str, ...] = ()
+    check: Check | None = None
+    toml: str | None = None  # the key's name in the file, when not the field's
+    read_as: Any = None  # the type the file holds, when `build` makes the field's value of it
+    build: Callable[[Any], Any] | None = None
+    unbuild: Callable[[Any], Any] | None = None  # back to what the file holds, for scenario_keys()
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """How a sub-table fills absent keys: from the table read at dotted `same_as`, or from `base`."""
+
+    same_as: str | None = None
+    base: Callable[[Mapping[str, Any]], Any] | None = None
+
+
+def spec(unit: str, doc: str, **rules: Any) -> dict[str, KeySpec]:
+    """Field metadata declaring a key: spec("m/s", "top speed", gt=0.0)."""
+    return {"spec": KeySpec(unit, doc, **rules)}
+
+
+def table_spec(**rules: Any) -> dict[str, TableSpec]:
+    """Field metadata for a sub-table whose absent keys come from elsewhere."""
+    return {"spec": TableSpec(**rules)}
+
+
+# Fields the file does not hold.
+_NOT_A_KEY: dict[str, None] = {"spec": None}
+
+
+# --- checks across keys -----------------------------------------------------------------------
+
+
+def _inside_area(point: Point, tables: Mapping[str, Any]) -> str | None:
+    w, h = tables["area"].size_m
+    if 0.0 <= point[0] <= w and 0.0 <= point[1] <= h:
+        return None
+    return f"a point inside the area [0, {w:g}] x [0, {h:g}]"
+
+
+def _beam_sector(sector: Point, tables: Mapping[str, Any]) -> str | None:
+    lo, hi = sector
+    return None if lo < hi <= lo + 360.0 else "a beam sector [lo, hi] with lo < hi <= lo + 360"
+
+
+def _margin_fits_beams(margin: float, tables: Mapping[str, Any]) -> str | None:
+    narrowest = min(hi - lo for lo, hi in tables["transmitter"].codebook.sectors_deg)
+    if narrowest - 2.0 * margin > 0.0:
+        return None
+    return (f"a margin leaving every beam sector a positive width "
+            f"(narrowest {narrowest:g} deg, so < {narrowest / 2.0:g})")
+
+
+def _clear_of_walls(clearance: float, tables: Mapping[str, Any]) -> str | None:
+    shorter = min(tables["area"].size_m)
+    return None if 2.0 * clearance < shorter else \
+        f"a clearance below half the area's shorter side ({shorter / 2.0:g} m)"
+
+
+def _plugin_class(ref: str, tables: Mapping[str, Any]) -> str | None:
+    try:
+        split_reference(ref)
+    except PluginError:
+        return "a plug-in class as 'package.module:Class' or 'path/to/file.py:Class'"
+    return None
+
+
+def _free_space_channel(tables: Mapping[str, Any]) -> Channel:
+    return Channel(free_space_pathloss_1m_db(tables["transmitter"].frequency_hz))
+
+
+_AGENT_DOC = ("agent plug-in class, 'package.module:Class' or 'path/to/file.py:Class' (a file "
+              "relative to the scenario file's directory); absent: the built-in agent")
+
+
 # --- the tables -------------------------------------------------------------------------------
 
 
@@ -76,33 +178,40 @@ class ScenarioError(BadInputError):
 class Area:
     """The rectangle from (0, 0) to size_m; walls on its border."""
 
-    size_m: Point
+    size_m: Point = field(metadata=spec("m", "floor size [width, height]; walls on its border", gt=0.0))
 
 
 @dataclass(frozen=True)
 class WetRobot:
     """The charging robot: where it starts (and ends), how fast it moves, what moving costs."""
 
-    start: Point
-    max_speed_mps: float = 0.2
-    motion_power_w: float = 9.3
+    start: Point = field(metadata=spec(
+        "m", "where the robot starts and ends its round [x, y], inside the area", check=_inside_area))
+    max_speed_mps: float = field(default=0.2, metadata=spec("m/s", "top speed", gt=0.0))
+    motion_power_w: float = field(default=9.3, metadata=spec("W", "power drawn while moving", gt=0.0))
+    agent: str | None = field(default=None, metadata=spec(UNITLESS, _AGENT_DOC, check=_plugin_class))
 
 
 @dataclass(frozen=True)
 class Transmitter:
     """The robot's transmitter: EIRP, carrier frequency and beam sectors."""
 
-    power_w: float = 3.0
-    frequency_hz: float = 915e6
-    codebook: Codebook = field(default_factory=Codebook)
+    power_w: float = field(default=3.0, metadata=spec("W", "EIRP", gt=0.0))
+    frequency_hz: float = field(default=915e6, metadata=spec("Hz", "carrier frequency", gt=0.0))
+    codebook: Codebook = field(default_factory=Codebook, metadata=spec(
+        "deg", "beam sectors [lo, hi], world frame, counter-clockwise from +x", check=_beam_sector,
+        toml="beams_deg", read_as=tuple[Point, ...], build=Codebook,
+        unbuild=lambda codebook: codebook.sectors_deg))
 
 
 @dataclass(frozen=True)
 class Harvesters:
     """Where the harvesters are, what each must receive and their harvesting curve."""
 
-    positions: tuple[Point, ...]
-    requirement_j: float = 0.02
+    positions: tuple[Point, ...] = field(metadata=spec(
+        "m", "harvester positions [[x, y], ...], inside the area", check=_inside_area))
+    requirement_j: float = field(default=0.02, metadata=spec(
+        "J", "energy each harvester must harvest", gt=0.0))
     model: HarvesterCurve = field(default_factory=HarvesterCurve)
 
 
@@ -110,23 +219,35 @@ class Harvesters:
 class Noncooperative:
     """The robots that share the floor without cooperating."""
 
-    count: int = 5
-    max_speed_mps: float = 0.2
-    behaviour: str = "reciprocal"
+    count: int = field(default=5, metadata=spec(UNITLESS, "how many", ge=0))
+    max_speed_mps: float = field(default=0.2, metadata=spec("m/s", "top speed", gt=0.0))
+    behaviour: str = field(default="reciprocal", metadata=spec(
+        UNITLESS, "reciprocal: they avoid everything; oblivious: only static obstacles",
+        choices=BEHAVIOURS))
+    agent: str | None = field(default=None, metadata=spec(UNITLESS, _AGENT_DOC, check=_plugin_class))
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     """Planner settings beyond the models."""
 
-    beam_margin_deg: float = Problem.beam_margin_deg
-    min_anchor_clearance_m: float = Problem.min_anchor_clearance_m
-    wall_clearance_m: float = Problem.wall_clearance_m
-    dbscan_eps_m: tuple[float, ...] = Problem.dbscan_eps_m
-    grid_spacing_m: float = Problem.grid_spacing_m
-    search_kicks: int = SearchBudget.kicks
-    search_moves_per_pass: int = SearchBudget.moves_per_pass
-    time_limit_s: float | None = SearchBudget.time_limit_s
+    beam_margin_deg: float = field(default=Problem.beam_margin_deg, metadata=spec(
+        "deg", "margin taken off both sides of every beam sector when planning", ge=0.0,
+        check=_margin_fits_beams))
+    min_anchor_clearance_m: float = field(default=Problem.min_anchor_clearance_m, metadata=spec(
+        "m", "least distance from a charging anchor to any harvester", ge=0.0))
+    wall_clearance_m: float = field(default=Problem.wall_clearance_m, metadata=spec(
+        "m", "least distance from a charging anchor to the walls", ge=0.0, check=_clear_of_walls))
+    dbscan_eps_m: tuple[float, ...] = field(default=Problem.dbscan_eps_m, metadata=spec(
+        "m", "DBSCAN radii tried when clustering harvesters into anchor candidates", gt=0.0))
+    grid_spacing_m: float = field(default=Problem.grid_spacing_m, metadata=spec(
+        "m", "spacing of the grid of anchor candidates", gt=0.0))
+    search_kicks: int = field(default=SearchBudget.kicks, metadata=spec(
+        UNITLESS, "kicks of the joint local search", ge=0))
+    search_moves_per_pass: int = field(default=SearchBudget.moves_per_pass, metadata=spec(
+        UNITLESS, "moves per pass of the joint local search", ge=1))
+    time_limit_s: float | None = field(default=SearchBudget.time_limit_s, metadata=spec(
+        "s", "wall-clock limit of the search; absent: none (the seed alone fixes the plan)", gt=0.0))
 
 
 @dataclass(frozen=True)
@@ -135,67 +256,94 @@ class TestbedConfig:
 
     __test__ = False  # not a pytest test class despite its name
 
-    physics_hz: int = 240
-    control_hz: int = 10
-    arrival_tolerance_m: float = 0.1
-    max_round_s: float = 1800.0
+    physics_hz: int = field(default=240, metadata=spec("Hz", "physics step rate", ge=1))
+    control_hz: int = field(default=10, metadata=spec("Hz", "robot control rate", ge=1))
+    arrival_tolerance_m: float = field(default=0.1, metadata=spec(
+        "m", "distance at which a robot has reached its waypoint", gt=0.0))
+    max_round_s: float = field(default=1800.0, metadata=spec(
+        "s", "simulated time after which a round is given up", gt=0.0))
 
 
 @dataclass(frozen=True)
 class UwbConfig:
     """UWB ranging (distributed mode)."""
 
-    rate_hz: float = 10.0
-    sigma_m: float = 0.10
-    outlier_probability: float = 0.02
-    outlier_bias_m: float = 0.5
-    dropout_probability: float = 0.02
+    rate_hz: float = field(default=10.0, metadata=spec("Hz", "position fix rate", gt=0.0))
+    sigma_m: float = field(default=0.10, metadata=spec("m", "noise std of each coordinate", ge=0.0))
+    outlier_probability: float = field(default=0.02, metadata=spec(
+        UNITLESS, "probability that a fix is an outlier", ge=0.0, le=1.0))
+    outlier_bias_m: float = field(default=0.5, metadata=spec(
+        "m", "how far off an outlier is, in a random direction", ge=0.0))
+    dropout_probability: float = field(default=0.02, metadata=spec(
+        UNITLESS, "probability that a fix is lost", ge=0.0, le=1.0))
 
 
 @dataclass(frozen=True)
 class ClockConfig:
     """Per-process clock imperfections (distributed mode)."""
 
-    offset_ms_max: float = 50.0
-    drift_ppm_max: float = 100.0
-    jitter_ms: float = 2.0
+    offset_ms_max: float = field(default=50.0, metadata=spec(
+        "ms", "largest clock offset (drawn uniformly in +-)", ge=0.0))
+    drift_ppm_max: float = field(default=100.0, metadata=spec(
+        "ppm", "largest clock drift (drawn uniformly in +-)", ge=0.0))
+    jitter_ms: float = field(default=2.0, metadata=spec("ms", "std of the tick jitter", ge=0.0))
 
 
 @dataclass(frozen=True)
 class NetworkConfig:
     """Per-message network imperfections (distributed mode)."""
 
-    latency_ms: float = 10.0
-    drop_probability: float = 0.01
+    latency_ms: float = field(default=10.0, metadata=spec("ms", "one-way message latency", ge=0.0))
+    drop_probability: float = field(default=0.01, metadata=spec(
+        UNITLESS, "probability that a message is lost", ge=0.0, le=1.0))
 
 
 @dataclass(frozen=True)
 class WorldConfig:
     """What the physics really does where it differs from the planner's models (None: the same)."""
 
-    channel: Channel | None = None
-    harvester_model: HarvesterCurve | None = None
+    channel: Channel | None = field(default=None, metadata=table_spec(same_as="channel"))
+    harvester_model: HarvesterCurve | None = field(default=None, metadata=table_spec(
+        same_as="harvesters.model"))
 
 
 @dataclass(frozen=True)
 class UavConfig:
     """The UAV baseline's vehicle."""
 
-    speed_mps: float = 5.0
-    power_w: float = 100.0
+    speed_mps: float = field(default=5.0, metadata=spec("m/s", "cruise speed", gt=0.0))
+    power_w: float = field(default=100.0, metadata=spec("W", "power drawn while flying", gt=0.0))
+
+
+# The planner's model dataclasses carry no metadata; their keys are declared here.
+_MODEL_KEYS: dict[type, dict[str, KeySpec]] = {
+    Channel: {
+        "pathloss_1m_db": KeySpec("dB", "pathloss at 1 m; in [channel], free space at "
+                                  "transmitter.frequency_hz unless given"),
+        "exponent": KeySpec(UNITLESS, "pathloss exponent", gt=0.0),
+        "rx_gain_dbi": KeySpec("dBi", "harvester antenna gain"),
+    },
+    HarvesterCurve: {
+        "p_max_w": KeySpec("W", "largest harvested power", gt=0.0),
+        "p0_w": KeySpec("W", "sensitivity: received power below which nothing is harvested", ge=0.0),
+        "tau": KeySpec("1/W", "steepness of the logistic curve", gt=0.0),
+        "nu": KeySpec(UNITLESS, "offset of the logistic curve"),
+    },
+}
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """One scenario file, validated; `path` and `text` are kept for logging."""
+    """One scenario file, validated; `path` and `text` are kept for logging and for plug-in files."""
 
-    name: str
+    name: str = field(metadata=spec(UNITLESS, "scenario name, in logs and reports"))
     area: Area
     wet_robot: WetRobot
     harvesters: Harvesters
-    seed: int = 1
+    seed: int = field(default=1, metadata=spec(
+        UNITLESS, "seed of the plan and the round; a --seed given to a command wins", ge=0))
     transmitter: Transmitter = field(default_factory=Transmitter)
-    channel: Channel = field(default_factory=Channel)
+    channel: Channel = field(default_factory=Channel, metadata=table_spec(base=_free_space_channel))
     noncooperative: Noncooperative = field(default_factory=Noncooperative)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     testbed: TestbedConfig = field(default_factory=TestbedConfig)
@@ -204,8 +352,12 @@ class Scenario:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
     uav: UavConfig = field(default_factory=UavConfig)
-    path: str | None = field(default=None, compare=False)
-    text: str = field(default="", compare=False, repr=False)
+    path: str | None = field(default=None, compare=False, metadata=_NOT_A_KEY)
+    text: str = field(default="", compare=False, repr=False, metadata=_NOT_A_KEY)
+
+    def base_dir(self) -> Path:
+        """Where a relative plug-in file is looked for: the scenario file's directory, else "."."""
+        return Path(self.path).parent if self.path else Path(".")
 
     def harvester_array(self) -> np.ndarray:
         """Harvester positions, shape (K, 2)."""
@@ -248,7 +400,7 @@ class Scenario:
         )
 
 
-# --- strict reading ---------------------------------------------------------------------------
+# --- strict reading: one walker over the dataclasses ------------------------------------------
 
 
 def _is_number(value: object) -> bool:
@@ -259,13 +411,13 @@ def _is_integer(value: object) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
-def _bounds_ok(value: float, gt: float | None, ge: float | None, le: float | None) -> bool:
-    return (
-        (gt is None or value > gt) and (ge is None or value >= ge) and (le is None or value <= le)
-    )
+def _within(value: float, rules: KeySpec) -> bool:
+    return ((rules.gt is None or value > rules.gt) and (rules.ge is None or value >= rules.ge)
+            and (rules.le is None or value <= rules.le))
 
 
-def _describe(what: str, gt: float | None, ge: float | None, le: float | None) -> str:
+def _describe(what: str, rules: KeySpec) -> str:
+    gt, ge, le = rules.gt, rules.ge, rules.le
     if ge is not None and le is not None:
         return f"{what} in [{ge:g}, {le:g}]"
     parts = [f"> {gt:g}" if gt is not None else "", f">= {ge:g}" if ge is not None else ""]
@@ -274,271 +426,192 @@ def _describe(what: str, gt: float | None, ge: float | None, le: float | None) -
     return f"{what} {bounds}" if bounds else what
 
 
-class _Table:
-    """One TOML table with its dotted prefix: typed getters that record keys, then done()."""
+def _optional(hint: Any) -> tuple[Any, bool]:
+    """The type without None, and whether None was allowed."""
+    args = get_args(hint)
+    if get_origin(hint) in (Union, UnionType) and type(None) in args:
+        (inner,) = (a for a in args if a is not type(None))
+        return inner, True
+    return hint, False
 
-    def __init__(self, data: Mapping[str, Any], prefix: str, file: str, present: bool = True):
-        self.data = data
-        self.prefix = prefix
-        self.file = file
-        self.present = present
-        self.known: list[str] = []
 
-    def name(self, key: str) -> str:
-        return f"{self.prefix}.{key}" if self.prefix else key
+def _is_list(hint: Any) -> bool:
+    """Whether a type is a list of any length, tuple[X, ...]."""
+    return get_origin(hint) is tuple and get_args(hint)[-1:] == (Ellipsis,)
 
-    def fail(self, key: str, expected: str, got: object) -> ScenarioError:
-        return ScenarioError(self.file, self.name(key), expected, got)
 
-    def _get(self, key: str, default: Any, expected: str) -> Any:
-        self.known.append(key)
-        value = self.data.get(key, _MISSING)
-        if value is _MISSING and default is _MISSING:
-            raise self.fail(key, f"{expected} (the key is required)", _MISSING)
-        return value
+def _plural(hint: Any) -> str:
+    if get_origin(hint) is tuple:
+        n = len(get_args(hint))
+        return "[x, y] pairs" if n == 2 else f"lists of {n} numbers"
+    return {int: "integers", str: "strings"}.get(hint, "numbers")
 
-    def number(self, key: str, default: Any = _MISSING, *, gt: float | None = None,
-               ge: float | None = None, le: float | None = None) -> Any:
-        expected = _describe("a number", gt, ge, le)
-        value = self._get(key, default, expected)
-        if value is _MISSING:
-            return default
-        return self._number(key, value, expected, gt, ge, le)
 
-    def _number(self, key: str, value: object, expected: str, gt: float | None = None,
-                ge: float | None = None, le: float | None = None) -> float:
-        if not _is_number(value) or not math.isfinite(value) or not _bounds_ok(value, gt, ge, le):
-            raise self.fail(key, expected, value)
-        return float(value)
+def _expected(hint: Any, rules: KeySpec) -> str:
+    """What a key of this type and spec may hold, as the error messages say it."""
+    hint, _ = _optional(hint)
+    if _is_list(hint):
+        return f"a non-empty list of {_plural(get_args(hint)[0])}"
+    if get_origin(hint) is tuple:
+        positive = (rules.gt, rules.ge, rules.le) == (0.0, None, None)
+        return f"a list of {len(get_args(hint))} " + ("positive numbers" if positive
+                                                       else _describe("numbers", rules))
+    if hint is str:
+        return "one of " + ", ".join(map(json.dumps, rules.choices)) if rules.choices \
+            else "a non-empty string"
+    return _describe("an integer" if hint is int else "a number", rules)
 
-    def integer(self, key: str, default: Any = _MISSING, *, ge: int | None = None) -> Any:
-        expected = _describe("an integer", None, ge, None)
-        value = self._get(key, default, expected)
-        if value is _MISSING:
-            return default
-        if not _is_integer(value) or not _bounds_ok(value, None, ge, None):
-            raise self.fail(key, expected, value)
-        return int(value)
 
-    def string(self, key: str, default: Any = _MISSING, *, choices: tuple[str, ...] = ()) -> Any:
-        if choices:
-            expected = "one of " + ", ".join(json.dumps(c) for c in choices)
+def _convert(hint: Any, rules: KeySpec, raw: object) -> Any:
+    """`raw` as a value of `hint` within the bounds and choices, or _MISSING."""
+    if get_origin(hint) is tuple:
+        if not isinstance(raw, (list, tuple)) or len(raw) != len(get_args(hint)):
+            return _MISSING
+        items = tuple(_convert(h, rules, v) for h, v in zip(get_args(hint), raw, strict=True))
+        return _MISSING if any(v is _MISSING for v in items) else items
+    if hint is str:
+        fits = isinstance(raw, str) and raw and (not rules.choices or raw in rules.choices)
+        return raw if fits else _MISSING
+    if hint is int:
+        return int(raw) if _is_integer(raw) and _within(raw, rules) else _MISSING
+    if hint is float:
+        fits = _is_number(raw) and math.isfinite(raw) and _within(raw, rules)
+        return float(raw) if fits else _MISSING
+    raise TypeError(f"a scenario key cannot be of type {hint!r}")
+
+
+@dataclass(frozen=True)
+class _At:
+    """Where the walker is: the file, the dotted table, and the scenario's tables read so far."""
+
+    file: str
+    prefix: str
+    tables: Mapping[str, Any]
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def fail(self, name: str, expected: str, got: object = _MISSING) -> ScenarioError:
+        return ScenarioError(self.file, self.key(name), expected, got)
+
+    def inside(self, name: str) -> _At:
+        return _At(self.file, self.key(name), self.tables)
+
+
+@cache
+def _hints(cls: type) -> dict[str, Any]:
+    return get_type_hints(cls)
+
+
+def _key_fields(cls: type) -> list[Field]:
+    """The fields a table of `cls` holds, in order."""
+    return [f for f in fields(cls) if "spec" not in f.metadata or f.metadata["spec"] is not None]
+
+
+def _spec(cls: type, f: Field) -> KeySpec | TableSpec:
+    if f.metadata.get("spec") is not None:
+        return f.metadata["spec"]
+    if f.name in _MODEL_KEYS.get(cls, {}):
+        return _MODEL_KEYS[cls][f.name]
+    if is_dataclass(_optional(_hints(cls)[f.name])[0]):
+        return TableSpec()
+    raise TypeError(f"{cls.__name__}.{f.name}: a scenario field needs a spec(...) in its metadata")
+
+
+def _toml_name(f: Field, rules: KeySpec | TableSpec) -> str:
+    return rules.toml or f.name if isinstance(rules, KeySpec) else f.name
+
+
+def _has_default(f: Field) -> bool:
+    return f.default is not MISSING or f.default_factory is not MISSING
+
+
+def _default(f: Field) -> Any:
+    return f.default if f.default is not MISSING else f.default_factory()
+
+
+def _read_table(cls: type, data: Mapping[str, Any], at: _At, base: Any = None,
+                into: dict[str, Any] | None = None) -> Any:
+    """A `cls` from one TOML table: each field read by its type and spec, then no key left over."""
+    values = {} if into is None else into
+    names = []
+    for f in _key_fields(cls):
+        rules = _spec(cls, f)
+        names.append(_toml_name(f, rules))
+        raw = data.get(names[-1], _MISSING)
+        if isinstance(rules, TableSpec):
+            values[f.name] = _read_subtable(f, _hints(cls)[f.name], rules, raw, at)
         else:
-            expected = "a non-empty string"
-        value = self._get(key, default, expected)
-        if value is _MISSING:
-            return default
-        if not isinstance(value, str) or not value or (choices and value not in choices):
-            raise self.fail(key, expected, value)
-        return value
-
-    def point(self, key: str, default: Any = _MISSING, *, positive: bool = False) -> Any:
-        value = self._get(key, default, "a list of 2 numbers")
-        if value is _MISSING:
-            return default
-        return self._point(key, value, positive)
-
-    def _point(self, key: str, value: object, positive: bool = False) -> Point:
-        expected = "a list of 2 positive numbers" if positive else "a list of 2 numbers"
-        if not isinstance(value, (list, tuple)) or len(value) != 2 or not all(
-            _is_number(v) and math.isfinite(v) and (v > 0 or not positive) for v in value
-        ):
-            raise self.fail(key, expected, value)
-        return (float(value[0]), float(value[1]))
-
-    def points(self, key: str, default: Any = _MISSING) -> Any:
-        expected = "a non-empty list of [x, y] pairs"
-        value = self._get(key, default, expected)
-        if value is _MISSING:
-            return default
-        if not isinstance(value, (list, tuple)) or not value:
-            raise self.fail(key, expected, value)
-        return tuple(self._point(f"{key}[{i}]", v) for i, v in enumerate(value))
-
-    def numbers(self, key: str, default: Any = _MISSING, *, gt: float | None = None) -> Any:
-        expected = "a non-empty list of numbers"
-        value = self._get(key, default, expected)
-        if value is _MISSING:
-            return default
-        if not isinstance(value, (list, tuple)) or not value:
-            raise self.fail(key, expected, value)
-        each = _describe("a number", gt, None, None)
-        return tuple(self._number(f"{key}[{i}]", v, each, gt) for i, v in enumerate(value))
-
-    def table(self, key: str, *, required: bool = False) -> _Table:
-        value = self._get(key, _MISSING if required else None, "a table")
-        if value is _MISSING or value is None:
-            return _Table({}, self.name(key), self.file, present=False)
-        if not isinstance(value, Mapping):
-            raise self.fail(key, "a table", value)
-        return _Table(value, self.name(key), self.file)
-
-    def done(self) -> None:
-        for key, value in self.data.items():
-            if key not in self.known:
-                raise self.fail(key, f"a known key ({', '.join(self.known)})", value)
+            values[f.name] = _read_key(f, _hints(cls)[f.name], rules, raw, at, base)
+    for name, value in data.items():
+        if name not in names:
+            raise at.fail(name, f"a known key ({', '.join(names)})", value)
+    return cls(**values)
 
 
-def _inside(t: _Table, key: str, point: Point, area: Area) -> None:
-    w, h = area.size_m
-    if not (0.0 <= point[0] <= w and 0.0 <= point[1] <= h):
-        raise t.fail(key, f"a point inside the area [0, {w:g}] x [0, {h:g}]", list(point))
+def _read_subtable(f: Field, hint: Any, rules: TableSpec, raw: Any, at: _At) -> Any:
+    cls, optional = _optional(hint)
+    if raw is _MISSING:
+        if optional:
+            return _default(f)
+        if not _has_default(f):
+            raise at.fail(f.name, "a table (the key is required)")
+        raw = {}
+    elif not isinstance(raw, Mapping):
+        raise at.fail(f.name, "a table", raw)
+    return _read_table(cls, raw, at.inside(f.name), _base(rules, at.tables))
 
 
-def _channel(t: _Table, default: Channel) -> Channel:
-    channel = Channel(
-        pathloss_1m_db=t.number("pathloss_1m_db", default.pathloss_1m_db),
-        exponent=t.number("exponent", default.exponent, gt=0.0),
-        rx_gain_dbi=t.number("rx_gain_dbi", default.rx_gain_dbi),
-    )
-    t.done()
-    return channel
+def _base(rules: TableSpec, tables: Mapping[str, Any]) -> Any:
+    """The value whose fields fill a sub-table's absent keys (None: the fields' defaults)."""
+    if rules.same_as is None:
+        return rules.base(tables) if rules.base else None
+    first, *rest = rules.same_as.split(".")
+    value = tables[first]
+    for name in rest:
+        value = getattr(value, name)
+    return value
 
 
-def _curve(t: _Table, default: HarvesterCurve) -> HarvesterCurve:
-    curve = HarvesterCurve(
-        p_max_w=t.number("p_max_w", default.p_max_w, gt=0.0),
-        p0_w=t.number("p0_w", default.p0_w, ge=0.0),
-        tau=t.number("tau", default.tau, gt=0.0),
-        nu=t.number("nu", default.nu),
-    )
-    t.done()
-    return curve
+def _read_key(f: Field, hint: Any, rules: KeySpec, raw: Any, at: _At, base: Any) -> Any:
+    name = _toml_name(f, rules)
+    hint = rules.read_as or hint
+    if raw is not _MISSING:
+        value = _read_value(hint, rules, raw, at, name)
+        return rules.build(value) if rules.build else value
+    if base is not None:
+        return getattr(base, f.name)
+    if _has_default(f):
+        return _default(f)
+    raise at.fail(name, f"{_expected(hint, rules)} (the key is required)")
+
+
+def _read_value(hint: Any, rules: KeySpec, raw: Any, at: _At, name: str) -> Any:
+    """One value from the file: typed, bounded and checked, or a ScenarioError naming `name`."""
+    hint, _ = _optional(hint)
+    if _is_list(hint):
+        if not isinstance(raw, (list, tuple)) or not raw:
+            raise at.fail(name, _expected(hint, rules), raw)
+        item = get_args(hint)[0]
+        return tuple(_read_value(item, rules, v, at, f"{name}[{i}]") for i, v in enumerate(raw))
+    value = _convert(hint, rules, raw)
+    if value is _MISSING:
+        raise at.fail(name, _expected(hint, rules), raw)
+    problem = rules.check(value, at.tables) if rules.check else None
+    if problem:
+        raise at.fail(name, problem, raw)
+    return value
 
 
 def _build(data: Mapping[str, Any], file: str, path: str | None, text: str) -> Scenario:
-    top = _Table(data, "", file)
-    name = top.string("name")
-    seed = top.integer("seed", Scenario.seed, ge=0)
+    tables: dict[str, Any] = {}
+    scenario = _read_table(Scenario, data, _At(file, "", tables), into=tables)
+    return replace(scenario, path=path, text=text)
 
-    t = top.table("area", required=True)
-    area = Area(t.point("size_m", positive=True))
-    t.done()
 
-    t = top.table("wet_robot", required=True)
-    start = t.point("start")
-    _inside(t, "start", start, area)
-    wet_robot = WetRobot(
-        start=start,
-        max_speed_mps=t.number("max_speed_mps", WetRobot.max_speed_mps, gt=0.0),
-        motion_power_w=t.number("motion_power_w", WetRobot.motion_power_w, gt=0.0),
-    )
-    t.done()
-
-    t = top.table("transmitter")
-    power_w = t.number("power_w", Transmitter.power_w, gt=0.0)
-    frequency_hz = t.number("frequency_hz", Transmitter.frequency_hz, gt=0.0)
-    sectors = t.points("beams_deg", Codebook().sectors_deg)
-    for i, (lo, hi) in enumerate(sectors):
-        if not lo < hi <= lo + 360.0:
-            raise t.fail(f"beams_deg[{i}]", "a beam sector [lo, hi] with lo < hi <= lo + 360",
-                         [lo, hi])
-    transmitter = Transmitter(power_w, frequency_hz, Codebook(sectors))
-    t.done()
-
-    channel = _channel(top.table("channel"), Channel(free_space_pathloss_1m_db(frequency_hz)))
-
-    t = top.table("harvesters")
-    requirement_j = t.number("requirement_j", Harvesters.requirement_j, gt=0.0)
-    positions = t.points("positions")
-    for i, p in enumerate(positions):
-        _inside(t, f"positions[{i}]", p, area)
-    harvesters = Harvesters(positions, requirement_j, _curve(t.table("model"), HarvesterCurve()))
-    t.done()
-
-    t = top.table("noncooperative")
-    noncooperative = Noncooperative(
-        count=t.integer("count", Noncooperative.count, ge=0),
-        max_speed_mps=t.number("max_speed_mps", Noncooperative.max_speed_mps, gt=0.0),
-        behaviour=t.string("behaviour", Noncooperative.behaviour, choices=BEHAVIOURS),
-    )
-    t.done()
-
-    t = top.table("planner")
-    margin = t.number("beam_margin_deg", PlannerConfig.beam_margin_deg, ge=0.0)
-    narrowest = min(hi - lo for lo, hi in sectors)
-    if narrowest - 2.0 * margin <= 0.0:
-        raise t.fail("beam_margin_deg", f"a margin leaving every beam sector a positive width "
-                     f"(narrowest {narrowest:g} deg, so < {narrowest / 2.0:g})", margin)
-    wall = t.number("wall_clearance_m", PlannerConfig.wall_clearance_m, ge=0.0)
-    if 2.0 * wall >= min(area.size_m):
-        raise t.fail("wall_clearance_m", f"a clearance below half the area's shorter side "
-                     f"({min(area.size_m) / 2.0:g} m)", wall)
-    planner = PlannerConfig(
-        beam_margin_deg=margin,
-        min_anchor_clearance_m=t.number(
-            "min_anchor_clearance_m", PlannerConfig.min_anchor_clearance_m, ge=0.0),
-        wall_clearance_m=wall,
-        dbscan_eps_m=t.numbers("dbscan_eps_m", PlannerConfig.dbscan_eps_m, gt=0.0),
-        grid_spacing_m=t.number("grid_spacing_m", PlannerConfig.grid_spacing_m, gt=0.0),
-        search_kicks=t.integer("search_kicks", PlannerConfig.search_kicks, ge=0),
-        search_moves_per_pass=t.integer(
-            "search_moves_per_pass", PlannerConfig.search_moves_per_pass, ge=1),
-        time_limit_s=t.number("time_limit_s", None, gt=0.0),
-    )
-    t.done()
-
-    t = top.table("testbed")
-    testbed = TestbedConfig(
-        physics_hz=t.integer("physics_hz", TestbedConfig.physics_hz, ge=1),
-        control_hz=t.integer("control_hz", TestbedConfig.control_hz, ge=1),
-        arrival_tolerance_m=t.number(
-            "arrival_tolerance_m", TestbedConfig.arrival_tolerance_m, gt=0.0),
-        max_round_s=t.number("max_round_s", TestbedConfig.max_round_s, gt=0.0),
-    )
-    t.done()
-
-    t = top.table("uwb")
-    uwb = UwbConfig(
-        rate_hz=t.number("rate_hz", UwbConfig.rate_hz, gt=0.0),
-        sigma_m=t.number("sigma_m", UwbConfig.sigma_m, ge=0.0),
-        outlier_probability=t.number(
-            "outlier_probability", UwbConfig.outlier_probability, ge=0.0, le=1.0),
-        outlier_bias_m=t.number("outlier_bias_m", UwbConfig.outlier_bias_m, ge=0.0),
-        dropout_probability=t.number(
-            "dropout_probability", UwbConfig.dropout_probability, ge=0.0, le=1.0),
-    )
-    t.done()
-
-    t = top.table("clocks")
-    clocks = ClockConfig(
-        offset_ms_max=t.number("offset_ms_max", ClockConfig.offset_ms_max, ge=0.0),
-        drift_ppm_max=t.number("drift_ppm_max", ClockConfig.drift_ppm_max, ge=0.0),
-        jitter_ms=t.number("jitter_ms", ClockConfig.jitter_ms, ge=0.0),
-    )
-    t.done()
-
-    t = top.table("network")
-    network = NetworkConfig(
-        latency_ms=t.number("latency_ms", NetworkConfig.latency_ms, ge=0.0),
-        drop_probability=t.number(
-            "drop_probability", NetworkConfig.drop_probability, ge=0.0, le=1.0),
-    )
-    t.done()
-
-    t = top.table("world")
-    world_channel = t.table("channel")
-    world_curve = t.table("harvester_model")
-    world = WorldConfig(
-        channel=_channel(world_channel, channel) if world_channel.present else None,
-        harvester_model=_curve(world_curve, harvesters.model) if world_curve.present else None,
-    )
-    t.done()
-
-    t = top.table("uav")
-    uav = UavConfig(
-        speed_mps=t.number("speed_mps", UavConfig.speed_mps, gt=0.0),
-        power_w=t.number("power_w", UavConfig.power_w, gt=0.0),
-    )
-    t.done()
-    top.done()
-
-    return Scenario(
-        name=name, area=area, wet_robot=wet_robot, harvesters=harvesters, seed=seed,
-        transmitter=transmitter, channel=channel, noncooperative=noncooperative,
-        planner=planner, testbed=testbed, uwb=uwb, clocks=clocks, network=network,
-        world=world, uav=uav, path=path, text=text,
-    )
+def _file_path(file: str) -> str | None:
+    """The path a file name gives, None for a placeholder such as <text>."""
+    return None if file.startswith("<") and file.endswith(">") else file
 
 
 def load(path: str | Path) -> Scenario:
@@ -552,12 +625,12 @@ def load(path: str | Path) -> Scenario:
 
 
 def loads(text: str, file: str = "<text>", *, path: str | None = None) -> Scenario:
-    """Validate a scenario given as TOML text (as another process receives it)."""
+    """Validate a scenario given as TOML text; `file` is also its `path` unless a <placeholder>."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, reason=f"not valid TOML: {exc}") from exc
-    return _build(data, file, path, text)
+    return _build(data, file, path if path is not None else _file_path(file), text)
 
 
 def scenario_from_dict(data: Mapping[str, Any], file: str = "<dict>") -> Scenario:
@@ -565,6 +638,83 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<dict>") -> Scenari
     if not isinstance(data, Mapping):
         raise ScenarioError(file, reason=f"not a table of scenario keys: {_show(data)}")
     return replace(_build(data, file, None, ""), text=to_toml(data))
+
+
+# --- the list of keys -------------------------------------------------------------------------
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+# The default of a key the file must give.
+REQUIRED: Any = _Required()
+
+
+@dataclass(frozen=True)
+class SameAs:
+    """The default of a key that takes another key's value when absent."""
+
+    key: str
+
+    def __str__(self) -> str:
+        return f"same as {self.key}"
+
+
+class KeyInfo(NamedTuple):
+    """One scenario key: dotted name, default (a value, REQUIRED or SameAs), unit and meaning."""
+
+    key: str
+    default: Any
+    unit: str
+    doc: str
+
+    @property
+    def expected(self) -> str:
+        """What the key may hold, as the loader's error messages say it."""
+        hint, rules = _leaf_types()[self.key]
+        return _expected(hint, rules)
+
+
+class _Leaf(NamedTuple):
+    key: str
+    field: Field
+    hint: Any
+    rules: KeySpec
+    same_as: str | None  # the dotted table whose value this key takes when absent
+
+
+def _leaves(cls: type, prefix: str = "", same_as: str | None = None) -> Iterator[_Leaf]:
+    """Every key under a table of `cls`, depth first in field order."""
+    for f in _key_fields(cls):
+        rules = _spec(cls, f)
+        name = _toml_name(f, rules)
+        if isinstance(rules, TableSpec):
+            inner = rules.same_as or (same_as and f"{same_as}.{name}")
+            yield from _leaves(_optional(_hints(cls)[f.name])[0], f"{prefix}{name}.", inner)
+        else:
+            yield _Leaf(prefix + name, f, rules.read_as or _hints(cls)[f.name], rules, same_as)
+
+
+@cache
+def _leaf_types() -> dict[str, tuple[Any, KeySpec]]:
+    return {leaf.key: (leaf.hint, leaf.rules) for leaf in _leaves(Scenario)}
+
+
+def _shown_default(leaf: _Leaf) -> Any:
+    if leaf.same_as is not None:
+        return SameAs(f"{leaf.same_as}.{_toml_name(leaf.field, leaf.rules)}")
+    if not _has_default(leaf.field):
+        return REQUIRED
+    value = _default(leaf.field)
+    return leaf.rules.unbuild(value) if leaf.rules.unbuild else value
+
+
+def scenario_keys() -> Iterator[KeyInfo]:
+    """Every key a scenario file may hold, in file order, with its default, unit and meaning."""
+    for leaf in _leaves(Scenario):
+        yield KeyInfo(leaf.key, _shown_default(leaf), leaf.rules.unit, leaf.rules.doc)
 
 
 # --- writing ----------------------------------------------------------------------------------
