@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import dijkstra
 from agents.interface import Floor
 
 Vec = tuple[float, float]
+Point = Vec | np.ndarray  # a position as agents pass it around: a pair or a numpy (2,) array
 
 
 def _segment_clear(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radius: float) -> bool:
@@ -66,7 +67,7 @@ class FloorPaths:
                                                                np.concatenate([cols_a, rows_a]))),
                                 shape=(len(self.nodes), len(self.nodes))).tocsr()
 
-    def clear(self, a: Vec, b: Vec) -> bool:
+    def clear(self, a: Point, b: Point) -> bool:
         """Whether the straight line from a to b keeps clear of every static disc."""
         return _segment_clear(np.asarray(a, float), np.asarray(b, float), self.centres, self.keep_m - 0.02)
 
@@ -75,15 +76,16 @@ class FloorPaths:
         d[~self.free] = np.inf
         return int(np.argmin(d))
 
-    def route(self, a: Vec, b: Vec) -> list[Vec]:
+    def route(self, a: Point, b: Point) -> list[Vec]:
         """Waypoints from a to b (b last) around the static discs; [b] when the line is clear or no path exists."""
         pa, pb = np.asarray(a, float), np.asarray(b, float)
+        end = (float(pb[0]), float(pb[1]))
         if self.clear(pa, pb) or not self.free.any():
-            return [tuple(pb)]
+            return [end]
         start, goal = self._nearest_free(pa), self._nearest_free(pb)
         _, predecessors = dijkstra(self.graph, indices=start, return_predecessors=True)
         if predecessors[goal] < 0 and goal != start:
-            return [tuple(pb)]
+            return [end]
         chain = [goal]
         while chain[-1] != start:
             chain.append(int(predecessors[chain[-1]]))
@@ -94,7 +96,7 @@ class FloorPaths:
             j = len(points) - 1
             while j > i + 1 and not self.clear(points[i], points[j]):
                 j -= 1
-            taut.append(tuple(float(v) for v in points[j]))
+            taut.append((float(points[j][0]), float(points[j][1])))
             i = j
         return taut
 
@@ -109,7 +111,7 @@ class Pursuit:
         self._goal: Vec | None = None
         self._route: list[Vec] = []
 
-    def target(self, position: Vec, goal: Vec) -> tuple[Vec, bool]:
+    def target(self, position: Point, goal: Point) -> tuple[Vec, bool]:
         """The point to head for and whether it is the goal itself."""
         goal = (float(goal[0]), float(goal[1]))
         if self.paths is None:

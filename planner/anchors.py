@@ -231,10 +231,10 @@ def candidate_anchors(problem: Problem) -> Candidates:
     pts = np.array(points).reshape(-1, 2)
     # Merge near-duplicates (within 2 cm) keeping the first, so cluster centres keep their kind.
     keys = np.round(pts / 0.02).astype(np.int64)
-    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    keep = np.sort(first)
+    _, firsts, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    keep = np.sort(firsts)
     remap = {old: new for new, old in enumerate(keep)}
-    index_of = np.array([remap[first[inverse[i]]] for i in range(len(pts))])
+    index_of = np.array([remap[firsts[inverse[i]]] for i in range(len(pts))])
     init = tuple(tuple(sorted({int(index_of[i]) for i in chosen})) for chosen in initial)
     return Candidates(pts[keep], tuple(kinds[i] for i in keep), init)
 

@@ -37,8 +37,8 @@ def plan_sequential(problem: Problem) -> Plan:
     t0 = time.perf_counter()
     k = min(sequential_clusters(problem), len(problem.harvesters))
     km = KMeans(n_clusters=k, n_init=10, random_state=problem.seed).fit(problem.harvesters)
-    anchors = [repair_anchor(problem, c) for c in km.cluster_centers_]
-    anchors = np.array([a for a in anchors if a is not None])
+    repaired = [repair_anchor(problem, c) for c in km.cluster_centers_]
+    anchors = np.array([a for a in repaired if a is not None])
     return finish(problem, "sequential", anchors, t0=t0, extra={"clusters": k})
 
 

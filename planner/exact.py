@@ -285,7 +285,8 @@ def _strengthen(model: _Model, deadline: float) -> float:
 def _tour(model: _Model, x: np.ndarray) -> list[int]:
     """Candidate indices in the order the chosen arcs visit them from the start."""
     succ = {i: j for (i, j), col in zip(model.arcs, model.w_cols) if x[col] > 0.5}
-    order, here = [], succ.get(0, 0)
+    order: list[int] = []
+    here = succ.get(0, 0)
     while here != 0 and len(order) < len(model.v_cols):
         order.append(here - 1)
         here = succ[here]

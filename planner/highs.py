@@ -26,7 +26,7 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def quiet_highs(**options: object) -> highspy.Highs:
+def quiet_highs(**options: bool | float | str) -> highspy.Highs:
     """A new HiGHS instance, made without printing, with these options set."""
     with _quiet_stdout():
         solver = highspy.Highs()

@@ -165,7 +165,7 @@ class _Search:
             points = points[np.array(order) - 1]
         elif tour is None:
             tour = self.tour_time(points)
-        total, dwell, duals = self.lp(points) if len(points) else (float("inf"), np.zeros((0, 0)), None)
+        total, dwell, duals = self.lp(points) if len(points) else (float("inf"), np.zeros((0, 0)), np.zeros(0))
         return _State(points, tour + total, tour, dwell, duals)
 
     # Moves -------------------------------------------------------------------------------
