@@ -17,17 +17,44 @@ import math
 import weakref
 from collections.abc import Mapping
 from pathlib import Path
-from types import TracebackType
+from types import ModuleType, TracebackType
 from typing import Self
 
 import numpy as np
-import pybullet as pb
 
 from agents.drive import DriveLimits, wheel_speeds
 from agents.interface import Command
 from planner.models import MIN_DISTANCE_M, EnergyModel, harvested_power_w
 from testbed.config.bodies import WALL_HEIGHT_M, WALL_THICKNESS_M
 from testbed.config.scenario import Scenario
+
+
+def _import_pybullet() -> ModuleType:
+    """PyBullet, imported with file descriptors 1 and 2 on /dev/null and then restored."""
+    import ctypes
+    import importlib
+    import os
+    import sys
+
+    # Its C code prints "pybullet build time: ..." on import, past sys.stdout: every command's output had it.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        module = importlib.import_module("pybullet")
+        ctypes.CDLL(None).fflush(None)  # a banner still in C's stdout buffer goes to /dev/null too
+        return module
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, null):
+            os.close(fd)
+
+
+pb = _import_pybullet()
 
 URDF_DIR = Path(__file__).resolve().parents[2] / "robots" / "urdf"
 
