@@ -160,7 +160,8 @@ def _is_command(command: object) -> bool:
 
 
 def _events(agent: object, failures: list[str]) -> list[AgentEvent]:
-    drained = agent.drain_events() if callable(getattr(agent, "drain_events", None)) else None
+    drain = getattr(agent, "drain_events", None)
+    drained = drain() if callable(drain) else None
     if not isinstance(drained, list) or not all(isinstance(e, AgentEvent) for e in drained):
         failures.append(f"drain_events() returned {drained!r}, not a list of agents.AgentEvent")
         return []
@@ -179,8 +180,8 @@ def _done(agent: object, failures: list[str]) -> bool:
 
 
 def _np_state() -> tuple:
-    kind, keys, pos, has_gauss, cached = np.random.get_state()
-    return kind, keys.tobytes(), pos, has_gauss, cached
+    kind, keys, pos, has_gauss, cached = np.random.get_state(legacy=True)
+    return kind, np.asarray(keys).tobytes(), pos, has_gauss, cached
 
 
 @contextmanager

@@ -31,8 +31,8 @@ def robot_ids(scenario: Scenario) -> list[str]:
 
 def floor_of(scenario: Scenario) -> Floor:
     """The static map every agent knows: the walls of the area and the harvesters as discs."""
-    return Floor(scenario.area.size_m, tuple(Disc(tuple(p), HARVESTER_RADIUS_M)
-                                             for p in scenario.harvesters.positions))
+    return Floor(scenario.area.size_m, tuple(Disc((float(x), float(y)), HARVESTER_RADIUS_M)
+                                             for x, y in scenario.harvesters.positions))
 
 
 def robot_seed(seed: int, robot_id: str) -> int:
@@ -47,7 +47,8 @@ def robot_starts(scenario: Scenario, seed: int) -> dict[str, tuple[float, float,
     size = np.asarray(scenario.area.size_m, float)
     taken = [np.asarray(scenario.wet_robot.start, float)]
     harvesters = scenario.harvester_array()
-    starts = {WET_ID: (*map(float, scenario.wet_robot.start), 0.0)}
+    x0, y0 = scenario.wet_robot.start
+    starts = {WET_ID: (float(x0), float(y0), 0.0)}
     for robot_id in robot_ids(scenario)[1:]:
         for _ in range(10000):
             p = rng.uniform(START_GAP_M, size - START_GAP_M)

@@ -29,7 +29,8 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
+from types import FrameType
+from typing import Any, Self
 
 from testbed.transport.bus import ORCHESTRATOR, Bus
 
@@ -172,7 +173,7 @@ class Supervisor:
     def __init__(self, grace_s: float = 2.0):
         self.grace_s = grace_s
         self.children: list[Child] = []
-        self._previous_sigterm: object = None
+        self._previous_sigterm: Callable[[int, FrameType | None], Any] | int | None = None
         self._stopping = False
 
     def __enter__(self) -> Self:

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle, Wedge
 from matplotlib.text import Text
@@ -43,7 +44,7 @@ class _Labels:
         """Fix the axes' layout so that display-space boxes are final."""
         ax.apply_aspect()
         self.ax = ax
-        self.renderer = fig.canvas.get_renderer()
+        self.renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # Agg's canvas has it
         self.px_per_pt = fig.dpi / 72.0
         self.frame = ax.get_window_extent(self.renderer)
         self.boxes = np.zeros((0, 4))  # display x0, y0, x1, y1
@@ -185,17 +186,17 @@ def plot_plan(problem: Problem, plan: Plan, path: str | Path, *, title: str | No
                 for tf in LABEL_TURNS:
                     angle = np.radians(mid + tf * half)
                     spots.append(tuple(anchor + rf * radius * np.array([np.cos(angle), np.sin(angle)])))
-            text = ax.text(*spots[0], _seconds(float(seconds)), fontsize=7, color=colour, ha="center",
+            text = ax.text(spots[0][0], spots[0][1], _seconds(float(seconds)), fontsize=7, color=colour, ha="center",
                            va="center", zorder=6, fontweight="bold",
                            bbox=LABEL_BOX)
             labels.place(text, spots)
 
     for k, (x, y) in enumerate(harvesters):
         spots = labels.near(x, y, HARVESTER_LABEL_OFFSETS_PT)
-        text = ax.text(*spots[0], str(k), fontsize=6, color="darkgreen", ha="center", va="center", zorder=6)
+        text = ax.text(spots[0][0], spots[0][1], str(k), fontsize=6, color="darkgreen", ha="center", va="center", zorder=6)
         labels.place(text, spots)
 
-    handles = [
+    handles: list[Artist] = [
         Line2D([], [], color="black", linewidth=2.0, label="walls"),
         Line2D([], [], linestyle="", marker="o", color="tab:green", label="harvester"),
         Line2D([], [], linestyle="", marker="o", markersize=4, color="lightgrey", label="candidate anchor"),
@@ -253,7 +254,8 @@ def plot_replay(log, entry: dict, path: str | Path, *, area_m: tuple[float, floa
     trajectories = {i: log.poses(i) for i in log.robot_ids()}
     if area_m is None:
         every = np.vstack([p[:, 1:3] for p in trajectories.values() if len(p)] + [np.zeros((1, 2))])
-        area_m = tuple(float(v) for v in np.ceil(every.max(axis=0)))
+        top = np.ceil(every.max(axis=0))
+        area_m = (float(top[0]), float(top[1]))
     if harvesters is None:
         harvesters = np.zeros((0, 2))
     requirement = np.zeros(0)
