@@ -422,3 +422,33 @@ def test_every_listed_key_is_read_under_its_name(name: str) -> None:
     with pytest.raises(ScenarioError) as info:
         scenario_from_dict(changed({name: {"not": "a value"}}))
     assert info.value.key == name
+
+
+def test_the_walker_reads_any_declared_dataclass() -> None:
+    from dataclasses import dataclass, field
+
+    from testbed.config import scenario as sc
+
+    @dataclass(frozen=True)
+    class Extra:
+        size: tuple[float, float, float] = field(metadata=sc.spec("m", "box", gt=0.0))
+        lights: bool = field(default=False, metadata=sc.spec(UNITLESS, "lights on"))
+        floors: tuple[int, ...] = field(default=(1,), metadata=sc.spec(UNITLESS, "floors", ge=1))
+        mode: str | None = field(default=None, metadata=sc.spec(UNITLESS, "mode", choices=("a", "b")))
+
+    def read(data: dict) -> Extra:
+        return sc._read_table(Extra, data, sc._At("x.toml", "extra", {}))
+
+    assert read({"size": [1, 2, 3]}) == Extra((1.0, 2.0, 3.0))
+    assert read({"size": [1, 2, 3], "lights": True, "floors": [2, 3], "mode": "b"}) == Extra(
+        (1.0, 2.0, 3.0), True, (2, 3), "b")
+    bad = [({}, "extra.size", "a list of 3 positive numbers (the key is required)"),
+           ({"size": [1, 2]}, "extra.size", "a list of 3 positive numbers"),
+           ({"size": [1, 2, 3], "lights": 1}, "extra.lights", "true or false"),
+           ({"size": [1, 2, 3], "floors": [1, 0]}, "extra.floors[1]", "an integer >= 1"),
+           ({"size": [1, 2, 3], "mode": "c"}, "extra.mode", 'one of "a", "b"'),
+           ({"size": [1, 2, 3], "colour": "red"}, "extra.colour", "a known key (size, lights, floors, mode)")]
+    for data, key, expected in bad:
+        with pytest.raises(ScenarioError) as info:
+            read(data)
+        assert (info.value.key, info.value.expected) == (key, expected)

@@ -456,6 +456,8 @@ def _expected(hint: Any, rules: KeySpec) -> str:
         positive = (rules.gt, rules.ge, rules.le) == (0.0, None, None)
         return f"a list of {len(get_args(hint))} " + ("positive numbers" if positive
                                                        else _describe("numbers", rules))
+    if hint is bool:
+        return "true or false"
     if hint is str:
         return "one of " + ", ".join(map(json.dumps, rules.choices)) if rules.choices \
             else "a non-empty string"
@@ -469,6 +471,8 @@ def _convert(hint: Any, rules: KeySpec, raw: object) -> Any:
             return _MISSING
         items = tuple(_convert(h, rules, v) for h, v in zip(get_args(hint), raw, strict=True))
         return _MISSING if any(v is _MISSING for v in items) else items
+    if hint is bool:
+        return raw if isinstance(raw, bool) else _MISSING
     if hint is str:
         fits = isinstance(raw, str) and raw and (not rules.choices or raw in rules.choices)
         return raw if fits else _MISSING
