@@ -464,7 +464,7 @@ def _expected(hint: Any, rules: KeySpec) -> str:
     return _describe("an integer" if hint is int else "a number", rules)
 
 
-def _convert(hint: Any, rules: KeySpec, raw: object) -> Any:
+def _convert(hint: Any, rules: KeySpec, raw: Any) -> Any:
     """`raw` as a value of `hint` within the bounds and choices, or _MISSING."""
     if get_origin(hint) is tuple:
         if not isinstance(raw, (list, tuple)) or len(raw) != len(get_args(hint)):
@@ -531,7 +531,7 @@ def _has_default(f: Field) -> bool:
 
 
 def _default(f: Field) -> Any:
-    return f.default if f.default is not MISSING else f.default_factory()
+    return f.default_factory() if callable(f.default_factory) else f.default
 
 
 def _read_table(cls: type, data: Mapping[str, Any], at: _At, base: Any = None,
