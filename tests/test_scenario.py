@@ -253,6 +253,10 @@ BAD = [
     ({"transmitter.beams_deg": []}, "transmitter.beams_deg"),
     ({"planner.beam_margin_deg": 65}, "planner.beam_margin_deg"),
     ({"transmitter.beams_deg": [[0, 20]], "planner.beam_margin_deg": 10}, "planner.beam_margin_deg"),
+    # defaults are checked against the keys given before them
+    ({"transmitter.beams_deg": [[0, 9]]}, "planner.beam_margin_deg"),
+    ({"area.size_m": [0.6, 20], "wet_robot.start": [0.1, 0.1], "harvesters.positions": [[0.2, 0.2]]},
+     "planner.wall_clearance_m"),
     # choices
     ({"noncooperative.behaviour": "chaotic"}, "noncooperative.behaviour"),
     # plug-in agents: the form only

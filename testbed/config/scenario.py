@@ -583,11 +583,12 @@ def _read_key(f: Field, hint: Any, rules: KeySpec, raw: Any, at: _At, base: Any)
     if raw is not _MISSING:
         value = _read_value(hint, rules, raw, at, name)
         return rules.build(value) if rules.build else value
-    if base is not None:
-        return getattr(base, f.name)
-    if _has_default(f):
-        return _default(f)
-    raise at.fail(name, f"{_expected(hint, rules)} (the key is required)")
+    if base is None and not _has_default(f):
+        raise at.fail(name, f"{_expected(hint, rules)} (the key is required)")
+    value = getattr(base, f.name) if base is not None else _default(f)
+    if rules.check and value is not None:  # a default, too, must fit the keys given before it
+        _read_value(hint, rules, rules.unbuild(value) if rules.unbuild else value, at, name)
+    return value
 
 
 def _read_value(hint: Any, rules: KeySpec, raw: Any, at: _At, name: str) -> Any:
