@@ -5,7 +5,6 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -100,8 +99,7 @@ def agent_class(scenario: Scenario, robot_id: str) -> type:
     ref = agent_reference(scenario, robot_id)
     if ref is None:
         return WetAgent if robot_id == WET_ID else NoncooperativeAgent
-    base = Path(scenario.path).parent if scenario.path else Path(".")
-    cls = load_reference(ref, base_dir=base)
+    cls = load_reference(ref, base_dir=scenario.base_dir())
     if not isinstance(cls, type):
         raise PluginError(f"agent plug-in {ref!r} is not a class")
     required = set(agent_kwargs_names(robot_id))
