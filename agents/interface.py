@@ -54,7 +54,7 @@ class Floor:
 
 @dataclass(frozen=True)
 class AgentEvent:
-    """Something an agent did in a tick that the round's record needs (see /round in CONTRACTS.md)."""
+    """Something an agent did in a tick that the round's record needs (see /round in docs/formats.md)."""
 
     kind: str  # "arrive", "dwell_start", "dwell_end", "end"
     stop: int | None = None

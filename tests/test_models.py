@@ -1,4 +1,4 @@
-"""The models of CONTRACTS.md, with its check values."""
+"""The models of docs/formats.md and the paper's Appendix A, with their check values."""
 
 import math
 

@@ -14,6 +14,7 @@ from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
 from agents.paths import FloorPaths
 from agents.wet import WetAgent, WetConfig, stops_from_plan
+from planner.errors import BadInputError
 from planner.plugins import PluginError, load_reference
 from testbed.config.bodies import HARVESTER_RADIUS_M
 from testbed.config.scenario import Scenario
@@ -24,7 +25,7 @@ START_GAP_M = 0.6
 
 
 def robot_ids(scenario: Scenario) -> list[str]:
-    """wet0, then nc0, nc1, ... (CONTRACTS.md)."""
+    """wet0, then nc0, nc1, ... (docs/formats.md)."""
     return [WET_ID] + [f"nc{i}" for i in range(scenario.noncooperative.count)]
 
 
@@ -55,7 +56,7 @@ def robot_starts(scenario: Scenario, seed: int) -> dict[str, tuple[float, float,
                     and min(math.dist(p, q) for q in taken) > 2 * START_GAP_M):
                 break
         else:
-            raise ValueError(f"no room on the floor for noncooperative robot {robot_id}")
+            raise BadInputError(f"no room on the floor for noncooperative robot {robot_id}")
         taken.append(p)
         starts[robot_id] = (float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi)))
     return starts
@@ -81,7 +82,7 @@ def agent_kwargs(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) ->
                 "responsibility": {other: share for other in robot_ids(scenario)[1:]}, "robot_id": WET_ID,
                 "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m)}
     if robot_id not in robot_ids(scenario):
-        raise ValueError(f"no robot {robot_id!r} in scenario {scenario.name}")
+        raise BadInputError(f"no robot {robot_id!r} in scenario {scenario.name}")
     wander = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),
                           control_period_s=period)
     return {"robot_id": robot_id, "floor": floor, "seed": robot_seed(seed, robot_id), "config": wander,

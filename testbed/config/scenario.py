@@ -1,6 +1,6 @@
 """Scenario files (TOML): strict loading into frozen dataclasses and the planner's input.
 
-The format is fixed by CONTRACTS.md, "Scenario file (TOML)". Project additions: [planner]
+The format is documented key by key in docs/scenario.md. Project additions: [planner]
 wall_clearance_m, dbscan_eps_m, grid_spacing_m, search_kicks, search_moves_per_pass,
 time_limit_s, the table [uav] (speed_mps, power_w) for the UAV baseline, and [wet_robot] agent,
 [noncooperative] agent (plug-in agent classes).

@@ -130,7 +130,7 @@ def legs(record: RoundRecord) -> list[dict]:
 
 
 def round_report(record: RoundRecord) -> dict:
-    """One entry of the report's `rounds` (CONTRACTS.md)."""
+    """One entry of the report's `rounds` (docs/formats.md)."""
     mission, motion, charging = mission_times(record)
     energy = np.asarray(record.energy_j, float)
     entry = {
