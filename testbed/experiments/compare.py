@@ -49,9 +49,9 @@ class Outcome:
     note: str = ""
 
 
-def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str]) -> list[Job]:
-    """Every (scheme, mode, seed) the comparison needs."""
-    rows = [r for r in ROWS if r != "exact" or len(scenario.harvesters.positions) <= EXACT_MAX_HARVESTERS]
+def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str], schemes: Sequence[str] = ROWS) -> list[Job]:
+    """Every (scheme, mode, seed) the comparison needs; `schemes` are ROWS' names or any scheme's."""
+    rows = [r for r in schemes if r != "exact" or len(scenario.harvesters.positions) <= EXACT_MAX_HARVESTERS]
     out = []
     for scheme in rows:
         for mode in modes:
@@ -132,11 +132,12 @@ def _measured(job: Job, record, power_w: float) -> Outcome:
 
 def compare(scenario: Scenario, *, seeds: int, modes: Sequence[str] = MODES, out_dir: str | Path | None = None,
             hil_rounds: int = 2, speed: float = 10.0, workers: int | None = None,
-            progress: Callable[[Outcome, int, int], None] | None = None) -> list[Outcome]:
+            progress: Callable[[Outcome, int, int], None] | None = None,
+            schemes: Sequence[str] = ROWS) -> list[Outcome]:
     """Every job of the comparison; perfect and centralized ones in parallel processes."""
     log_dir = Path(out_dir) / "logs" if out_dir else Path(tempfile.mkdtemp(prefix="wetbed-compare-"))
     log_dir.mkdir(parents=True, exist_ok=True)
-    jobs = jobs_for(scenario, seeds, modes)
+    jobs = jobs_for(scenario, seeds, modes, schemes)
     args = (scenario.text, scenario.path or f"{scenario.name}.toml")
     parallel = [j for j in jobs if j.mode != "distributed"]
     serial = [j for j in jobs if j.mode == "distributed"]
@@ -156,9 +157,10 @@ def compare(scenario: Scenario, *, seeds: int, modes: Sequence[str] = MODES, out
 
 
 def summarise(outcomes: Sequence[Outcome]) -> dict:
-    """Per scheme and mode: mean and spread of mission time and energy, and how many seeds succeeded."""
+    """Per scheme (in the outcomes' order) and mode: mean and spread of mission time and energy, and how
+    many seeds succeeded."""
     table: dict[str, dict[str, dict]] = {}
-    for scheme in ROWS:
+    for scheme in dict.fromkeys(o.job.scheme for o in outcomes):
         for mode in MODES:
             cell = [o for o in outcomes if o.job.scheme == scheme and o.job.mode == mode]
             if not cell:
@@ -179,10 +181,11 @@ def summarise(outcomes: Sequence[Outcome]) -> dict:
 
 def table_text(summary: dict, modes: Sequence[str]) -> str:
     """The comparison as a short text table."""
-    head = f"  {'scheme':<11}" + "".join(f"  {m + ' s':>18}" for m in modes) + f"  {'energy J':>9}"
+    width = max([11, *map(len, summary)])  # a plug-in's name is its reference, often longer
+    head = f"  {'scheme':<{width}}" + "".join(f"  {m + ' s':>18}" for m in modes) + f"  {'energy J':>9}"
     lines = [head]
     for scheme, cells in summary.items():
-        row = f"  {scheme:<11}"
+        row = f"  {scheme:<{width}}"
         for mode in modes:
             cell = cells.get(mode)
             if cell is None:

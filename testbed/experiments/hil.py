@@ -20,6 +20,7 @@ from planner.hil import Measurements, combine, plan_changed, refine_candidates, 
 from planner.joint import plan_joint
 from planner.plan import Plan, make_plan, plan_to_json
 from planner.problem import Problem
+from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario
 from testbed.experiments.round import execute_round
 from testbed.log.reader import read_log
@@ -56,8 +57,10 @@ def plan_from_json(problem: Problem, plan: dict) -> Plan:
 
 def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: str | Path,
             from_log: str | None = None, speed: float = 10.0, show_progress: bool = True,
-            announce: Callable[[str], None] | None = None) -> HilResult:
-    """HIL rounds until `rounds` have run or the plan stops changing (never fewer than two, unless one)."""
+            announce: Callable[[str], None] | None = None, scheme: str = "joint") -> HilResult:
+    """HIL rounds until `rounds` have run or the plan stops changing (never fewer than two, unless one).
+
+    The first round runs `scheme`'s plan; every re-plan is the joint planner's over the refined candidates."""
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     base = dataclasses.replace(scenario.problem(), seed=seed)
@@ -72,7 +75,7 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
         candidates = refine_candidates(problem, plan_from_json(problem, record_from_log(log).plan), measured,
                                        candidates)
     done: list[HilRound] = []
-    plan = plan_joint(problem, candidates)
+    plan = plan_joint(problem, candidates) if scheme == "joint" else plan_scheme(scheme, problem)
     stopped = f"{rounds} rounds run"
     for number in range(1, rounds + 1):
         if announce is not None:

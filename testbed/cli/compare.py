@@ -1,0 +1,97 @@
+"""`wetbed compare`: the scheme comparison: table, JSON and a bar chart (the paper's Fig. 5)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from planner.errors import BadInputError
+from testbed.cli.common import (
+    EXIT_OK,
+    Subparsers,
+    check_floor,
+    check_scheme,
+    check_speed,
+    interruptible,
+    scenario_arg,
+    speed_arg,
+    write_json,
+)
+
+if TYPE_CHECKING:
+    from testbed.experiments.compare import Outcome
+
+COMPARE_MODES = ("perfect", "centralized", "distributed")
+# testbed.experiments.compare.ROWS, written out so that parsing the command line imports no planner.
+ROWS = ("fixed", "visit-each", "sequential", "joint", "joint+hil", "exact", "uav")
+DESCRIPTION = ("Compare fixed, visit-each, sequential, joint, joint with HIL, exact (small instances) and the "
+               "UAV (or the schemes of --schemes): in the perfect case (the plan's prediction), in centralized "
+               "and in distributed mode (the UAV in the perfect case only); mission time mean and spread over "
+               "the seeds, and energy spent. Perfect and centralized jobs run in parallel processes.")
+
+
+def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
+    """The `compare` subparser."""
+    parser = commands.add_parser(
+        name, help="the scheme comparison: table, JSON and a bar chart (the paper's Fig. 5)",
+        description=DESCRIPTION, parents=[scenario_arg(), speed_arg()])
+    parser.add_argument("--seeds", type=int, default=5, help="seeds 1..N (default 5)")
+    parser.add_argument("--out", metavar="DIR", help="where compare.json, compare.png and the logs go "
+                                                      "(default out/SCENARIO-compare)")
+    parser.add_argument("--modes", default=",".join(COMPARE_MODES), metavar="M,...",
+                        help="which of perfect,centralized,distributed (default all three)")
+    parser.add_argument("--schemes", default=",".join(ROWS), metavar="S,...",
+                        help=f"the rows, in order (default {','.join(ROWS)}): these, or any scheme "
+                             f"`wetbed plan` takes (installed or plug-in)")
+    parser.add_argument("--hil-rounds", type=int, default=2, help="HIL rounds for joint+hil (default 2)")
+    return parser
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Run every job, print the table, write compare.json and compare.png."""
+    from testbed.config.scenario import load
+    from testbed.experiments.compare import compare, summarise, table_text
+    from testbed.viz.figures import plot_compare
+
+    modes, schemes = _checked(args)
+    scenario = load(args.scenario)
+    if modes != ["perfect"]:
+        check_floor(scenario, range(1, args.seeds + 1))
+    out = Path(args.out or f"out/{scenario.name}-compare")
+    out.mkdir(parents=True, exist_ok=True)
+    with interruptible("comparison interrupted"):
+        outcomes = compare(scenario, seeds=args.seeds, modes=modes, out_dir=out, hil_rounds=args.hil_rounds,
+                           speed=args.speed, progress=_progress, schemes=schemes)
+    summary = summarise(outcomes)
+    print(f"\n{scenario.name}: mission time (mean ± spread over {args.seeds} seeds) and energy spent")
+    print(table_text(summary, modes))
+    write_json(out / "compare.json", {"scenario": scenario.name, "seeds": args.seeds, "modes": modes,
+                                      "schemes": summary})
+    plot_compare(summary, modes, out / "compare.png", title=f"{scenario.name}: mission time by scheme "
+                                                             f"({args.seeds} seeds)")
+    print(f"table in {out / 'compare.json'}, chart in {out / 'compare.png'}, logs in {out / 'logs'}")
+    return EXIT_OK
+
+
+def _checked(args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """--modes and --schemes as lists, or a BadInputError about the flags."""
+    modes = [m for m in args.modes.split(",") if m]
+    if any(m not in COMPARE_MODES for m in modes) or not modes or args.seeds < 1:
+        raise BadInputError(f"--modes takes {','.join(COMPARE_MODES)} and --seeds at least 1")
+    if args.hil_rounds < 1:
+        raise BadInputError(f"--hil-rounds must be at least 1, got {args.hil_rounds}")
+    check_speed(args.speed)
+    schemes = list(dict.fromkeys(s for s in args.schemes.split(",") if s))
+    if not schemes:
+        raise BadInputError("--schemes names no scheme")
+    for scheme in schemes:
+        if scheme not in ROWS:
+            check_scheme(scheme, testbed=False)
+    return modes, schemes
+
+
+def _progress(outcome: Outcome, done: int, total: int) -> None:
+    j = outcome.job
+    value = "-" if outcome.mission_s is None else f"{outcome.mission_s:.1f} s"
+    print(f"  [{done:>3}/{total}] {j.scheme:<11} {j.mode:<11} seed {j.seed}: {value} {outcome.note}", flush=True)
