@@ -1,17 +1,19 @@
 """`wetbed plan` as a user runs it: a real subprocess, real files, clear errors."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from testbed.config.scenario import to_toml
 
 
-def run(*args, cwd=None):
+def run(*args, cwd=None, env=None):
     return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=120, check=False)
+                          cwd=cwd, env=env, timeout=120, check=False)
 
 
 SMALL = {
@@ -89,7 +91,208 @@ def test_fixed_beyond_reach_is_reported_not_a_traceback(tmp_path):
 def test_help_explains_commands_and_schemes():
     res = run("--help")
     assert res.returncode == 0 and "plan" in res.stdout
+    assert "physics" not in res.stdout  # the orchestrator's own command
+    script = subprocess.run([str(Path(sys.executable).with_name("wetbed")), "--help"], capture_output=True,
+                            text=True, timeout=60, check=False)
+    assert script.returncode == 0 and script.stdout == res.stdout
     res = run("plan", "--help")
     assert res.returncode == 0
-    for word in ("--scheme", "--out", "--plot", "sequential", "visit-each", "exact", "uav"):
+    for word in ("--scheme", "--out", "--plot", "sequential", "visit-each", "exact", "uav", "--list-schemes",
+                 "module:function", "file.py:function"):
         assert word in res.stdout
+
+
+# -- exit statuses: bad input is 2 and one line, a bug is 1 and says so -----------------------------
+
+
+def one_line(stderr):
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("wetbed: ") and "Traceback" not in stderr, stderr
+    return lines[0]
+
+
+def test_a_bad_scenario_found_by_the_testbed_exits_2_in_one_line(tmp_path):
+    crowded = tmp_path / "crowded.toml"
+    crowded.write_text(to_toml({**SMALL, "noncooperative": {"count": 40}}))
+    for mode in ("centralized", "distributed"):
+        res = run("run", str(crowded), "--mode", mode, "--log", str(tmp_path / "x.mcap"))
+        assert res.returncode == 2
+        assert "no room on the floor" in one_line(res.stderr)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", "--mode", "centralized", "--speed", "0"], "--speed must be positive"),
+    (["run", "--mode", "centralized", "--external", "nc0"], "--external and --listen"),
+    (["run", "--external", "nc7"], "nc7"),
+    (["hil", "--rounds", "0"], "--rounds"),
+    (["compare", "--modes", "perfect,gazebo"], "--modes"),
+])
+def test_bad_flags_exit_2_in_one_line(small, args, words):
+    res = run(*args[:1], str(small), *args[1:])
+    assert res.returncode == 2
+    assert words in one_line(res.stderr)
+
+
+@pytest.mark.unit
+def test_a_bug_exits_1_with_its_traceback_and_says_it_is_wetbeds(small, monkeypatch, capsys):
+    from testbed import cli
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr("testbed.cli.plan.summary", broken)
+    assert cli.main(["plan", str(small)]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "ZeroDivisionError: a bug" in err
+    last = err.strip().splitlines()[-1]
+    assert "bug in wetbed" in last and "please report it" in last and f"wetbed plan {small}" in last
+    assert "not a mistake" in last
+
+
+@pytest.mark.unit
+def test_ctrl_c_exits_130_and_says_what_stays(small, tmp_path, monkeypatch, capsys):
+    from testbed import cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("testbed.experiments.round.execute_round", interrupted)
+    log = tmp_path / "run.mcap"
+    assert cli.main(["run", str(small), "--mode", "centralized", "--log", str(log)]) == 130
+    err = capsys.readouterr().err
+    assert f"wetbed: interrupted; the log written so far ({log}) stays readable" in err
+
+
+@pytest.mark.unit
+def test_main_returns_argparse_statuses(capsys):
+    from testbed import cli
+
+    assert cli.main(["--help"]) == 0
+    assert cli.main(["run", "--mode", "nowhere", "x.toml"]) == 2
+    assert "invalid choice" in capsys.readouterr().err
+
+
+# -- schemes: plug-ins by reference and installed ones, in plan, run, hil and compare -------------
+
+PLUG_IN = '''\
+import planner
+
+
+def each(problem, *, seed):
+    return planner.plan_scheme("visit-each", problem, seed=seed)
+'''
+
+
+@pytest.fixture
+def plug_in(tmp_path):
+    (tmp_path / "my_scheme.py").write_text(PLUG_IN)
+    return "my_scheme.py:each"
+
+
+def test_plan_with_a_plug_in_file_names_it_in_the_plan(small, tmp_path, plug_in, plan_validator):
+    res = run("plan", str(small), "--scheme", plug_in, "--out", "plan.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    plan = json.loads((tmp_path / "plan.json").read_text())
+    plan_validator.validate(plan)
+    assert plan["scheme"] == plug_in
+    assert len(plan["stops"]) == len(SMALL["harvesters"]["positions"])  # visit-each's plan
+
+
+def test_run_with_a_plug_in_in_centralized_mode_and_no_pybullet_banner(small, tmp_path, plug_in):
+    res = run("run", str(small), "--mode", "centralized", "--scheme", plug_in, "--log", "run.mcap",
+              "--report", "report.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "report.json").read_text())["rounds"][0]["plan"]["scheme"] == plug_in
+    assert "build time" not in res.stdout + res.stderr
+
+
+def test_run_in_distributed_mode_has_no_pybullet_banner_from_any_process(tmp_path):
+    scenario = tmp_path / "one.toml"
+    scenario.write_text(to_toml({**SMALL, "noncooperative": {"count": 1}}))
+    res = run("run", str(scenario), "--speed", "20", "--log", str(tmp_path / "run.mcap"))
+    assert res.returncode == 0, res.stderr
+    assert "measured s" in res.stdout
+    assert "build time" not in res.stdout + res.stderr
+
+
+def test_hil_first_round_from_a_plug_in_then_joint(small, tmp_path, plug_in):
+    res = run("hil", str(small), "--mode", "centralized", "--rounds", "2", "--scheme", plug_in,
+              "--log-dir", "hil", "--report", "hil.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    rounds = json.loads((tmp_path / "hil.json").read_text())["rounds"]
+    assert [r["plan"]["scheme"] for r in rounds] == [plug_in, "joint"]
+
+
+def test_compare_takes_schemes_with_a_plug_in(small, tmp_path, plug_in):
+    res = run("compare", str(small), "--seeds", "1", "--modes", "perfect", "--schemes", f"joint,{plug_in},uav",
+              "--out", "cmp", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert list(json.loads((tmp_path / "cmp" / "compare.json").read_text())["schemes"]) == ["joint", plug_in, "uav"]
+    assert plug_in in res.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (["plan", "--scheme", "nope"], "unknown scheme 'nope'"),
+    (["plan", "--scheme", "my_scheme.py:missing"], "has no 'missing'"),
+    (["plan", "--scheme", "missing.py:each"], "no file"),
+    (["plan", "--scheme", "no_such_module:each"], "no module named 'no_such_module'"),
+    (["run", "--scheme", "uav", "--mode", "centralized"], "perfect-case"),
+    (["hil", "--scheme", "uav", "--mode", "centralized"], "perfect-case"),
+    (["run", "--scheme", "nope", "--mode", "centralized"], "unknown scheme 'nope'"),
+    (["compare", "--schemes", "joint,nope", "--modes", "perfect"], "unknown scheme 'nope'"),
+])
+def test_a_bad_scheme_exits_2_in_one_line_before_anything_starts(small, tmp_path, plug_in, args, words):
+    res = run(args[0], str(small), *args[1:], cwd=tmp_path)
+    assert res.returncode == 2
+    assert words in one_line(res.stderr)
+    assert res.stdout == ""  # nothing planned, nothing run
+
+
+def test_list_schemes_shows_builtins_and_installed_ones(small, tmp_path):
+    site = tmp_path / "site"
+    dist = site / "wetbed_test_schemes-0.1.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: wetbed-test-schemes\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[wetbed.schemes]\ntest-each = test_schemes:each\n")
+    (site / "test_schemes.py").write_text(PLUG_IN)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    res = run("plan", "--list-schemes", env=env)
+    assert res.returncode == 0, res.stderr
+    rows = {line.split()[0]: line.split()[1] for line in res.stdout.splitlines()[1:] if line.startswith("  ")}
+    assert {s: "built-in" for s in ("joint", "sequential", "visit-each", "fixed", "exact", "uav")}.items() \
+        <= rows.items()
+    assert rows["test-each"] == "wetbed-test-schemes"
+    res = run("plan", str(small), "--scheme", "test-each", "--out", str(tmp_path / "p.json"), env=env)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "p.json").read_text())["scheme"] == "test-each"
+
+
+def test_plan_needs_a_scenario_or_list_schemes():
+    res = run("plan")
+    assert res.returncode == 2
+    assert "SCENARIO" in one_line(res.stderr)
+
+
+@pytest.mark.unit
+def test_compare_rows_are_the_experiments():
+    from testbed.cli.compare import ROWS
+    from testbed.experiments import compare
+
+    assert ROWS == compare.ROWS
+
+
+@pytest.mark.unit
+def test_the_quick_demo_is_smaller_than_the_full_one(tmp_path):
+    from testbed.cli.demo import steps
+
+    quick = {title: argv for title, argv in steps(tmp_path, full=False, seeds=None)}
+    full = {title: argv for title, argv in steps(tmp_path, full=True, seeds=None)}
+    assert list(quick) == ["plan", "centralized round", "HIL rounds, distributed", "comparison"] == list(full)
+
+    def flag(argv, name):
+        return argv[argv.index(name) + 1]
+
+    hil, compare = quick["HIL rounds, distributed"], quick["comparison"]
+    assert flag(hil, "--mode") == "distributed" and int(flag(hil, "--rounds")) >= 2
+    assert int(flag(compare, "--seeds")) < int(flag(full["comparison"], "--seeds"))
+    assert "distributed" in flag(full["comparison"], "--modes")
