@@ -2,17 +2,16 @@
 
 import json
 import os
-import select
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 import zenoh
+from conftest import HELPERS, publish_until, read_line, reap, start_child
 
 from testbed.transport import bus as busmod
 from testbed.transport.bus import (
@@ -31,32 +30,12 @@ from testbed.transport.bus import (
     topic_of,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-CHILD = [sys.executable, str(ROOT / "tests" / "helpers" / "bus_child.py")]
+# Every test here that starts a process must leave none behind (the `router` fixture is conftest's).
+pytestmark = pytest.mark.usefixtures("no_leftover_processes")
 
 
 def start(*args: str, stdin: int = subprocess.DEVNULL) -> subprocess.Popen:
-    return subprocess.Popen([*CHILD, *args], stdout=subprocess.PIPE, stdin=stdin, text=True, cwd=ROOT)
-
-
-def read_line(stream, timeout_s: float = 10.0) -> str:
-    ready, _, _ = select.select([stream], [], [], timeout_s)
-    assert ready, "the child printed nothing in time"
-    return stream.readline().strip()
-
-
-def reap(*procs: subprocess.Popen) -> None:
-    for p in procs:
-        if p.poll() is None:
-            os.kill(p.pid, signal.SIGCONT)
-            p.kill()
-        p.wait()
-
-
-@pytest.fixture
-def router():
-    with Bus.router("t") as bus:
-        yield bus
+    return start_child([sys.executable, str(HELPERS / "bus_child.py"), *args], stdin=stdin)
 
 
 def test_key_mapping():
@@ -113,16 +92,21 @@ def test_pubsub_between_processes_through_the_router(router):
     try:
         assert alive.wait_for(["echo"], 10.0) == set()
         got: list[tuple[str, dict]] = []
-        done = threading.Event()
+        probed, done = threading.Event(), threading.Event()
 
         def on_pong(topic: str, msg: dict) -> None:
+            if msg.get("probe"):
+                probed.set()
+                return
             got.append((topic, msg))
             if len(got) == 50:
                 done.set()
 
         with Bus.client("t", router.listen) as me:
             me.subscribe("/pong", on_pong)
-            time.sleep(0.1)  # the subscription reaches the router
+            # Our subscription has reached the router once a probe comes back through the echo; the
+            # probes were all sent before the numbered messages, so they all come back before them.
+            assert publish_until(lambda: me.publish("/ping", {"probe": True}), probed), "no probe came back"
             for i in range(50):
                 me.publish("/ping", {"i": i, "x_m": i * 0.5})
             assert done.wait(5.0), f"only {len(got)} of 50 came back"
@@ -135,15 +119,25 @@ def test_pubsub_between_processes_through_the_router(router):
 
 def test_wildcard_subscription_reports_topics(router):
     seen: list[str] = []
-    router.subscribe("/robots/*/uwb", lambda topic, msg: seen.append(topic))
+    probed, three = threading.Event(), threading.Event()
+
+    def on_uwb(topic: str, msg: dict) -> None:
+        if msg.get("probe"):
+            probed.set()
+            return
+        seen.append(topic)
+        if len(seen) == 3:
+            three.set()
+
+    router.subscribe("/robots/*/uwb", on_uwb)
     with Bus.client("t", router.listen) as robot:
-        time.sleep(0.1)
+        # The client publishes into the router's subscription once it has learnt of it.
+        assert publish_until(lambda: robot.publish("/robots/probe/uwb", {"probe": True}), probed)
+        # Not matched; sent first, so that it would come before the third match if it were.
+        robot.publish("/robots/wet0/cmd_vel", {"v_mps": 0.1})
         for rid in ["wet0", "nc0", "nc1"]:
             robot.publish(f"/robots/{rid}/uwb", {"x_m": 1.0})
-        robot.publish("/robots/wet0/cmd_vel", {"v_mps": 0.1})  # not matched
-        deadline = time.monotonic() + 3.0
-        while len(seen) < 3 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert three.wait(3.0), seen
     assert sorted(seen) == ["/robots/nc0/uwb", "/robots/nc1/uwb", "/robots/wet0/uwb"]
 
 
@@ -179,14 +173,22 @@ def test_get_times_out_to_none_and_handler_errors_raise(router):
         with pytest.raises(BusError, match="KeyError"):
             agent.get("start", request={"id": "x"})
         # A handler slower than the asker's timeout: Zenoh answers with its own (non-JSON) error.
+        # (The sleep is the slowness under test.)
         router.queryable("slow", lambda path, request: time.sleep(0.6) or {"late": True})
         assert agent.get("slow", timeout_s=0.2) is None
 
 
 def test_liveliness_appears_and_goes_on_close_kill_and_hang(router):
     """The token of a process goes when it closes, at once when it is killed, and after ~1 s when it hangs."""
-    events: list[tuple[float, str, bool]] = []
-    router.watch_alive(lambda name, alive: events.append((time.monotonic(), name, alive)))
+    events: list[tuple[float, str, bool]] = []  # stamped as each change arrives
+    changed = threading.Condition()
+
+    def on_change(name: str, alive: bool) -> None:
+        with changed:
+            events.append((time.monotonic(), name, alive))
+            changed.notify_all()
+
+    router.watch_alive(on_change)
     alive = AliveSet(router)
     names = ["closer", "killed", "hung"]
     procs = {n: start("alive", router.listen[0], "t", n, stdin=subprocess.PIPE) for n in names}
@@ -200,16 +202,18 @@ def test_liveliness_appears_and_goes_on_close_kill_and_hang(router):
         procs["killed"].kill()
         acted["hung"] = time.monotonic()
         os.kill(procs["hung"].pid, signal.SIGSTOP)
-        deadline = time.monotonic() + 4.0
-        gone: dict[str, float] = {}
-        while set(gone) != set(names) and time.monotonic() < deadline:
-            time.sleep(0.01)
-            gone = {n: t - acted[n] for t, n, a in list(events) if not a and n in acted}
-        assert set(gone) == set(names), f"not reported gone: {set(names) - set(gone)}"
+
+        def gone() -> dict[str, float]:
+            return {n: t - acted[n] for t, n, a in events if not a and n in acted}
+
+        with changed:
+            changed.wait_for(lambda: set(gone()) == set(names), 4.0)
+            gone_after = gone()
+        assert set(gone_after) == set(names), f"not reported gone: {set(names) - set(gone_after)}"
         assert sorted(alive.wait_lost(1.0, names)) == sorted(names)
-        assert gone["closer"] < 1.0  # a clean exit undeclares at once (plus the child's own exit)
-        assert gone["killed"] < 0.5
-        assert 0.5 < gone["hung"] < 2.5  # the router's lease of 1 s, keep-alives every 250 ms
+        assert gone_after["closer"] < 1.0  # a clean exit undeclares at once (plus the child's own exit)
+        assert gone_after["killed"] < 0.5
+        assert 0.5 < gone_after["hung"] < 2.5  # the router's lease of 1 s, keep-alives every 250 ms
         assert procs["closer"].wait(timeout=5) == 0
         assert "hung" not in router.alive_names(timeout_s=0.3)
     finally:
@@ -233,10 +237,16 @@ def test_a_forgotten_bus_is_closed_at_exit():
     code = ("from testbed.transport.bus import Bus\n"
             "bus = Bus.router('forgot')\n"
             "bus.subscribe('/**', lambda t, m: None)\n"
-            "bus.declare_alive('me')\n")
-    t0 = time.monotonic()
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, timeout=10, check=False)
-    assert done.returncode == 0 and time.monotonic() - t0 < 5.0
+            "bus.declare_alive('me')\n"
+            "print('end of script', flush=True)\n")
+    child = start_child([sys.executable, "-c", code])
+    try:
+        assert read_line(child.stdout, 30.0) == "end of script"
+        t0 = time.monotonic()  # from here on the interpreter only has to exit
+        assert child.wait(timeout=10) == 0
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        reap(child)
 
 
 def test_close_is_idempotent_and_survives_exceptions():
@@ -259,21 +269,27 @@ def test_unreachable_router_or_busy_port_is_a_clear_error(router):
 def test_client_started_before_its_router_connects_once_the_router_listens():
     port = free_port()
     opened: list[Bus] = []
-    client = threading.Thread(target=lambda: opened.append(Bus.client("t", endpoint(port), timeout_s=10.0)))
+    failed: list[BaseException] = []
+
+    def connect() -> None:
+        try:
+            opened.append(Bus.client("t", endpoint(port), timeout_s=10.0))
+        except BaseException as exc:  # noqa: BLE001 -- reported by the assertions below
+            failed.append(exc)
+
+    client = threading.Thread(target=connect)
     client.start()
-    time.sleep(0.7)
-    assert not opened  # still trying: nothing listens yet
+    # The behaviour under test is a span of time: for 0.7 s with nothing listening, the client
+    # neither connects nor gives up (the join returns early only if it does either).
+    client.join(timeout=0.7)
+    assert client.is_alive() and not opened and not failed, failed
     with Bus.router("t", [endpoint(port)]) as late_router:
         client.join(timeout=10.0)
-        assert opened, "the client did not connect to a router that came up late"
+        assert opened, f"the client did not connect to a router that came up late: {failed}"
         with opened[0] as bus:
             got = threading.Event()
             late_router.subscribe("/ping", lambda topic, msg: got.set())
-            deadline = time.monotonic() + 5.0
-            while not got.is_set() and time.monotonic() < deadline:
-                bus.publish("/ping", {"n": 1})
-                time.sleep(0.05)
-            assert got.is_set()
+            assert publish_until(lambda: bus.publish("/ping", {"n": 1}), got, 5.0)
 
 
 def test_router_takes_another_port_when_its_free_port_was_taken(monkeypatch):

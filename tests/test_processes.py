@@ -2,7 +2,6 @@
 
 import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -10,58 +9,23 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import default_sigint
+from conftest import HELPERS, ROOT, SLEEPER, alive, read_line, reap, start_child, wait_gone, wait_until
 
-from testbed.transport.bus import ORCHESTRATOR, Bus
+from testbed.transport.bus import ORCHESTRATOR, AliveSet, Bus
 from testbed.transport.processes import PARENT_GONE_STATUS, Supervisor, spawn
 
-ROOT = Path(__file__).resolve().parents[1]
-HELPERS = ROOT / "tests" / "helpers"
-SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
+# Every test here must leave no process behind, the ones it means to end least of all.
+pytestmark = pytest.mark.usefixtures("no_leftover_processes")
 
 
 def helper(script: str, *args: str) -> list[str]:
     return [sys.executable, str(HELPERS / script), *args]
 
 
-def alive(pid: int) -> bool:
-    """Whether a process exists and is not a zombie (read from /proc, independently of the code under test)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_bytes()
-    except FileNotFoundError:
-        return False
-    return stat[stat.rindex(b")") + 2:][:1] not in (b"Z", b"X")
-
-
-def wait_gone(pids: list[int], timeout_s: float) -> float | None:
-    """Seconds until every pid is gone, or None if some are still alive at the timeout."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        if not any(alive(p) for p in pids):
-            return time.monotonic() - t0
-        time.sleep(0.01)
-    return None
-
-
-def read_line(stream, timeout_s: float = 10.0) -> str:
-    ready, _, _ = select.select([stream], [], [], timeout_s)
-    assert ready, "the helper printed nothing in time"
-    return stream.readline()
-
-
-def wait_for_file_line(path: Path, timeout_s: float = 10.0) -> str:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        if path.exists() and path.read_text().endswith("\n"):
-            return path.read_text().splitlines()[0]
-        time.sleep(0.01)
-    raise AssertionError(f"{path} stayed empty")
-
-
-def start(argv: list[str]) -> subprocess.Popen:
-    """A helper process of the test itself (not under test), in its own session like a terminal's job."""
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                            start_new_session=True, cwd=ROOT, preexec_fn=default_sigint)  # noqa: PLW1509
+def first_line(path: Path, timeout_s: float = 10.0) -> str:
+    """The first line a child writes to its log file (a bounded poll: nothing signals a write to a file)."""
+    assert wait_until(lambda: path.exists() and path.read_text().endswith("\n"), timeout_s), f"{path} stayed empty"
+    return path.read_text().splitlines()[0]
 
 
 def test_spawn_own_session_group_log_and_deathsig(tmp_path):
@@ -92,7 +56,7 @@ def test_spawn_in_this_session_keeps_its_own_group_and_writes_in_the_background(
 def test_stop_all_ends_child_and_grandchild(tmp_path):
     with Supervisor(grace_s=1.0) as sup:
         child = sup.spawn(helper("parent.py", "family"), "family", log_path=tmp_path / "family.log", cwd=ROOT)
-        [grandchild] = json.loads(wait_for_file_line(tmp_path / "family.log"))
+        [grandchild] = json.loads(first_line(tmp_path / "family.log"))
         assert alive(child.pid) and alive(grandchild)
         assert os.getpgid(grandchild) == child.pid
         assert sup.poll() == []
@@ -106,7 +70,7 @@ def test_stop_all_ends_a_grandchild_whose_parent_already_exited(tmp_path):
     with Supervisor(grace_s=1.0) as sup:
         child = sup.spawn(helper("parent.py", "family", "leave"), "family", log_path=tmp_path / "f.log", cwd=ROOT)
         assert child.wait(10.0) == 0
-        [grandchild] = json.loads(wait_for_file_line(tmp_path / "f.log"))
+        [grandchild] = json.loads(first_line(tmp_path / "f.log"))
         assert alive(grandchild) and sup.poll() == [("family", 0)] and sup.running() == []
     assert not alive(grandchild)
     assert child.returncode == 0
@@ -117,7 +81,7 @@ def test_stop_all_kills_stubborn_and_stopped_children(tmp_path):
     with sup:
         stubborn = sup.spawn(helper("parent.py", "stubborn"), "stubborn", log_path=tmp_path / "s.log", cwd=ROOT)
         stopped = sup.spawn(SLEEPER, "stopped")
-        wait_for_file_line(tmp_path / "s.log")  # SIGTERM is ignored from here on
+        first_line(tmp_path / "s.log")  # SIGTERM is ignored from here on
         os.kill(stopped.pid, signal.SIGSTOP)
         t0 = time.monotonic()
     elapsed = time.monotonic() - t0
@@ -141,22 +105,21 @@ def test_supervisor_stops_children_on_exception_and_poll_reports_exits():
 
 
 def test_children_exit_within_2s_after_sigkill_of_their_parent(tmp_path):
-    parent = start(helper("parent.py", "orphans", str(tmp_path)))
+    parent = start_child(helper("parent.py", "orphans", str(tmp_path)))
     try:
         pids = json.loads(read_line(parent.stdout))
         assert all(alive(p) for p in pids)
+        t0 = time.monotonic()
         parent.kill()
-        parent.wait(timeout=5)
-        elapsed = wait_gone(pids, 2.0)
-        assert elapsed is not None, f"children outlived their parent: {[p for p in pids if alive(p)]}"
+        assert wait_gone(pids, 5.0), f"children outlived their parent: {[p for p in pids if alive(p)]}"
+        assert time.monotonic() - t0 < 2.0  # counted from the kill
     finally:
-        parent.kill()
-        parent.wait()
+        reap(parent)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_sigterm_or_ctrl_c_of_the_orchestrator_stops_its_children(sig, tmp_path):
-    parent = start(helper("parent.py", "supervise", str(tmp_path)))
+    parent = start_child(helper("parent.py", "supervise", str(tmp_path)))
     try:
         pids = json.loads(read_line(parent.stdout))  # the stubborn child ignores SIGTERM by now
         os.kill(parent.pid, sig)
@@ -166,8 +129,7 @@ def test_sigterm_or_ctrl_c_of_the_orchestrator_stops_its_children(sig, tmp_path)
         assert statuses[1][1] == -signal.SIGKILL
         assert not any(alive(p) for p in pids)
     finally:
-        parent.kill()
-        parent.wait()
+        reap(parent)
 
 
 def bus_child(*args: str) -> list[str]:
@@ -176,52 +138,55 @@ def bus_child(*args: str) -> list[str]:
 
 def test_exit_with_parent_when_the_token_goes():
     with Bus.router("ewp") as bus:
+        alive_set = AliveSet(bus)
         token = bus.declare_alive("orch")
         other = bus.declare_alive("other")
-        child = start(bus_child("watch-parent", bus.listen[0], "ewp", "orch"))
+        child = start_child(bus_child("watch-others", bus.listen[0], "ewp", "orch"))
         try:
-            assert read_line(child.stdout).strip() == "up"
+            assert read_line(child.stdout) == "connected"
+            assert read_line(child.stdout) == "up"
+            # Once the router has the child's token it has the child's watch of the others (declared before).
+            assert alive_set.wait_for(["kid"], 10.0) == set()
             other.undeclare()  # only its parent's token matters to the child
-            time.sleep(0.3)
-            assert child.poll() is None
+            assert read_line(child.stdout) == "gone other"  # the child has seen it go ...
+            # ... and stays: the behaviour under test is this span of time, so wait it out.
+            with pytest.raises(subprocess.TimeoutExpired):
+                child.wait(timeout=0.3)
             t0 = time.monotonic()
             token.undeclare()
             assert child.wait(timeout=3) == PARENT_GONE_STATUS
             assert time.monotonic() - t0 < 1.0
         finally:
-            child.kill()
-            child.wait()
+            reap(child)
 
 
 def test_exit_with_parent_when_the_parent_never_appears():
     with Bus.router("ewp2") as bus:
-        t0 = time.monotonic()
-        child = start(bus_child("watch-parent", bus.listen[0], "ewp2", "orch", "0.5"))
+        child = start_child(bus_child("watch-parent", bus.listen[0], "ewp2", "orch", "0.5"))
         try:
+            assert read_line(child.stdout) == "connected"
+            t0 = time.monotonic()  # the child waits 0.5 s from here for a token that never comes
             assert child.wait(timeout=5) == PARENT_GONE_STATUS
-            assert time.monotonic() - t0 < 3.0
+            assert time.monotonic() - t0 < 2.0  # 0.5 s, then closing (1 s at most)
         finally:
-            child.kill()
-            child.wait()
+            reap(child)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP])
 def test_hand_started_agent_exits_when_the_orchestrator_dies_or_hangs(sig):
     """An agent not spawned by the orchestrator (no PDEATHSIG) still leaves, through the liveliness token."""
-    orchestrator = start(helper("parent.py", "router", "ewp3"))
+    orchestrator = start_child(helper("parent.py", "router", "ewp3"))
     agent = None
     try:
         [listen] = json.loads(read_line(orchestrator.stdout))
-        agent = start(bus_child("watch-parent", listen, "ewp3", ORCHESTRATOR))
-        assert read_line(agent.stdout).strip() == "up"
+        agent = start_child(bus_child("watch-parent", listen, "ewp3", ORCHESTRATOR))
+        assert read_line(agent.stdout) == "connected"
+        assert read_line(agent.stdout) == "up"  # it has seen the orchestrator's token
         t0 = time.monotonic()
         os.kill(orchestrator.pid, sig)
         assert agent.wait(timeout=5) == PARENT_GONE_STATUS
         # SIGKILL closes the socket at once; a hung router is noticed when its 1 s lease runs out.
         assert time.monotonic() - t0 < (1.0 if sig == signal.SIGKILL else 2.5)
     finally:
-        for p in (orchestrator, agent):
-            if p is not None:
-                p.kill()
-                p.wait()
+        reap(*(p for p in (orchestrator, agent) if p is not None))
 

@@ -6,7 +6,11 @@ Modes:
   config ID    ask ctl/config/ID, print the reply as JSON, exit
   exit-normal  open a Bus with callback subscribers, a queryable and a liveliness watch, then return
   exit-raise   the same, then raise
-  watch-parent NAME   exit_with_parent(bus, NAME), declare alive "kid", sleep
+  watch-parent NAME [APPEAR_S]   print "connected", exit_with_parent(bus, NAME), declare alive "kid",
+               print "up", sleep
+  watch-others NAME   the same, and print "gone OTHER" for each other token it sees go (before "kid")
+
+The children sleep where they are to stay up until the test ends them: that is their behaviour.
 """
 
 import json
@@ -23,6 +27,11 @@ def _busy(bus: Bus) -> None:
     bus.queryable("nothing", lambda path, request: {})
     bus.declare_alive("busy")
     print("up", flush=True)
+
+
+def _say(line: str) -> None:
+    sys.stdout.write(line + "\n")  # one write: a line from a callback never splits another
+    sys.stdout.flush()
 
 
 def main() -> None:
@@ -43,8 +52,12 @@ def main() -> None:
         elif mode == "exit-raise":
             _busy(bus)
             raise RuntimeError("deliberate failure")
-        elif mode == "watch-parent":
+        elif mode in ("watch-parent", "watch-others"):
+            print("connected", flush=True)  # exit_with_parent's appear_s counts from here
             exit_with_parent(bus, rest[0], appear_s=float(rest[1]) if len(rest) > 1 else 5.0)
+            if mode == "watch-others":
+                # Declared before "kid": once the test sees "kid", the router has this watch too.
+                bus.watch_alive(lambda name, alive: _say(f"gone {name}") if not alive and name != rest[0] else None)
             bus.declare_alive("kid")
             print("up", flush=True)
             time.sleep(60)

@@ -8,6 +8,8 @@ Modes:
                   (or exits at once, with `leave`, leaving the grandchild behind in the group)
   stubborn     ignore SIGTERM, print "[]", then sleep
   router RUN   hold a router session of run RUN with the orchestrator's liveliness token, print its endpoint
+
+Each then sleeps to stay up (or hang) until the test signals it: that is its behaviour.
 """
 
 import json
@@ -24,10 +26,14 @@ SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 STUBBORN = [sys.executable, __file__, "stubborn"]
 
 
-def wait_ready(log: Path) -> None:
-    """Wait until the stubborn child has printed, so that it ignores SIGTERM from here on."""
-    deadline = time.monotonic() + 10.0
-    while not (log.exists() and log.read_text()) and time.monotonic() < deadline:
+def wait_ready(log: Path, timeout_s: float = 10.0) -> None:
+    """Wait until the stubborn child has printed, so that it ignores SIGTERM from here on.
+
+    A bounded poll of its log file (it writes there, not to a pipe of ours); never goes on without it."""
+    deadline = time.monotonic() + timeout_s
+    while not (log.exists() and log.read_text()):
+        if time.monotonic() >= deadline:
+            raise SystemExit(f"the stubborn child wrote nothing to {log} within {timeout_s:g} s")
         time.sleep(0.01)
 
 
