@@ -2,12 +2,11 @@
 
 import json
 import math
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
+from conftest import small_scenario, wetbed
 
 from planner.models import harvested_power_w, received_power_w
 from planner.plan import plan_to_json
@@ -18,15 +17,7 @@ from testbed.log.report import report
 from testbed.runners.centralized import run_centralized
 from testbed.sim.world import beam_half_width_rad
 
-SMALL = {
-    "name": "small-testbed",
-    "seed": 3,
-    "area": {"size_m": [5.0, 5.0]},
-    "wet_robot": {"start": [0.5, 0.5]},
-    "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9], [4.0, 3.5]]},
-    "noncooperative": {"count": 2},
-    "planner": {"search_kicks": 2},
-}
+SMALL = small_scenario("small-testbed", seed=3)
 
 
 @pytest.fixture(scope="module")
@@ -118,15 +109,10 @@ def test_a_round_past_its_time_limit_is_a_fault_with_a_readable_log(small, plan,
     assert kinds[-1] == "fault"
 
 
-def cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=300, check=False)
-
-
-def test_wetbed_run_centralized_writes_report_log_and_figure(tmp_path, report_validator):
+def test_wetbed_run_centralized_writes_report_log_and_figure(tmp_path, report_validator, no_leftover_processes):
     scenario = tmp_path / "small.toml"
     scenario.write_text(to_toml(SMALL))
-    res = cli("run", str(scenario), "--mode", "centralized", "--report", "report.json", "--log", "run.mcap",
+    res = wetbed("run", str(scenario), "--mode", "centralized", "--report", "report.json", "--log", "run.mcap",
               cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "planned s" in res.stdout and "measured s" in res.stdout and "mission" in res.stdout
@@ -136,10 +122,10 @@ def test_wetbed_run_centralized_writes_report_log_and_figure(tmp_path, report_va
     assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_wetbed_run_fault_exits_1_and_still_writes_the_report(tmp_path):
+def test_wetbed_run_fault_exits_1_and_still_writes_the_report(tmp_path, no_leftover_processes):
     scenario = tmp_path / "short.toml"
     scenario.write_text(to_toml({**SMALL, "testbed": {"max_round_s": 3.0}}))
-    res = cli("run", str(scenario), "--mode", "centralized", "--report", "r.json", cwd=tmp_path)
+    res = wetbed("run", str(scenario), "--mode", "centralized", "--report", "r.json", cwd=tmp_path)
     assert res.returncode == 1
     assert "max_round_s" in res.stderr
     assert json.loads((tmp_path / "r.json").read_text())["rounds"][0]["completed"] is False
@@ -163,7 +149,9 @@ def test_wall_time_counts_from_the_rounds_start_not_the_set_up(small, plan):
 
     physics = PhysicsRound(small, plan, seed=3)
     try:
-        time.sleep(0.5)  # a distributed round waits here for every process to come up
+        # The set-up time the round's wall time must leave out (a distributed round waits here for
+        # every process to come up): this sleep is the behaviour under test, not a wait for something.
+        time.sleep(0.5)
         physics.start_clock()
         for _ in range(24):
             physics.step()

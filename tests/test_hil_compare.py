@@ -1,10 +1,9 @@
 """HIL rounds and the scheme comparison end to end, on a tiny scenario (real testbed, real logs)."""
 
 import json
-import subprocess
-import sys
 
 import pytest
+from conftest import wetbed
 
 from testbed.config.scenario import scenario_from_dict, to_toml
 from testbed.experiments.hil import run_hil
@@ -47,7 +46,7 @@ def test_hil_rounds_each_write_a_log_and_the_second_plan_uses_the_refitted_model
     assert abs(second.plan.motion_s - driven[1]) < abs(first.plan.motion_s - driven[0])
 
 
-def test_hil_in_distributed_mode(tmp_path):
+def test_hil_in_distributed_mode(tmp_path, no_leftover_processes):
     scenario = scenario_from_dict(TINY, file="tiny-hil.toml")
     result = run_hil(scenario, mode="distributed", rounds=2, seed=1, log_dir=tmp_path, speed=20.0,
                      show_progress=False)
@@ -63,12 +62,11 @@ def test_hil_from_a_recorded_log_starts_with_refitted_models(hil_centralized, tm
     assert result.rounds[0].problem.motion.edges
 
 
-def test_wetbed_compare_writes_table_json_and_chart(tmp_path):
+def test_wetbed_compare_writes_table_json_and_chart(tmp_path, no_leftover_processes):
     scenario = tmp_path / "tiny.toml"
     scenario.write_text(to_toml(TINY))
-    res = subprocess.run([sys.executable, "-m", "testbed", "compare", str(scenario), "--seeds", "1", "--modes",
-                          "perfect,centralized", "--hil-rounds", "2", "--out", "cmp"], capture_output=True,
-                         text=True, cwd=tmp_path, timeout=600, check=False)
+    res = wetbed("compare", scenario, "--seeds", "1", "--modes", "perfect,centralized", "--hil-rounds", "2",
+                 "--out", "cmp", cwd=tmp_path, timeout=600)
     assert res.returncode == 0, res.stderr
     doc = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     schemes = doc["schemes"]

@@ -4,16 +4,14 @@ import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from testbed.config.scenario import ClockConfig, NetworkConfig, UwbConfig
 from testbed.sim.clocks import LocalClock, Timer, clock_seed
 from testbed.sim.sensors import COMPASS_SIGMA_RAD, Compass, Network, UwbFix, UwbSensor, wrap_angle
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _binomial_ok(count: int, n: int, p: float, z: float = 4.5) -> bool:
@@ -114,14 +112,14 @@ def test_timer_rejects_a_non_positive_period():
         Timer(LocalClock(), 0.0, np.random.default_rng(0))
 
 
-def test_clock_seed_is_the_same_in_another_process():
+def test_clock_seed_is_the_same_in_another_process(no_leftover_processes):
     names = ["physics", "wet0", "nc3"]
     here = [clock_seed(42, name) for name in names]
     code = ("import sys; from testbed.sim.clocks import clock_seed; "
             f"print(*[clock_seed(42, n) for n in {names!r}])")
     env = dict(os.environ, PYTHONHASHSEED="12345")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
-                         text=True, check=True).stdout.split()
+                         text=True, check=True, timeout=120).stdout.split()
     assert [int(v) for v in out] == here
     assert len(set(here)) == 3 and clock_seed(43, "wet0") != clock_seed(42, "wet0")
     assert all(0 <= s < 2**64 for s in here)
