@@ -82,12 +82,10 @@ def run_round(scenario: ScenarioLike, plan: Plan | Mapping, *, mode: str = "dist
 
     The record has the report's round fields as attributes (completed, fault, mission_s, satisfied,
     collisions, min_clearance_m, realtime_factor, legs, ...) and `to_json()` for the report entry."""
-    from testbed.config.roster import check_agent_classes
     from testbed.experiments.round import execute_round
 
     scenario = _scenario(scenario)
     _check_mode(mode, speed)
-    check_agent_classes(scenario)
     plan_json = _plan_json(scenario, plan)
     if log is not None:
         Path(log).parent.mkdir(parents=True, exist_ok=True)

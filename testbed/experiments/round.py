@@ -9,7 +9,7 @@ from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
-from testbed.config.roster import robot_ids
+from testbed.config.roster import check_agent_classes, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
 from testbed.runners.centralized import run_centralized
@@ -30,6 +30,7 @@ def execute_round(scenario: Scenario, plan: Mapping, *, mode: str, seed: int, lo
                   round_no: int = 1, gui: bool = False, show_progress: bool = True, speed: float = 10.0,
                   external: Sequence[str] = (), listen: str | None = None) -> RoundRecord:
     """Run one round of the plan in the testbed and return what it measured."""
+    check_agent_classes(scenario)  # a bad agent plug-in is bad input, before any process starts
     bar = ProgressBar(plan["predicted"]["total_s"], label=f"round {round_no}") if show_progress else None
     meta = run_metadata(scenario, mode, seed, round_no)
     try:
