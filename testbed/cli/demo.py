@@ -9,9 +9,13 @@ from pathlib import Path
 from testbed.cli.common import EXIT_OK, Subparsers
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper20.toml"
-# The quick demo (a few minutes on 2 cores) and --full (the comparison of the paper: about 10-15).
-QUICK = {"seeds": 1, "hil_rounds": 2, "modes": "perfect,centralized"}
-FULL = {"seeds": 2, "hil_rounds": 3, "modes": "perfect,centralized,distributed"}
+# The quick demo (about 2 to 4 minutes on 2 cores) shows each thing once: HIL by its own rounds, the
+# comparison in the perfect case and centralized mode without the two rows that repeat work (the MILP is
+# solved, and joint+hil's rounds run, once per mode). --full is the whole run (about 10 to 15 minutes).
+QUICK = {"seeds": 1, "hil_rounds": 2, "modes": "perfect,centralized",
+         "schemes": "fixed,visit-each,sequential,joint,uav"}
+FULL = {"seeds": 2, "hil_rounds": 3, "modes": "perfect,centralized,distributed",
+        "schemes": "fixed,visit-each,sequential,joint,joint+hil,exact,uav"}
 FIGURES = [("plan.png", "the joint plan's route, beams and dwell"),
            ("centralized.png", "the plan driven in centralized mode"),
            ("hil.png", "HIL rounds in distributed mode: routes and mission time per round"),
@@ -26,15 +30,18 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
         name, help="the paper scenario end to end: plan, HIL rounds, comparison, every figure",
         description="Run paper20 end to end with nothing to configure: the joint plan and its figure, a "
                     "centralized round, HIL rounds in distributed mode, and the scheme comparison; every "
-                    "figure, report and log goes into one folder, listed at the end. By default a quick "
-                    f"version ({QUICK['hil_rounds']} HIL rounds; the comparison over {QUICK['seeds']} seed in "
-                    "the perfect case and centralized mode: a few minutes on 2 cores); --full runs "
-                    f"{FULL['hil_rounds']} HIL rounds and compares in distributed mode too (10 minutes or more).")
+                    "figure, report and log goes into one folder, listed at the end. By default the quick "
+                    f"version (a few minutes on 2 cores): {QUICK['hil_rounds']} HIL rounds, the comparison of "
+                    f"{QUICK['schemes'].replace(',', ', ')} over {QUICK['seeds']} seed in the perfect case and "
+                    "centralized mode; --full is the whole run (10 minutes or more): "
+                    f"{FULL['hil_rounds']} HIL rounds, joint+hil and exact too, {FULL['seeds']} seeds, and "
+                    "distributed mode in the comparison.")
     parser.add_argument("--out", metavar="DIR", default="out/demo", help="output folder (default out/demo)")
     parser.add_argument("--seeds", type=int,
                         help=f"seeds for the comparison (default {QUICK['seeds']}; {FULL['seeds']} with --full)")
     parser.add_argument("--full", action="store_true",
-                        help="the whole run: more HIL rounds, the comparison in distributed mode too")
+                        help="the whole run: every scheme, more seeds and HIL rounds, distributed mode in "
+                             "the comparison")
     return parser
 
 
@@ -68,5 +75,5 @@ def steps(out: Path, *, full: bool, seeds: int | None) -> list[tuple[str, list[s
                                      "--log-dir", str(out / "hil"), "--report", str(out / "hil.json"),
                                      "--plot", str(out / "hil.png")]),
         ("comparison", ["compare", scenario, "--seeds", str(seeds or size["seeds"]), "--modes", size["modes"],
-                        "--out", str(out / "compare")]),
+                        "--schemes", size["schemes"], "--out", str(out / "compare")]),
     ]
