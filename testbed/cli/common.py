@@ -1,8 +1,8 @@
 """What the commands share: exit statuses, the common flags as parent parsers, and small helpers.
 
 Each flag helper returns a parent parser (argparse `parents=`) holding that one flag, with the help
-text the command gives it. Nothing here imports more than the standard library at import time:
-robot processes parse the same command line.
+text the command gives it. What a command needs beyond argparse is imported when it runs: robot
+processes parse the same command line.
 """
 
 from __future__ import annotations
