@@ -211,7 +211,7 @@ def candidate_anchors(problem: Problem) -> Candidates:
             if key not in centres:
                 centres[key] = cluster_anchors(problem, cluster)
             found = centres[key]
-            for i, (p, _, kind) in enumerate(found):
+            for p, _, kind in found:
                 points.append(p)
                 kinds.append(kind)
             if found:

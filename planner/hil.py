@@ -400,7 +400,7 @@ def refine_candidates(
     the planner may route around the slow stretch. Every point kept satisfies the clearances.
     """
     base = candidates if candidates is not None else candidate_anchors(problem)
-    points = [p for p in base.points]
+    points = list(base.points)
     kinds = list(base.kinds)
     keys = {tuple(np.round(p / DEDUP_M).astype(np.int64)) for p in points}
 

@@ -1,8 +1,17 @@
 """Shared fixtures: the contract schemas and the paper scenario."""
 
 import json
+import os
+import select
 import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import pytest
@@ -58,17 +67,6 @@ def pytest_collection_modifyitems(items):
 
 
 # --- Helpers shared by the test files: `from conftest import wetbed, wait_until, ...` ---------------
-# (Imported here, below the fixtures above, so that those stay exactly as they were.)
-
-import os
-import select
-import subprocess
-import sys
-import threading
-import time
-import uuid
-from collections.abc import Callable
-from typing import Any
 
 HELPERS = ROOT / "tests" / "helpers"  # the tests' own child programs (bus_child.py, parent.py)
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]  # a child that does nothing until stopped

@@ -70,7 +70,10 @@ def test_configs_are_explicit_and_loopback():
     port = free_port()
     assert endpoint(port) == f"tcp/127.0.0.1:{port}"
     conf = router_config([endpoint(port)])
-    get = lambda k: json.loads(conf.get_json(k))
+
+    def get(key: str):
+        return json.loads(conf.get_json(key))
+
     assert get("mode") == "router"
     assert get("listen/endpoints") == [f"tcp/127.0.0.1:{port}"]
     assert get("scouting/multicast/enabled") is False and get("scouting/gossip/enabled") is False

@@ -259,7 +259,7 @@ def test_list_schemes_shows_builtins_and_installed_ones(small, tmp_path):
     res = run("plan", "--list-schemes", env=env)
     assert res.returncode == 0, res.stderr
     rows = {line.split()[0]: line.split()[1] for line in res.stdout.splitlines()[1:] if line.startswith("  ")}
-    assert {s: "built-in" for s in ("joint", "sequential", "visit-each", "fixed", "exact", "uav")}.items() \
+    assert dict.fromkeys(("joint", "sequential", "visit-each", "fixed", "exact", "uav"), "built-in").items() \
         <= rows.items()
     assert rows["test-each"] == "wetbed-test-schemes"
     res = run("plan", str(small), "--scheme", "test-each", "--out", str(tmp_path / "p.json"), env=env)
@@ -285,8 +285,8 @@ def test_compare_rows_are_the_experiments():
 def test_the_quick_demo_is_smaller_than_the_full_one(tmp_path):
     from testbed.cli.demo import steps
 
-    quick = {title: argv for title, argv in steps(tmp_path, full=False, seeds=None)}
-    full = {title: argv for title, argv in steps(tmp_path, full=True, seeds=None)}
+    quick = dict(steps(tmp_path, full=False, seeds=None))
+    full = dict(steps(tmp_path, full=True, seeds=None))
     assert list(quick) == ["plan", "centralized round", "HIL rounds, distributed", "comparison"] == list(full)
 
     def flag(argv, name):

@@ -79,7 +79,7 @@ def agent_kwargs(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) ->
                            orca=orca_params(scenario, robot_id), control_period_s=period)
         return {"stops": stops_from_plan(plan, scenario.transmitter.codebook.sectors_deg),
                 "start": tuple(scenario.wet_robot.start), "floor": floor, "config": config,
-                "responsibility": {other: share for other in robot_ids(scenario)[1:]}, "robot_id": WET_ID,
+                "responsibility": dict.fromkeys(robot_ids(scenario)[1:], share), "robot_id": WET_ID,
                 "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m)}
     if robot_id not in robot_ids(scenario):
         raise BadInputError(f"no robot {robot_id!r} in scenario {scenario.name}")

@@ -416,7 +416,7 @@ class World:
             # The base's cylinder encloses the wheels and casters, so base to body is the clearance.
             points = pb.getClosestPoints(self.wet_body, body, cutoff, linkIndexA=-1, physicsClientId=cid)
             if points:
-                best = min(best, min(p[8] for p in points))
+                best = min(best, *(p[8] for p in points))
         return best
 
 

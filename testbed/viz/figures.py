@@ -401,7 +401,7 @@ def plot_compare(summary: dict, modes: list[str], path: str | Path, *, title: st
         for xi, m in zip(xs, means, strict=True):
             ax.annotate(f"{m:.0f}", (xi, m), xytext=(0, 3), textcoords="offset points", ha="center",
                         va="bottom", fontsize=7)
-        top = max(top, max(a + b for a, b in zip(means, sds, strict=True)))
+        top = max(top, *(a + b for a, b in zip(means, sds, strict=True)))
     ax.set_xticks(x, schemes, rotation=15)
     ax.set_ylabel("mission time (s)")
     ax.set_ylim(0, top * 1.15)
