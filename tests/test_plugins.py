@@ -217,3 +217,20 @@ def test_check_agent_uses_the_scenarios_own_plug_in(folder):
 def test_scenario_text_round_trips_the_agent_key(folder):
     scenario = _probe_scenario(folder)
     assert loads(scenario.text, str(folder / "probe.toml")).wet_robot.agent == "probe_agent.py:ProbeWetAgent"
+
+
+@pytest.mark.e2e
+def test_on_the_command_line_a_bad_agent_is_bad_input_and_a_failing_plug_in_is_not_wetbeds_bug(folder):
+    from conftest import wetbed
+
+    data = {**SMALL, "wet_robot": {**SMALL["wet_robot"], "agent": "probe_agent.py:Nobody"}}
+    (folder / "bad.toml").write_text(to_toml(data))
+    res = wetbed("run", "bad.toml", "--mode", "distributed", "--log", "bad.mcap", cwd=folder)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "plug-in 'probe_agent.py:Nobody'" in res.stderr and "has no 'Nobody'" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not (folder / "bad.mcap").exists()
+    (folder / "boom.py").write_text("def plan(problem, *, seed):\n    raise ZeroDivisionError('mine')\n")
+    res = wetbed("plan", "small.toml", "--scheme", "boom.py:plan", cwd=folder)
+    assert res.returncode == 1
+    assert "a plug-in raised ZeroDivisionError at" in res.stderr and "boom.py:2" in res.stderr
+    assert "bug in wetbed" not in res.stderr

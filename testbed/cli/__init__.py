@@ -13,6 +13,7 @@ import shlex
 import sys
 import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from planner.errors import WetbedError
 from testbed.cli import agent, compare, demo, hil, plan, replay, run
@@ -78,8 +79,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as err:
         print(f"\nwetbed: {err.message if isinstance(err, Interrupted) else 'interrupted'}", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except Exception:  # noqa: BLE001 -- whatever escapes a handler is a bug, said as one
+    except Exception as err:  # noqa: BLE001 -- whatever escapes a handler is a bug, said as one
         traceback.print_exc()
-        print(f"wetbed: this is a bug in wetbed, not a mistake in what you asked: please report it, with the "
-              f"command (wetbed {shlex.join(argv)}) and the traceback above", file=sys.stderr)
+        print(f"wetbed: {_whose_bug(err)} (wetbed {shlex.join(argv)})", file=sys.stderr)
         return EXIT_FAULT
+
+
+def _whose_bug(err: BaseException) -> str:
+    """Whose code raised: a plug-in's, when the innermost frame that is neither a library's nor
+    Python's own lies outside wetbed's packages; else wetbed's."""
+    root = Path(__file__).resolve().parents[2]
+    ours = tuple(str(root / package) for package in ("planner", "agents", "testbed"))
+    libraries = tuple({sys.prefix, sys.base_prefix, sys.exec_prefix})
+    for frame in reversed(traceback.extract_tb(err.__traceback__)):
+        if frame.filename.startswith(ours):
+            break
+        if not frame.filename.startswith(libraries) and not frame.filename.startswith("<"):
+            return (f"a plug-in raised {type(err).__name__} at {frame.filename}:{frame.lineno}, not wetbed: "
+                    f"see the traceback above")
+    return ("this is a bug in wetbed, not a mistake in what you asked: please report it, with the command "
+            "and the traceback above")
