@@ -7,22 +7,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import small_scenario
+from conftest import wetbed as run
 
 from testbed.config.scenario import to_toml
 
-
-def run(*args, cwd=None, env=None):
-    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=120, check=False)
-
-
-SMALL = {
-    "name": "small",
-    "area": {"size_m": [5.0, 5.0]},
-    "wet_robot": {"start": [0.5, 0.5]},
-    "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9], [4.0, 3.5]]},
-    "planner": {"search_kicks": 2},
-}
+SMALL = small_scenario("small", noncooperative=0)
 
 
 @pytest.fixture
@@ -135,15 +125,16 @@ def test_bad_flags_exit_2_in_one_line(small, args, words):
 
 @pytest.mark.unit
 def test_a_bug_exits_1_with_its_traceback_and_says_it_is_wetbeds(small, monkeypatch, capsys):
+    import operator
+
     from testbed import cli
 
-    def broken(*args, **kwargs):
-        raise ZeroDivisionError("a bug")
-
-    monkeypatch.setattr("testbed.cli.plan.summary", broken)
+    # A C function raises inside wetbed's own frame: a bug of wetbed's, as a test-file function would
+    # be taken for a plug-in's (tests/test_plugins.py).
+    monkeypatch.setattr("testbed.cli.plan.summary", operator.truediv)
     assert cli.main(["plan", str(small)]) == 1
     err = capsys.readouterr().err
-    assert "Traceback" in err and "ZeroDivisionError: a bug" in err
+    assert "Traceback" in err and "TypeError: unsupported operand" in err
     last = err.strip().splitlines()[-1]
     assert "bug in wetbed" in last and "please report it" in last and f"wetbed plan {small}" in last
     assert "not a mistake" in last
