@@ -18,14 +18,7 @@ from testbed.config.scenario import scenario_from_dict, to_toml
 from testbed.experiments.round import execute_round
 from testbed.log.reader import read_log
 from testbed.log.report import report
-from testbed.runners.distributed import (
-    CLOCK_AHEAD_S,
-    CLOCK_HZ,
-    MAX_ROBOT_LAG_S,
-    MAX_SLEEP_S,
-    MIN_SLEEP_S,
-    SimClock,
-)
+from testbed.runners.distributed import MAX_ROBOT_LAG_S
 from testbed.runners.orchestrator import agent_command, run_distributed
 
 SMALL = {
@@ -110,6 +103,12 @@ def test_robots_see_noisy_fixes_on_their_own_clocks(round_one):
         offsets[robot] = np.median([m["stamp_local_s"] - ts for ts, m in msgs])
     assert len({round(v, 4) for v in offsets.values()}) == 3
     assert log.topic("/robots/nc0/estimate")
+    # The log holds the payloads only, as it always has: no envelope, no compass heading.
+    fields = {"uwb": ["stamp_local_s", "x_m", "y_m", "outlier"], "cmd_vel": ["stamp_local_s", "v_mps", "omega_rps"],
+              "estimate": ["stamp_local_s", "x_m", "y_m", "vx_mps", "vy_mps", "yaw_rad", "cov_xy"]}
+    for robot in ("wet0", "nc0", "nc1"):
+        for topic, keys in fields.items():
+            assert all(list(m) == keys for _, m in log.topic(f"/robots/{robot}/{topic}")), (robot, topic)
 
 
 def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, tmp_path):
@@ -213,20 +212,6 @@ def test_a_hung_robot_or_a_dead_physics_server_stops_the_round_within_two_second
         last_command = readable.topic("/robots/nc1/cmd_vel")[-1][0]
         last_truth = readable.poses("wet0")[-1, 0]
         assert last_truth - last_command < MAX_ROBOT_LAG_S + 0.25
-
-
-def test_the_sim_clock_extrapolates_a_little_and_never_asks_to_spin():
-    clock = SimClock()
-    assert clock.now() is None and clock.wall_until(1.0) == MAX_SLEEP_S
-    clock.heard(10.0, 2.0)
-    assert 10.0 <= clock.now() < 10.01
-    # Within reach of extrapolation: the wall time it takes at the world's speed.
-    assert clock.wall_until(10.1) == pytest.approx(0.05, abs=0.01)
-    assert clock.wall_until(9.0) == 0.0
-    # Beyond it (a world that stalls, or a tick far ahead), wait for the next /clock, never 0.
-    assert MIN_SLEEP_S <= clock.wall_until(10.0 + 2 * CLOCK_AHEAD_S) <= 1.0 / (CLOCK_HZ * 2.0)
-    time.sleep(0.02)
-    assert clock.now() == pytest.approx(10.04, abs=0.02)
 
 
 def test_a_robot_that_never_appears_is_a_clear_timeout(small, plan, tmp_path):

@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
+from testbed.log.messages import CmdVel, Estimate, RoundEvent, UwbFix
 from testbed.log.reader import Log, LogError, read_log
 from testbed.log.recorder import SCHEMA_FILES, Recorder, _encode, pose_dict, pose_json, schema
 from testbed.log.recorder_process import PipedRecorder, RecorderDiedError
@@ -142,6 +143,28 @@ def test_message_contents(tmp_path, real_plan):
     assert len(entities["route"]["lines"][0]["points"]) == len(real_plan["stops"]) + 2
     assert log.last_time_s == pytest.approx(59 / 30)
     assert log.topics()[0] == "/scene"
+
+
+def test_typed_messages_log_as_the_typed_methods_do_and_read_back_typed(tmp_path):
+    fix = UwbFix(0.5, 1.0, 2.0, True)
+    estimate = Estimate(0.5, 1.0, 2.0, 0.1, 0.0, 0.3, ((0.01, 0.001), (0.001, 0.02)))
+    with Recorder(tmp_path / "methods.mcap", scenario_text="", run={}) as rec:
+        rec.uwb(0.1, "wet0", 0.5, 1.0, 2.0, True)
+        rec.estimate(0.1, "wet0", 0.5, 1.0, 2.0, 0.1, 0.0, 0.3, np.array([[0.01, 0.001], [0.001, 0.02]]))
+        rec.cmd_vel(0.2, "nc0", 0.6, 0.2, -0.1)
+        rec.round_event(0.3, 1, "arrive", 0, "anchor 0")
+    with Recorder(tmp_path / "typed.mcap", scenario_text="", run={}) as rec:
+        rec.record(0.1, UwbFix.topic("wet0"), fix)
+        rec.record(0.1, Estimate.topic("wet0"), estimate)
+        rec.record(0.2, CmdVel.topic("nc0"), CmdVel(0.6, 0.2, -0.1))
+        rec.record(0.3, RoundEvent.TOPIC, RoundEvent(1, "arrive", 0, "anchor 0"))
+    assert messages(tmp_path / "typed.mcap") == messages(tmp_path / "methods.mcap")
+    log = read_log(tmp_path / "typed.mcap")
+    assert log.typed("/robots/wet0/uwb", UwbFix) == [(pytest.approx(0.1), fix)]
+    assert log.typed("/robots/wet0/estimate", Estimate) == [(pytest.approx(0.1), estimate)]
+    assert log.typed("/robots/nobody/uwb", UwbFix) == []
+    with pytest.raises(LogError, match="wetbed.Estimate messages, not wetbed.UwbFix"):
+        log.typed("/robots/wet0/estimate", UwbFix)
 
 
 def test_metadata_scenario_and_run(tmp_path, real_plan):
@@ -394,13 +417,25 @@ def test_sigkill_of_the_writer_leaves_a_complete_log(tmp_path, after):
     assert len(times) >= after - 15 and times == pytest.approx([k / 30 for k in range(len(times))])
 
 
+def flushed_poses(path):
+    """How many poses a log being written holds so far (0 while it is not yet readable)."""
+    try:
+        return len(read_log(path).topic("/truth/wet0/pose"))
+    except LogError:
+        return 0
+
+
 def test_a_killed_recorder_is_a_clear_error_and_its_log_stays_readable(tmp_path):
     path = tmp_path / "recorder-killed.mcap"
     rec = PipedRecorder(path, scenario_text="s", run={"name": "r"})
     try:
         for k in range(90):
             rec.pose(k / 30, "wet0", 0.0, 0.0, 0.0)
-        time.sleep(0.5)  # the batches so far are written and flushed
+        # The batches so far are written and flushed; the child may still be starting (its imports
+        # take a good part of a second on a loaded machine), so wait for them rather than a fixed time.
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not (path.exists() and flushed_poses(path) >= 30):
+            time.sleep(0.05)
         os.kill(rec.pid, signal.SIGKILL)
         with pytest.raises(RecorderDiedError, match=rf"recorder process \(pid {rec.pid}\)"):
             for k in range(90, 3000):

@@ -11,7 +11,7 @@ import struct
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, TypeVar
 
 import numpy as np
 import zstandard
@@ -20,6 +20,9 @@ from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from planner.errors import BadInputError
+from testbed.log.messages import TypedMessage
+
+M = TypeVar("M", bound=TypedMessage)
 
 _ROBOT_TOPIC = re.compile(r"^/(?:truth|robots)/([^/]+)/")
 # What mcap's StreamReader raises on a record cut off by the end of the file (or on bytes that are no MCAP).
@@ -44,6 +47,20 @@ class Log:
     def topic(self, name: str) -> list[tuple[float, dict]]:
         """The (log time s, message) pairs of topic `name`; empty if the log has none."""
         return self.messages.get(name, [])
+
+    def typed(self, name: str, cls: type[M]) -> list[tuple[float, M]]:
+        """The (log time s, message) pairs of topic `name` read as `cls` (testbed.log.messages); empty if
+        the log has none. A topic logged under another schema than `cls.SCHEMA` is a LogError."""
+        entries = self.messages.get(name)
+        if not entries:
+            return []
+        logged = self.schemas.get(name)
+        if logged != cls.SCHEMA:
+            raise LogError(f"{self.path}: {name} holds {logged} messages, not {cls.SCHEMA}")
+        try:
+            return [(t, cls.from_json(msg)) for t, msg in entries]
+        except (KeyError, TypeError, ValueError) as err:
+            raise LogError(f"{self.path}: a message on {name} is not a valid {cls.SCHEMA} ({err!r})") from None
 
     def topics(self) -> list[str]:
         """Every topic with at least one message, in order of first appearance."""

@@ -18,6 +18,15 @@ import numpy as np
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from testbed.config.bodies import HARVESTER_HEIGHT_M, HARVESTER_RADIUS_M, WALL_HEIGHT_M, WALL_THICKNESS_M
+from testbed.log.messages import (
+    CmdVel,
+    Estimate,
+    HarvesterEnergy,
+    HarvesterPower,
+    RoundEvent,
+    TypedMessage,
+    UwbFix,
+)
 
 # Schema name in the file -> vendored file in testbed/schemas/ (README.md there says where each came from).
 SCHEMA_FILES: dict[str, str] = {
@@ -234,18 +243,19 @@ class Recorder:
         t_ns = _ns(t_s)
         self._write_data(t_ns, f"/truth/{robot_id}/pose", "foxglove.PoseInFrame", pose_json(t_ns, x, y, yaw))
 
+    def record(self, t_s: float, topic: str, msg: TypedMessage) -> None:
+        """Log a typed message (testbed.log.messages) on `topic` at simulated time `t_s`, under its schema."""
+        self._write(_ns(t_s), topic, msg.SCHEMA, msg.to_json())
+
     def cmd_vel(self, t_s: float, robot_id: str, stamp_local_s: float, v_mps: float, omega_rps: float) -> None:
         """A velocity command the robot sent -> /robots/<id>/cmd_vel."""
-        msg = {"stamp_local_s": float(stamp_local_s), "v_mps": float(v_mps), "omega_rps": float(omega_rps)}
-        self.message(t_s, f"/robots/{robot_id}/cmd_vel", "wetbed.CmdVel", msg)
+        self.record(t_s, CmdVel.topic(robot_id), CmdVel(float(stamp_local_s), float(v_mps), float(omega_rps)))
 
     def uwb(
         self, t_s: float, robot_id: str, stamp_local_s: float, x_m: float, y_m: float, outlier: bool
     ) -> None:
-        """A UWB fix the robot received -> /robots/<id>/uwb."""
-        msg = {"stamp_local_s": float(stamp_local_s), "x_m": float(x_m), "y_m": float(y_m),
-               "outlier": bool(outlier)}
-        self.message(t_s, f"/robots/{robot_id}/uwb", "wetbed.UwbFix", msg)
+        """A UWB fix the robot received -> /robots/<id>/uwb (without the compass heading it came with)."""
+        self.record(t_s, UwbFix.topic(robot_id), UwbFix(float(stamp_local_s), float(x_m), float(y_m), bool(outlier)))
 
     def estimate(
         self,
@@ -261,25 +271,17 @@ class Recorder:
     ) -> None:
         """The robot's filtered estimate -> /robots/<id>/estimate; cov_xy is the 2x2 (x, y) covariance."""
         (a, b), (c, d) = cov_xy
-        msg = {
-            "stamp_local_s": float(stamp_local_s),
-            "x_m": float(x_m),
-            "y_m": float(y_m),
-            "vx_mps": float(vx_mps),
-            "vy_mps": float(vy_mps),
-            "yaw_rad": float(yaw_rad),
-            "cov_xy": [[float(a), float(b)], [float(c), float(d)]],
-        }
-        self.message(t_s, f"/robots/{robot_id}/estimate", "wetbed.Estimate", msg)
+        msg = Estimate(float(stamp_local_s), float(x_m), float(y_m), float(vx_mps), float(vy_mps), float(yaw_rad),
+                       ((float(a), float(b)), (float(c), float(d))))
+        self.record(t_s, Estimate.topic(robot_id), msg)
 
     def harvester_energy(self, t_s: float, energy_j: Iterable[float]) -> None:
         """Energy harvested so far, scenario order -> /harvesters/energy."""
-        self.message(t_s, "/harvesters/energy", "wetbed.HarvesterEnergy", {"energy_j": _floats(energy_j)})
+        self.record(t_s, HarvesterEnergy.TOPIC, HarvesterEnergy(tuple(_floats(energy_j))))
 
     def harvester_power(self, t_s: float, p_in_w: Iterable[float], p_dc_w: Iterable[float]) -> None:
         """Received RF and harvested DC power, scenario order -> /harvesters/power."""
-        msg = {"p_in_w": _floats(p_in_w), "p_dc_w": _floats(p_dc_w)}
-        self.message(t_s, "/harvesters/power", "wetbed.HarvesterPower", msg)
+        self.record(t_s, HarvesterPower.TOPIC, HarvesterPower(tuple(_floats(p_in_w)), tuple(_floats(p_dc_w))))
 
     def plan(self, t_s: float, plan: dict) -> None:
         """The round's plan (wetbed.plan/1 JSON, as is) -> /plan."""
@@ -289,9 +291,8 @@ class Recorder:
         """A step of the round (start, arrive, dwell_start, dwell_end, end, fault) -> /round."""
         if event not in ROUND_EVENTS:
             raise ValueError(f"unknown round event {event!r}; expected one of {sorted(ROUND_EVENTS)}")
-        msg = {"round": int(round), "event": event, "stop": None if stop is None else int(stop),
-               "detail": str(detail)}
-        self.message(t_s, "/round", "wetbed.RoundEvent", msg)
+        msg = RoundEvent(int(round), event, None if stop is None else int(stop), str(detail))
+        self.record(t_s, RoundEvent.TOPIC, msg)
 
     def event(self, t_s: float, level: str | int, message: str) -> None:
         """A human-readable event -> /events (foxglove.Log; level INFO, WARNING, ERROR or its number)."""

@@ -15,10 +15,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.hil import Measurements
+from testbed.log.messages import (
+    Collisions,
+    Estimate,
+    HarvesterEnergy,
+    HarvesterPower,
+    RoundEvent,
+    RoundSummary,
+    UwbFix,
+)
 from testbed.log.reader import Log
 from testbed.log.report import Event, RoundRecord, leg_points, leg_spans
 
-SUMMARY_TOPIC = "/round/summary"
+SUMMARY_TOPIC = RoundSummary.TOPIC
 
 
 def uwb_rmse(log: Log) -> dict[str, float] | None:
@@ -29,13 +38,13 @@ def uwb_rmse(log: Log) -> dict[str, float] | None:
         truth = log.poses(robot_id)
         if len(truth) < 2:
             continue
-        for kind, topic in (("raw", f"/robots/{robot_id}/uwb"), ("filtered", f"/robots/{robot_id}/estimate")):
-            msgs = log.topic(topic)
+        for kind, msgs in (("raw", log.typed(UwbFix.topic(robot_id), UwbFix)),
+                           ("filtered", log.typed(Estimate.topic(robot_id), Estimate))):
             if not msgs:
                 continue
             t = np.array([ts for ts, _ in msgs])
-            x = np.array([m["x_m"] for _, m in msgs])
-            y = np.array([m["y_m"] for _, m in msgs])
+            x = np.array([m.x_m for _, m in msgs])
+            y = np.array([m.y_m for _, m in msgs])
             dx = x - np.interp(t, truth[:, 0], truth[:, 1])
             dy = y - np.interp(t, truth[:, 0], truth[:, 2])
             errors[kind].extend((dx * dx + dy * dy).tolist())
@@ -50,25 +59,25 @@ def record_from_log(log: Log) -> RoundRecord:
     if not plans:
         raise ValueError(f"{log.path}: no /plan message: not a wetbed round log, or cut before it began")
     plan = plans[0][1]
-    events = tuple(Event(t, m["event"], m["stop"], m.get("detail", "")) for t, m in log.topic("/round"))
-    energies = log.topic("/harvesters/energy")
-    energy = np.asarray(energies[-1][1]["energy_j"], float) if energies else np.zeros(0)
-    summaries = log.topic(SUMMARY_TOPIC)
-    summary = summaries[-1][1] if summaries else {}
+    events = tuple(Event(t, m.event, m.stop, m.detail) for t, m in log.typed(RoundEvent.TOPIC, RoundEvent))
+    energies = log.typed(HarvesterEnergy.TOPIC, HarvesterEnergy)
+    energy = np.asarray(energies[-1][1].energy_j, float) if energies else np.zeros(0)
+    summaries = log.typed(SUMMARY_TOPIC, RoundSummary)
+    # A log cut before its first summary: what the other topics say, and zeros.
+    summary = summaries[-1][1] if summaries else RoundSummary(
+        round=1, completed=False, fault=None, collisions=Collisions(0, 0), min_clearance_m=0.0,
+        requirement_j=(0.0,) * len(energy), sim_s=log.last_time_s or 0.0, wall_s=0.0)
     final = bool(events) and events[-1].kind in ("end", "fault")
-    completed = bool(summary.get("completed")) and final
-    fault = summary.get("fault")
+    completed = bool(summary.completed) and final
+    fault = summary.fault
     if not final:
         fault = (f"the log ends at {log.last_time_s or 0.0:.1f} s simulated, before the round did "
                  f"(its writer stopped: the run was killed or crashed)")
-    requirement = np.asarray(summary.get("requirement_j", [0.0] * len(energy)), float)
     return RoundRecord(
-        round=int(summary.get("round", 1)), plan=plan, events=events, energy_j=energy, requirement_j=requirement,
-        collisions=summary.get("collisions", {"wet_robot": 0, "total": 0}),
-        min_clearance_m=float(summary.get("min_clearance_m", 0.0)),
-        sim_s=float(summary.get("sim_s", log.last_time_s or 0.0)), wall_s=float(summary.get("wall_s", 0.0)),
-        completed=completed, fault=fault,
-        processes=tuple((p["name"], int(p["pid"])) for p in summary.get("processes", ())),
+        round=int(summary.round), plan=plan, events=events, energy_j=energy,
+        requirement_j=np.asarray(summary.requirement_j, float), collisions=summary.collisions.to_json(),
+        min_clearance_m=float(summary.min_clearance_m), sim_s=float(summary.sim_s), wall_s=float(summary.wall_s),
+        completed=completed, fault=fault, processes=tuple((p.name, int(p.pid)) for p in summary.processes),
         log=str(log.path), uwb_rmse_m=uwb_rmse(log))
 
 
@@ -81,13 +90,13 @@ def measurements(log: Log, harvesters: np.ndarray) -> Measurements:
     ends = leg_points(record.plan)
     legs = tuple((tuple(ends[i][0]), tuple(ends[i][1]), b - a) for i, (a, b) in enumerate(spans))
     paths = tuple(truth[(truth[:, 0] >= a) & (truth[:, 0] <= b), 1:3] for a, b in spans)
-    samples = log.topic("/harvesters/power")
+    samples = log.typed(HarvesterPower.TOPIC, HarvesterPower)
     h = np.asarray(harvesters, float).reshape(-1, 2)
     if not samples or len(truth) < 2 or not len(h):
         return Measurements(legs=legs, paths=paths)
     t = np.array([ts for ts, _ in samples])
-    p_in = np.array([m["p_in_w"] for _, m in samples], float)
-    p_dc = np.array([m["p_dc_w"] for _, m in samples], float)
+    p_in = np.array([m.p_in_w for _, m in samples], float)
+    p_dc = np.array([m.p_dc_w for _, m in samples], float)
     x = np.interp(t, truth[:, 0], truth[:, 1])
     y = np.interp(t, truth[:, 0], truth[:, 2])
     d = np.hypot(h[None, :, 0] - x[:, None], h[None, :, 1] - y[:, None])

@@ -14,7 +14,12 @@ They share nothing but Zenoh messages (testbed/transport/bus.py), as the paper's
 
 Every message between processes is delayed by the scenario's one-way latency (in simulated time, on
 top of the transport's own) and dropped with its drop probability, except round events and control,
-which a testbed would send reliably.
+which a testbed would send reliably. The messages and the envelope that carries that bookkeeping
+are testbed/log/messages.py's.
+
+The server's loop is `PhysicsServer` (testbed/runners/physics_server.py, the only module that
+imports PyBullet), a robot's is `RobotProcess` (testbed/runners/robot_process.py); this module
+holds what both share, and opens the real bus for each.
 """
 
 from __future__ import annotations
@@ -24,19 +29,14 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
 
-from agents.estimator import UwbFilter, largest_sigma
-from agents.interface import AgentEvent, Command, Neighbour, Observation
-from testbed.config.roster import WET_ID, make_agent, orca_params
+from testbed.config.roster import WET_ID
 from testbed.config.scenario import Scenario, loads
 from testbed.log.report import record_to_json
-from testbed.runners.regions import NearEstimates, cell_of, cell_topic
-from testbed.sim.clocks import LocalClock, Timer, clock_seed
-from testbed.sim.sensors import Compass, Network, UwbSensor
+from testbed.sim.clocks import LocalClock, clock_seed
 from testbed.transport.bus import Bus
 from testbed.transport.processes import exit_with_parent
 
@@ -121,19 +121,7 @@ class Inbox:
         return out
 
 
-# --- the physics server --------------------------------------------------------------------------
-
-
-@dataclass
-class _ServerState:
-    """What the server's Zenoh callbacks hand to its main loop."""
-
-    commands: Inbox = field(default_factory=Inbox)
-    estimates: Inbox = field(default_factory=Inbox)
-    events: Inbox = field(default_factory=Inbox)
-    start: threading.Event = field(default_factory=threading.Event)
-    stop: str | None = None
-    sim_s: float = 0.0
+# --- the processes ------------------------------------------------------------------------------
 
 
 def physics_main(connect: str, run: str) -> int:
@@ -141,18 +129,15 @@ def physics_main(connect: str, run: str) -> int:
     with Bus.client(run, connect) as bus:
         holder: dict[str, object] = {}
         exit_with_parent(bus, on_exit=lambda: holder["physics"].close() if "physics" in holder else None)
-        from testbed.sim.physics_round import PhysicsRound  # only this process needs PyBullet
+        # Only this process needs PyBullet.
+        from testbed.runners.physics_server import PhysicsServer, open_round
 
         config = fetch_config(bus, PHYSICS)
         scenario = loads(config["scenario"], config["scenario_file"])
-        # The log is written here, not by a recorder process: every core is already busy with a
-        # robot process, so the offload gains little, and with one more process competing two
-        # rounds of a demo's ten lost a lease.
-        physics = PhysicsRound(scenario, config["plan"], seed=config["seed"], round_no=config["round"],
-                               log_path=config["log"], run_meta=config["run_meta"], recorder_process=False)
+        physics = open_round(scenario, config)
         holder["physics"] = physics
         try:
-            record = _serve(bus, scenario, physics, config)
+            record = PhysicsServer(bus, scenario, physics, config).run()
         except zenoh.ZError:
             if not bus.closed:
                 raise
@@ -163,154 +148,12 @@ def physics_main(connect: str, run: str) -> int:
         return 0 if reply is not None else 1
 
 
-def _serve(bus: Bus, scenario: Scenario, physics, config: Mapping):
-    state = _ServerState()
-    seed = config["seed"]
-    speed = float(config["speed"])
-    net = Network(scenario.network, rng_for(seed, "net/physics"))
-
-    commands = bus.mailbox("/robots/*/cmd_vel")
-    estimates = bus.mailbox("/robots/*/estimate")
-    events = bus.mailbox(f"/robots/{WET_ID}/events")
-
-    last_sent: dict[str, float] = {}  # robot -> simulated time its latest command was sent
-
-    def collect() -> None:
-        """Queue what arrived for delivery at its emulated arrival time."""
-        for inbox, box in ((state.commands, commands), (state.estimates, estimates)):
-            for topic, msg in box.drain():
-                robot_id = topic.split("/")[2]
-                sent = msg.get("_sent_sim_s", state.sim_s)
-                if inbox is state.commands:
-                    last_sent[robot_id] = max(last_sent.get(robot_id, sent), sent)
-                    if msg.get("_lost"):
-                        continue
-                inbox.put(sent + msg.get("_latency_s", 0.0), (robot_id, msg))
-        for _, msg in events.drain():
-            state.events.put(state.sim_s, msg)
-
-    def on_stop(topic: str, msg: dict) -> None:
-        state.stop = msg.get("fault") or "stopped by the orchestrator"
-        state.start.set()
-
-    bus.subscribe("/ctl/stop", on_stop)
-    def on_start(topic: str, msg: dict) -> None:
-        physics.processes = tuple((p["name"], int(p["pid"])) for p in msg.get("processes", ()))
-        state.start.set()
-
-    bus.subscribe("/ctl/start", on_start)
-    bus.declare_alive(PHYSICS)
-    state.start.wait()
-    physics.start_clock()  # the real-time factor is the round's, not the processes' start-up's
-
-    world = physics.world
-    ids = physics.ids
-    clocks = {i: robot_clock(scenario, seed, i) for i in ids}
-    sensors = {i: UwbSensor(scenario.uwb, rng_for(seed, f"uwb/{i}")) for i in ids}
-    compasses = {i: Compass(rng_for(seed, f"compass/{i}")) for i in ids}
-    uwb_every = max(1, round(world.physics_hz / scenario.uwb.rate_hz))
-    clock_every = max(1, world.physics_hz // CLOCK_HZ)
-    limit = scenario.testbed.max_round_s
-    wall0 = time.monotonic()
-    achieved, last_clock = speed, (0.0, wall0)
-    while True:
-        t = world.time_s
-        state.sim_s = t
-        collect()
-        # Only robots that have commanded at all gate the world: each starts once it hears /clock.
-        while last_sent and t - min(last_sent.values()) > MAX_ROBOT_LAG_S and state.stop is None:
-            time.sleep(MIN_SLEEP_S)
-            collect()
-        if state.stop is not None:
-            return physics.finish(False, state.stop)
-        for _, (robot_id, msg) in state.commands.due(t):
-            physics.command(robot_id, Command(float(msg["v_mps"]), float(msg["omega_rps"])),
-                            stamp_local_s=float(msg["stamp_local_s"]))
-        for _, (robot_id, msg) in state.estimates.due(t):
-            if physics.recorder is not None:
-                physics.recorder.estimate(t, robot_id, msg["stamp_local_s"], msg["x_m"], msg["y_m"],
-                                          msg["vx_mps"], msg["vy_mps"], msg["yaw_rad"], msg["cov_xy"])
-        home = False
-        for _, msg in state.events.due(t):
-            physics.agent_events([AgentEvent(msg["kind"], msg["stop"], msg.get("detail", ""))])
-            home = home or (msg["kind"] == "arrive" and msg["stop"] is None)
-        if home:
-            return physics.finish(True)
-        if t >= limit:
-            return physics.finish(False, f"the WET robot was not back at the start after testbed.max_round_s = "
-                                         f"{limit:g} s")
-        steps = world.steps
-        if steps % clock_every == 0:
-            wall = time.monotonic()
-            if t > last_clock[0]:
-                rate = (t - last_clock[0]) / max(wall - last_clock[1], 1e-6)
-                achieved = min(speed, achieved + (rate - achieved) / SPEED_SMOOTHING)
-            last_clock = (t, wall)
-            bus.publish("/clock", {"sim_s": t, "speed": achieved})
-        if steps % uwb_every == 0:
-            for i in ids:
-                x, y, yaw = world.pose(i)
-                fix = sensors[i].fix(x, y)
-                if fix is None:
-                    continue
-                stamp = clocks[i].local(t)
-                if physics.recorder is not None:
-                    physics.recorder.uwb(t, i, stamp, fix.x_m, fix.y_m, fix.outlier)
-                if net.deliver():
-                    bus.publish(f"/robots/{i}/uwb", {
-                        "stamp_local_s": stamp, "x_m": fix.x_m, "y_m": fix.y_m, "outlier": fix.outlier,
-                        "yaw_rad": compasses[i].yaw(yaw), "_sent_sim_s": t, "_latency_s": net.latency_s()})
-        physics.step()
-        # Pace simulated time at `speed` times wall time; behind, run as fast as the machine can.
-        ahead = world.time_s / speed - (time.monotonic() - wall0)
-        if ahead > 0.002:
-            time.sleep(ahead)
-
-
-# --- a robot's process ---------------------------------------------------------------------------
-
-
-class SimClock:
-    """A process's view of simulated time: the last /clock message, extrapolated at its speed."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._sim = None
-        self._wall = 0.0
-        self._speed = 1.0
-
-    def heard(self, sim_s: float, speed: float) -> None:
-        """A /clock message arrived."""
-        with self._lock:
-            self._sim, self._wall, self._speed = sim_s, time.monotonic(), speed
-
-    def wall_until(self, sim_s: float) -> float:
-        """Wall seconds until simulated time reaches `sim_s`, as far as this process can tell.
-
-        Beyond what it may extrapolate only the next /clock can tell: then it is the wait for
-        that, at least MIN_SLEEP_S, so a process never spins on a world that stalls."""
-        with self._lock:
-            if self._sim is None:
-                return MAX_SLEEP_S
-            elapsed = time.monotonic() - self._wall
-            wait = (sim_s - self._sim) / self._speed - elapsed
-            if sim_s - self._sim > CLOCK_AHEAD_S or elapsed + wait > CLOCK_STALE_S:
-                return max(1.0 / (CLOCK_HZ * self._speed) - elapsed, MIN_SLEEP_S)
-            return max(wait, 0.0)
-
-    def now(self) -> float | None:
-        """Simulated time now as far as this process can tell (None before the first /clock)."""
-        with self._lock:
-            if self._sim is None:
-                return None
-            elapsed = min(time.monotonic() - self._wall, CLOCK_STALE_S)
-            return self._sim + min(elapsed * self._speed, CLOCK_AHEAD_S)
-
-
 def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
     """One robot's process; returns the exit status."""
     with Bus.client(run, connect) as bus:
         exit_with_parent(bus)
+        from testbed.runners.robot_process import RobotProcess  # it imports this module
+
         config = fetch_config(bus, robot_id)
         scenario = loads(config["scenario"], config["scenario_file"])
         expected = "wet" if robot_id == WET_ID else "noncooperative"
@@ -318,101 +161,9 @@ def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
             print(f"wetbed agent: {robot_id} is a {expected} robot, not {role}", file=sys.stderr)
             return 2
         try:
-            _drive(bus, scenario, config, robot_id)
+            RobotProcess(bus, scenario, config, robot_id).run()
         except zenoh.ZError:
             if not bus.closed:
                 raise
             # The session was closed under the loop: the orchestrator is gone and this process ends.
     return 0
-
-
-def _drive(bus: Bus, scenario: Scenario, config: Mapping, robot_id: str) -> None:
-    seed = config["seed"]
-    agent = make_agent(scenario, config["plan"], robot_id, seed)
-    clock = robot_clock(scenario, seed, robot_id)
-    timer = Timer(clock, 1.0 / scenario.testbed.control_hz, rng_for(seed, f"timer/{robot_id}"))
-    net = Network(scenario.network, rng_for(seed, f"net/{robot_id}"))
-    estimator = UwbFilter(scenario.uwb.sigma_m)
-    radius = orca_params(scenario, robot_id).radius_m
-    sim = SimClock()
-    fixes, others = Inbox(), Inbox()
-    stop = threading.Event()
-    # other robot -> (local arrival time, x, y, vx, vy, largest position sigma)
-    latest: dict[str, tuple[float, float, float, float, float, float]] = {}
-
-    clock_box = bus.mailbox("/clock")
-    fix_box = bus.mailbox(f"/robots/{robot_id}/uwb")
-    # Only robots within ORCA's reach matter; the margin covers their motion between estimates.
-    near = NearEstimates(bus, orca_params(scenario, robot_id).neighbour_dist_m + REACH_MARGIN_M)
-
-    def collect() -> None:
-        """Take what arrived: the latest simulated time, own fixes and others' estimates."""
-        ticks = clock_box.drain()
-        if ticks:
-            sim.heard(ticks[-1][1]["sim_s"], ticks[-1][1]["speed"])
-        for _, msg in fix_box.drain():
-            fixes.put(msg["_sent_sim_s"] + msg["_latency_s"], msg)
-        for other, msg in near.drain():
-            if other != robot_id:
-                others.put(msg["_sent_sim_s"] + msg["_latency_s"], (other, msg))
-
-    bus.subscribe("/ctl/stop", lambda topic, msg: stop.set())
-    bus.declare_alive(robot_id)
-
-    filter_local: float | None = None
-    compass: tuple[float, float] | None = None  # (local time, yaw)
-    yaw_rate = 0.0
-    while not stop.is_set():
-        collect()
-        now = sim.now()
-        if now is None:
-            stop.wait(0.005)
-            continue
-        local = clock.local(now)
-        if not timer.due(local):
-            # Sleep to the tick: with dozens of robot processes on two cores, polling is what costs.
-            stop.wait(min(sim.wall_until(timer.next_sim_s), MAX_SLEEP_S))
-            continue
-        for _, msg in fixes.due(now):
-            stamp = float(msg["stamp_local_s"])
-            if filter_local is not None:
-                estimator.predict(max(stamp - filter_local, 0.0))
-            estimator.update(msg["x_m"], msg["y_m"])
-            filter_local = stamp
-            compass = (stamp, float(msg["yaw_rad"]))
-        for arrive, (other, msg) in others.due(now):
-            (vxx, vxy), (_, vyy) = msg["cov_xy"]
-            latest[other] = (clock.local(arrive), msg["x_m"], msg["y_m"], msg["vx_mps"], msg["vy_mps"],
-                             largest_sigma(vxx, vxy, vyy))
-        for other in [o for o, entry in latest.items() if local - entry[0] > NEIGHBOUR_STALE_S]:
-            del latest[other]  # gone out of reach (or silent): no longer extrapolated
-        timer.advance()
-        if filter_local is None or compass is None:
-            continue  # no fix yet: nothing to steer by
-        estimator.predict(max(local - filter_local, 0.0))
-        filter_local = local
-        # The compass is read at the fix; since then the robot has turned at the rate it commanded.
-        yaw = compass[1] + yaw_rate * (local - compass[0])
-        # Neither robot knows where either is better than its filter does: each other robot is
-        # made larger by UNCERTAINTY_SIGMAS standard deviation of both position estimates, and moved
-        # on at its estimated velocity from the moment its estimate arrived.
-        own_sigma = estimator.position_sigma_m
-        near.follow(*estimator.position)
-        neighbours = tuple(
-            Neighbour(o, (x + vx * (local - t0), y + vy * (local - t0)), (vx, vy),
-                      radius + UNCERTAINTY_SIGMAS * (own_sigma + sigma))
-            for o, (t0, x, y, vx, vy, sigma) in sorted(latest.items()))
-        command = agent.step(Observation(estimator.position, yaw, estimator.velocity, neighbours), local)
-        yaw_rate = command.omega_rps
-        # A command the emulated network loses still travels, marked lost: the server does not apply
-        # it, but learns how far this robot has got (MAX_ROBOT_LAG_S).
-        bus.publish(f"/robots/{robot_id}/cmd_vel", {
-            "stamp_local_s": local, "v_mps": command.v_mps, "omega_rps": command.omega_rps,
-            "_sent_sim_s": now, "_latency_s": net.latency_s(), "_lost": not net.deliver()})
-        if timer.ticks % ESTIMATE_EVERY_TICKS == 0 and net.deliver():
-            estimate = {**estimator.estimate(yaw, local), "_sent_sim_s": now, "_latency_s": net.latency_s()}
-            bus.publish(f"/robots/{robot_id}/estimate", estimate)  # for the log
-            bus.publish(cell_topic(cell_of(*estimator.position), robot_id), estimate)  # for the robots near
-        for event in agent.drain_events():
-            bus.publish(f"/robots/{robot_id}/events", {"kind": event.kind, "stop": event.stop,
-                                                       "detail": event.detail, "stamp_local_s": local})

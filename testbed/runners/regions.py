@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from testbed.transport.bus import Bus, Mailbox
+from testbed.transport.bus import BusLike, MailboxLike
 
 CELL_M = 4.5  # ORCA's 4 m neighbour distance and a margin: a robot's reach touches about 8 cells
 # A cell is dropped only this far beyond the reach, so a robot on a border does not flap.
@@ -50,11 +50,12 @@ def robot_of(topic: str) -> str:
 class NearEstimates:
     """One robot's subscriptions to the cells within its reach, moved as the robot moves."""
 
-    def __init__(self, bus: Bus, reach_m: float, cell_m: float = CELL_M) -> None:
+    def __init__(self, bus: BusLike, reach_m: float, cell_m: float = CELL_M) -> None:
+        """Follow nothing yet; `bus` is anything with the Bus's mailbox and close_mailbox."""
         self.bus = bus
         self.reach_m = reach_m
         self.cell_m = cell_m
-        self.boxes: dict[Cell, Mailbox] = {}
+        self.boxes: dict[Cell, MailboxLike] = {}
 
     def follow(self, x: float, y: float) -> None:
         """Subscribe to the cells now within reach of (x, y); leave those clearly out of it."""

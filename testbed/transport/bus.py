@@ -21,7 +21,7 @@ import socket
 import threading
 import weakref
 from collections.abc import Callable, Iterable
-from typing import Any, Self
+from typing import Any, Protocol, Self
 
 import zenoh
 
@@ -381,3 +381,35 @@ class AliveSet:
         with self._cond:
             self._cond.wait_for(lambda: wanted <= set(self.lost) if wanted else bool(self.lost), timeout_s)
             return list(self.lost)
+
+
+class MailboxLike(Protocol):
+    """What a loop uses of a Mailbox."""
+
+    def drain(self, limit: int = ...) -> list[tuple[str, dict]]:
+        """Every message waiting, oldest first, as (topic, message)."""
+        ...
+
+
+class BusLike(Protocol):
+    """What distributed mode's loops use of a Bus, so that they also run against an in-memory one."""
+
+    def publish(self, topic: str, msg: dict) -> None:
+        """Publish a JSON message on a log topic."""
+        ...
+
+    def subscribe(self, topic: str, callback: Callable[[str, dict], None]) -> object:
+        """Call `callback(topic, msg)` for each message on a topic or pattern."""
+        ...
+
+    def mailbox(self, topic: str) -> MailboxLike:
+        """Messages on a topic or pattern, queued for the caller's loop to drain."""
+        ...
+
+    def close_mailbox(self, box: Any) -> None:
+        """Stop a mailbox's subscription."""
+        ...
+
+    def declare_alive(self, name: str) -> object:
+        """Declare this process alive as `name`."""
+        ...

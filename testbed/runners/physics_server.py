@@ -1,0 +1,216 @@
+"""The physics server of a distributed round: its loop as an object, one method per step.
+
+The only process of a round with PyBullet (through PhysicsRound, as centralized mode has it): it
+paces simulated time, applies each robot's commands at their emulated arrival, publishes /clock and
+every robot's UWB fix, and writes the log. testbed/runners/distributed.py describes the protocol and
+runs `PhysicsServer` on the real bus; tests run it on an in-memory one, with their own clock.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Mapping
+
+from agents.interface import AgentEvent, Command
+from testbed.config.roster import WET_ID
+from testbed.config.scenario import Scenario
+from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, UwbFix
+from testbed.log.report import RoundRecord
+from testbed.runners.distributed import (
+    CLOCK_HZ,
+    MAX_ROBOT_LAG_S,
+    MIN_SLEEP_S,
+    PHYSICS,
+    SPEED_SMOOTHING,
+    Inbox,
+    rng_for,
+    robot_clock,
+)
+from testbed.sim.physics_round import PhysicsRound
+from testbed.sim.sensors import Compass, Network, UwbSensor
+from testbed.transport.bus import BusLike
+
+# Pacing sleeps only when the world is at least this far (wall seconds) ahead of its schedule.
+PACE_SLACK_S = 0.002
+
+
+def open_round(scenario: Scenario, config: Mapping) -> PhysicsRound:
+    """The round's world and log as the orchestrator's configuration has them."""
+    # The log is written here, not by a recorder process: every core is already busy with a
+    # robot process, so the offload gains little, and with one more process competing two
+    # rounds of a demo's ten lost a lease.
+    return PhysicsRound(scenario, config["plan"], seed=config["seed"], round_no=config["round"],
+                        log_path=config["log"], run_meta=config["run_meta"], recorder_process=False)
+
+
+class PhysicsServer:
+    """The server's loop over one round: `run()` is `_initialize`, `_wait_for_start`, then `step()`
+    until the round ends. `bus` is anything with the Bus methods used here; `monotonic` and `sleep`
+    are the wall clock and the sleep that pace the world."""
+
+    def __init__(self, bus: BusLike, scenario: Scenario, physics: PhysicsRound, config: Mapping, *,
+                 monotonic: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.bus = bus
+        self.physics = physics
+        self.world = physics.world
+        self.ids = physics.ids
+        self.speed = float(config["speed"])
+        self._monotonic = monotonic
+        self._sleep = sleep
+        seed = config["seed"]
+        self.net = Network(scenario.network, rng_for(seed, "net/physics"))
+        self.clocks = {i: robot_clock(scenario, seed, i) for i in self.ids}
+        self.sensors = {i: UwbSensor(scenario.uwb, rng_for(seed, f"uwb/{i}")) for i in self.ids}
+        self.compasses = {i: Compass(rng_for(seed, f"compass/{i}")) for i in self.ids}
+        self.uwb_every = max(1, round(self.world.physics_hz / scenario.uwb.rate_hz))
+        self.clock_every = max(1, self.world.physics_hz // CLOCK_HZ)
+        self.limit_s = scenario.testbed.max_round_s
+        # What arrived, held back until its emulated arrival (simulated time).
+        self.commands, self.estimates, self.events = Inbox(), Inbox(), Inbox()
+        self.last_sent: dict[str, float] = {}  # robot -> simulated time its latest command was sent
+        self.started = threading.Event()
+        self.stop: str | None = None  # why the orchestrator stopped the round, once it has
+        self.sim_s = 0.0
+        self._wall0 = monotonic()
+        self._achieved = self.speed  # the speed /clock tells, smoothed
+        self._last_clock = (0.0, self._wall0)  # (simulated, wall) time of the latest /clock
+        self._command_box = self._estimate_box = self._event_box = None
+
+    def run(self) -> RoundRecord:
+        """Serve the round from the start message to its end; its record."""
+        self._initialize()
+        self._wait_for_start()
+        while (record := self.step()) is None:
+            pass
+        return record
+
+    def step(self) -> RoundRecord | None:
+        """One physics step with everything due before it; the round's record once it is over."""
+        t = self.world.time_s
+        self.sim_s = t
+        self._collect()
+        self._wait_for_robots(t)
+        if self.stop is not None:
+            return self.physics.finish(False, self.stop)
+        self._apply_commands(t)
+        self._record_estimates(t)
+        if self._take_events(t):
+            return self.physics.finish(True)
+        if t >= self.limit_s:
+            return self.physics.finish(False, f"the WET robot was not back at the start after "
+                                              f"testbed.max_round_s = {self.limit_s:g} s")
+        self._publish_clock(t)
+        self._publish_uwb(t)
+        self._step()
+        return None
+
+    # --- the steps -------------------------------------------------------------------------------
+
+    def _initialize(self) -> None:
+        """Subscribe to the robots' topics and to round control, and declare this process alive."""
+        bus = self.bus
+        self._command_box = bus.mailbox("/robots/*/cmd_vel")
+        self._estimate_box = bus.mailbox("/robots/*/estimate")
+        self._event_box = bus.mailbox(AgentEventMessage.topic(WET_ID))
+        bus.subscribe("/ctl/stop", self._on_stop)
+        bus.subscribe("/ctl/start", self._on_start)
+        bus.declare_alive(PHYSICS)
+
+    def _on_stop(self, topic: str, msg: dict) -> None:
+        self.stop = msg.get("fault") or "stopped by the orchestrator"
+        self.started.set()
+
+    def _on_start(self, topic: str, msg: dict) -> None:
+        self.physics.processes = tuple((p["name"], int(p["pid"])) for p in msg.get("processes", ()))
+        self.started.set()
+
+    def _wait_for_start(self) -> None:
+        """Wait for the orchestrator's start (or stop) and count wall time from then."""
+        self.started.wait()
+        self.physics.start_clock()  # the real-time factor is the round's, not the processes' start-up's
+        self._wall0 = self._monotonic()
+        self._achieved, self._last_clock = self.speed, (0.0, self._wall0)
+
+    def _collect(self) -> None:
+        """Queue what arrived for delivery at its emulated arrival time."""
+        last_sent = self.last_sent
+        for topic, data in self._command_box.drain():
+            robot_id = topic.split("/")[2]
+            envelope = Envelope.from_json(data, CmdVel)
+            sent = envelope.sent_sim_s
+            last_sent[robot_id] = max(last_sent.get(robot_id, sent), sent)
+            if not envelope.lost:
+                self.commands.put(envelope.arrive_s, (robot_id, envelope.msg))
+        for topic, data in self._estimate_box.drain():
+            envelope = Envelope.from_json(data, Estimate)
+            self.estimates.put(envelope.arrive_s, (topic.split("/")[2], envelope.msg))
+        for _, data in self._event_box.drain():
+            self.events.put(self.sim_s, AgentEventMessage.from_json(data))
+
+    def _wait_for_robots(self, t: float) -> None:
+        """Hold the world while a robot's latest command is more than MAX_ROBOT_LAG_S old."""
+        # Only robots that have commanded at all gate the world: each starts once it hears /clock.
+        while self.last_sent and t - min(self.last_sent.values()) > MAX_ROBOT_LAG_S and self.stop is None:
+            self._sleep(MIN_SLEEP_S)
+            self._collect()
+
+    def _apply_commands(self, t: float) -> None:
+        """Apply (and log) every command that has arrived by `t`."""
+        for _, (robot_id, cmd) in self.commands.due(t):
+            self.physics.command(robot_id, Command(float(cmd.v_mps), float(cmd.omega_rps)),
+                                 stamp_local_s=float(cmd.stamp_local_s))
+
+    def _record_estimates(self, t: float) -> None:
+        """Log every estimate that has arrived by `t`."""
+        recorder = self.physics.recorder
+        for _, (robot_id, estimate) in self.estimates.due(t):
+            if recorder is not None:
+                recorder.record(t, Estimate.topic(robot_id), estimate)
+
+    def _take_events(self, t: float) -> bool:
+        """Record the WET robot's events arrived by `t`; whether it is back home."""
+        home = False
+        for _, event in self.events.due(t):
+            self.physics.agent_events([AgentEvent(event.kind, event.stop, event.detail)])
+            home = home or (event.kind == "arrive" and event.stop is None)
+        return home
+
+    def _publish_clock(self, t: float) -> None:
+        """/clock at CLOCK_HZ (simulated), with the speed the world achieves."""
+        if self.world.steps % self.clock_every:
+            return
+        wall = self._monotonic()
+        last_t, last_wall = self._last_clock
+        if t > last_t:
+            rate = (t - last_t) / max(wall - last_wall, 1e-6)
+            self._achieved = min(self.speed, self._achieved + (rate - self._achieved) / SPEED_SMOOTHING)
+        self._last_clock = (t, wall)
+        self.bus.publish("/clock", {"sim_s": t, "speed": self._achieved})
+
+    def _publish_uwb(self, t: float) -> None:
+        """At the UWB rate, each robot's fix (logged) and, unless the network drops it, sent with
+        a compass heading, stamped on the robot's own clock."""
+        if self.world.steps % self.uwb_every:
+            return
+        world, recorder, net = self.world, self.physics.recorder, self.net
+        for i in self.ids:
+            x, y, yaw = world.pose(i)
+            fix = self.sensors[i].fix(x, y)
+            if fix is None:
+                continue
+            stamp = self.clocks[i].local(t)
+            if recorder is not None:
+                recorder.uwb(t, i, stamp, fix.x_m, fix.y_m, fix.outlier)
+            if net.deliver():
+                heard = UwbFix(stamp, fix.x_m, fix.y_m, fix.outlier, self.compasses[i].yaw(yaw))
+                self.bus.publish(UwbFix.topic(i), Envelope(heard, t, net.latency_s()).to_json())
+
+    def _step(self) -> None:
+        """One physics step, then sleep as far as the world is ahead of `speed` times wall time."""
+        self.physics.step()
+        # Pace simulated time at `speed` times wall time; behind, run as fast as the machine can.
+        ahead = self.world.time_s / self.speed - (self._monotonic() - self._wall0)
+        if ahead > PACE_SLACK_S:
+            self._sleep(ahead)

@@ -1,0 +1,243 @@
+"""A robot's process in a distributed round: its drive loop as an object, one method per step.
+
+The agent is the same object centralized mode steps (testbed/config/roster.py), here stepped by a
+timer on the robot's own drifting, jittery clock; it sees its position only through a Kalman filter
+over its UWB fixes, its heading from the compass carried forward by its own yaw-rate commands, and
+other robots only through the estimates they publish, heard from those within its reach
+(testbed/runners/regions.py). testbed/runners/distributed.py runs `RobotProcess` on the real bus;
+tests run it on an in-memory one, with their own clock.
+
+Forty of these share two cores with the physics server: nothing here may import PyBullet or the
+planner's search (a test checks).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Mapping
+
+from agents.estimator import UwbFilter, largest_sigma
+from agents.interface import Command, Neighbour, Observation
+from testbed.config.roster import make_agent, orca_params
+from testbed.config.scenario import Scenario
+from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, UwbFix
+from testbed.runners.distributed import (
+    CLOCK_AHEAD_S,
+    CLOCK_HZ,
+    CLOCK_STALE_S,
+    ESTIMATE_EVERY_TICKS,
+    MAX_SLEEP_S,
+    MIN_SLEEP_S,
+    NEIGHBOUR_STALE_S,
+    REACH_MARGIN_M,
+    UNCERTAINTY_SIGMAS,
+    Inbox,
+    rng_for,
+    robot_clock,
+)
+from testbed.runners.regions import NearEstimates, cell_of, cell_topic
+from testbed.sim.clocks import Timer
+from testbed.sim.sensors import Network
+from testbed.transport.bus import BusLike
+
+NO_CLOCK_WAIT_S = 0.005  # how long a robot that has heard no /clock yet waits before it looks again
+
+
+class SimClock:
+    """A process's view of simulated time: the last /clock message, extrapolated at its speed."""
+
+    def __init__(self, monotonic: Callable[[], float] = time.monotonic) -> None:
+        """A clock that has heard nothing yet; `monotonic` is the wall clock it extrapolates by."""
+        self._monotonic = monotonic
+        self._lock = threading.Lock()
+        self._sim: float | None = None
+        self._wall = 0.0
+        self._speed = 1.0
+
+    def heard(self, sim_s: float, speed: float) -> None:
+        """A /clock message arrived."""
+        with self._lock:
+            self._sim, self._wall, self._speed = sim_s, self._monotonic(), speed
+
+    def wall_until(self, sim_s: float) -> float:
+        """Wall seconds until simulated time reaches `sim_s`, as far as this process can tell.
+
+        Beyond what it may extrapolate only the next /clock can tell: then it is the wait for
+        that, at least MIN_SLEEP_S, so a process never spins on a world that stalls."""
+        with self._lock:
+            if self._sim is None:
+                return MAX_SLEEP_S
+            elapsed = self._monotonic() - self._wall
+            wait = (sim_s - self._sim) / self._speed - elapsed
+            if sim_s - self._sim > CLOCK_AHEAD_S or elapsed + wait > CLOCK_STALE_S:
+                return max(1.0 / (CLOCK_HZ * self._speed) - elapsed, MIN_SLEEP_S)
+            return max(wait, 0.0)
+
+    def now(self) -> float | None:
+        """Simulated time now as far as this process can tell (None before the first /clock)."""
+        with self._lock:
+            if self._sim is None:
+                return None
+            elapsed = min(self._monotonic() - self._wall, CLOCK_STALE_S)
+            return self._sim + min(elapsed * self._speed, CLOCK_AHEAD_S)
+
+
+class RobotProcess:
+    """One robot's loop: `run()` is `_initialize`, then `step()` until the orchestrator's stop.
+
+    `bus` is anything with the Bus methods used here; `monotonic` is the wall clock simulated time is
+    extrapolated by, and `wait(seconds)` how the loop sleeps (by default: until the stop, at most that
+    long, so a stop ends a sleep at once)."""
+
+    def __init__(self, bus: BusLike, scenario: Scenario, config: Mapping, robot_id: str, *,
+                 monotonic: Callable[[], float] = time.monotonic,
+                 wait: Callable[[float], object] | None = None) -> None:
+        seed = config["seed"]
+        self.bus = bus
+        self.robot_id = robot_id
+        self.agent = make_agent(scenario, config["plan"], robot_id, seed)
+        self.clock = robot_clock(scenario, seed, robot_id)
+        self.timer = Timer(self.clock, 1.0 / scenario.testbed.control_hz, rng_for(seed, f"timer/{robot_id}"))
+        self.net = Network(scenario.network, rng_for(seed, f"net/{robot_id}"))
+        self.estimator = UwbFilter(scenario.uwb.sigma_m)
+        orca = orca_params(scenario, robot_id)
+        self.radius_m = orca.radius_m
+        # Only robots within ORCA's reach matter; the margin covers their motion between estimates.
+        self.reach_m = orca.neighbour_dist_m + REACH_MARGIN_M
+        self.sim = SimClock(monotonic)
+        self.fixes, self.others = Inbox(), Inbox()  # held back until their emulated arrival
+        self.stopped = threading.Event()
+        self._wait = self.stopped.wait if wait is None else wait
+        # other robot -> (local arrival time, x, y, vx, vy, largest position sigma)
+        self.latest: dict[str, tuple[float, float, float, float, float, float]] = {}
+        self.filter_local: float | None = None  # local time the filter's state is at
+        self.compass: tuple[float, float] | None = None  # (local time, yaw) of the latest fix
+        self.yaw_rate = 0.0  # the latest command's
+        self.near: NearEstimates | None = None
+        self._clock_box = self._fix_box = None
+
+    def run(self) -> None:
+        """Drive the robot until the orchestrator stops the round."""
+        self._initialize()
+        while not self.stopped.is_set():
+            self.step()
+
+    def step(self) -> None:
+        """One pass of the loop: take what arrived, then tick if a tick is due, else sleep towards it."""
+        self._collect()
+        now = self.sim.now()
+        if now is None:
+            self._wait(NO_CLOCK_WAIT_S)
+            return
+        local = self.clock.local(now)
+        if not self.timer.due(local):
+            # Sleep to the tick: with dozens of robot processes on two cores, polling is what costs.
+            self._wait(min(self.sim.wall_until(self.timer.next_sim_s), MAX_SLEEP_S))
+            return
+        self._tick(now, local)
+
+    # --- the steps -------------------------------------------------------------------------------
+
+    def _initialize(self) -> None:
+        """Subscribe to /clock, this robot's fixes, the cells near it and round control; declare it alive."""
+        bus = self.bus
+        self._clock_box = bus.mailbox("/clock")
+        self._fix_box = bus.mailbox(UwbFix.topic(self.robot_id))
+        self.near = NearEstimates(bus, self.reach_m)
+        bus.subscribe("/ctl/stop", lambda topic, msg: self.stopped.set())
+        bus.declare_alive(self.robot_id)
+
+    def _collect(self) -> None:
+        """Take what arrived: the latest simulated time, own fixes and others' estimates."""
+        ticks = self._clock_box.drain()
+        if ticks:
+            latest = ticks[-1][1]
+            self.sim.heard(latest["sim_s"], latest["speed"])
+        for _, data in self._fix_box.drain():
+            envelope = Envelope.from_json(data, UwbFix)
+            self.fixes.put(envelope.arrive_s, envelope.msg)
+        for other, data in self.near.drain():
+            if other != self.robot_id:
+                envelope = Envelope.from_json(data, Estimate)
+                self.others.put(envelope.arrive_s, (other, envelope.msg))
+
+    def _tick(self, now: float, local: float) -> None:
+        """A control tick at simulated time `now`, local time `local`."""
+        self._take_fixes(now)
+        self._take_estimates(now, local)
+        self.timer.advance()
+        if self.filter_local is None or self.compass is None:
+            return  # no fix yet: nothing to steer by
+        yaw = self._predict(local)
+        self.near.follow(*self.estimator.position)
+        command = self.agent.step(self._observe(local, yaw), local)
+        self.yaw_rate = command.omega_rps
+        self._publish_command(command, now, local)
+        self._publish_estimate(now, local, yaw)
+        self._publish_events(local)
+
+    def _take_fixes(self, now: float) -> None:
+        """Filter every fix arrived by `now`, at its own stamp; keep the latest compass heading."""
+        for _, fix in self.fixes.due(now):
+            stamp = float(fix.stamp_local_s)
+            if self.filter_local is not None:
+                self.estimator.predict(max(stamp - self.filter_local, 0.0))
+            self.estimator.update(fix.x_m, fix.y_m)
+            self.filter_local = stamp
+            self.compass = (stamp, float(fix.yaw_rad))
+
+    def _take_estimates(self, now: float, local: float) -> None:
+        """Keep the latest estimate of each other robot arrived by `now`; forget those gone stale."""
+        latest, clock = self.latest, self.clock
+        for arrive, (other, estimate) in self.others.due(now):
+            (vxx, vxy), (_, vyy) = estimate.cov_xy
+            latest[other] = (clock.local(arrive), estimate.x_m, estimate.y_m, estimate.vx_mps, estimate.vy_mps,
+                             largest_sigma(vxx, vxy, vyy))
+        for other in [o for o, entry in latest.items() if local - entry[0] > NEIGHBOUR_STALE_S]:
+            del latest[other]  # gone out of reach (or silent): no longer extrapolated
+
+    def _predict(self, local: float) -> float:
+        """Bring the filter to local time `local`; the heading then."""
+        self.estimator.predict(max(local - self.filter_local, 0.0))
+        self.filter_local = local
+        # The compass is read at the fix; since then the robot has turned at the rate it commanded.
+        stamp, yaw = self.compass
+        return yaw + self.yaw_rate * (local - stamp)
+
+    def _observe(self, local: float, yaw: float) -> Observation:
+        """What the agent sees at local time `local`: its own estimate and the others'."""
+        # Neither robot knows where either is better than its filter does: each other robot is
+        # made larger by UNCERTAINTY_SIGMAS standard deviation of both position estimates, and moved
+        # on at its estimated velocity from the moment its estimate arrived.
+        own_sigma = self.estimator.position_sigma_m
+        radius = self.radius_m
+        neighbours = tuple(
+            Neighbour(o, (x + vx * (local - t0), y + vy * (local - t0)), (vx, vy),
+                      radius + UNCERTAINTY_SIGMAS * (own_sigma + sigma))
+            for o, (t0, x, y, vx, vy, sigma) in sorted(self.latest.items()))
+        return Observation(self.estimator.position, yaw, self.estimator.velocity, neighbours)
+
+    def _publish_command(self, command: Command, now: float, local: float) -> None:
+        """Send the tick's command, stamped on the local clock."""
+        # A command the emulated network loses still travels, marked lost: the server does not apply
+        # it, but learns how far this robot has got (MAX_ROBOT_LAG_S). Its latency is drawn before
+        # its loss, as the seed's streams have always had them.
+        latency = self.net.latency_s()
+        envelope = Envelope(CmdVel(local, command.v_mps, command.omega_rps), now, latency, not self.net.deliver())
+        self.bus.publish(CmdVel.topic(self.robot_id), envelope.to_json())
+
+    def _publish_estimate(self, now: float, local: float, yaw: float) -> None:
+        """Every ESTIMATE_EVERY_TICKS ticks, unless the network drops it, the filter's estimate."""
+        if self.timer.ticks % ESTIMATE_EVERY_TICKS or not self.net.deliver():
+            return
+        estimate = Estimate.from_json(self.estimator.estimate(yaw, local))
+        data = Envelope(estimate, now, self.net.latency_s()).to_json()
+        self.bus.publish(Estimate.topic(self.robot_id), data)  # for the log
+        self.bus.publish(cell_topic(cell_of(estimate.x_m, estimate.y_m), self.robot_id), data)  # for the robots near
+
+    def _publish_events(self, local: float) -> None:
+        """The agent's events of this tick, for the physics server to record."""
+        for event in self.agent.drain_events():
+            msg = AgentEventMessage(event.kind, event.stop, event.detail, local)
+            self.bus.publish(AgentEventMessage.topic(self.robot_id), msg.to_json())
