@@ -51,9 +51,8 @@ class RawDescriptionHelpFormatter(argparse.RawDescriptionHelpFormatter, HelpForm
 class Parser(argparse.ArgumentParser):
     """wetbed's ArgumentParser: HelpFormatter unless told otherwise (subparsers are Parsers too)."""
 
-    def __init__(self, *args: Any, formatter_class: type[argparse.HelpFormatter] = HelpFormatter,
-                 **kwargs: Any):
-        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+    def __init__(self, formatter_class: type[argparse.HelpFormatter] = HelpFormatter, **kwargs: Any):
+        super().__init__(formatter_class=formatter_class, **kwargs)
 
 
 class Interrupted(KeyboardInterrupt):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from testbed.cli.common import EXIT_OK, Subparsers
 
@@ -12,9 +13,9 @@ SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper20.toml"
 # The quick demo (about 2 to 4 minutes on 2 cores) shows each thing once: HIL by its own rounds, the
 # comparison in the perfect case and centralized mode without the two rows that repeat work (the MILP is
 # solved, and joint+hil's rounds run, once per mode). --full is the whole run (about 10 to 15 minutes).
-QUICK = {"seeds": 1, "hil_rounds": 2, "modes": "perfect,centralized",
+QUICK: dict[str, Any] = {"seeds": 1, "hil_rounds": 2, "modes": "perfect,centralized",
          "schemes": "fixed,visit-each,sequential,joint,uav"}
-FULL = {"seeds": 2, "hil_rounds": 3, "modes": "perfect,centralized,distributed",
+FULL: dict[str, Any] = {"seeds": 2, "hil_rounds": 3, "modes": "perfect,centralized,distributed",
         "schemes": "fixed,visit-each,sequential,joint,joint+hil,exact,uav"}
 FIGURES = [("plan.png", "the joint plan's route, beams and dwell"),
            ("centralized.png", "the plan driven in centralized mode"),

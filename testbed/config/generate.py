@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from testbed.config.scenario import Scenario, scenario_from_dict
@@ -19,7 +21,7 @@ def random_scenario(harvesters: int, seed: int, *, size_m: float | None = None,
     centres = rng.uniform(1.0, size - 1.0, (clusters, 2))
     points = centres[rng.integers(clusters, size=harvesters)] + rng.normal(0.0, spread_m, (harvesters, 2))
     points = np.clip(points, 0.2, size - 0.2)
-    data = {
+    data: dict[str, Any] = {
         "name": f"random{harvesters}-{seed}",
         "seed": seed,
         "area": {"size_m": [size, size]},

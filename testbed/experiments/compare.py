@@ -52,7 +52,7 @@ class Outcome:
 def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str], schemes: Sequence[str] = ROWS) -> list[Job]:
     """Every (scheme, mode, seed) the comparison needs; `schemes` are ROWS' names or any scheme's."""
     rows = [r for r in schemes if r != "exact" or len(scenario.harvesters.positions) <= EXACT_MAX_HARVESTERS]
-    out = []
+    out: list[Job] = []
     for scheme in rows:
         for mode in modes:
             if scheme == "uav" and mode != "perfect":

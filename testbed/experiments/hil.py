@@ -9,7 +9,7 @@ samples, and the candidate list is refined around the last plan and away from sl
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,7 +45,7 @@ class HilResult:
     stopped: str
 
 
-def plan_from_json(problem: Problem, plan: dict) -> Plan:
+def plan_from_json(problem: Problem, plan: Mapping) -> Plan:
     """A Plan value from its JSON form (to refine candidates around a logged plan)."""
     anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
     dwell = np.zeros((len(anchors), problem.energy.codebook.size))
