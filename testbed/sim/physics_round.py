@@ -99,6 +99,8 @@ class PhysicsRound:
 
     def _summary(self, t: float, completed: bool, fault: str | None) -> None:
         """/round/summary: what the physics measured so far that no other topic carries."""
+        if self.recorder is None:
+            return
         w = self.world
         clearance = w.min_clearance_m
         self.recorder.message(t, "/round/summary", "wetbed.RoundSummary", {
