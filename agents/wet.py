@@ -12,6 +12,7 @@ from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
 from agents.interface import AgentEvent, Command, Floor, Observation
 from agents.orca import OrcaParams, orca_velocity
 from agents.paths import FloorPaths, Pursuit
+from planner.plan import Plan
 
 Vec = tuple[float, float]
 
@@ -49,13 +50,13 @@ class WetConfig:
     control_period_s: float = 0.1
 
 
-def stops_from_plan(plan: Mapping, beams_deg: Sequence[Sequence[float]]) -> tuple[Stop, ...]:
-    """The plan JSON's stops with each beam turned into the heading that faces its middle."""
+def stops_from_plan(plan: Plan, beams_deg: Sequence[Sequence[float]]) -> tuple[Stop, ...]:
+    """The plan's stops with each beam turned into the heading that faces its middle."""
     middles = [math.radians((lo + hi) / 2.0) for lo, hi in beams_deg]
     return tuple(
-        Stop(tuple(s["anchor"]), tuple(Dwell(d["beam"], middles[d["beam"]], float(d["seconds"]))
-                                       for d in s["dwell"]))
-        for s in plan["stops"])
+        Stop((float(anchor[0]), float(anchor[1])),
+             tuple(Dwell(n, middles[n], float(s)) for n, s in enumerate(dwell) if s > 0))
+        for anchor, dwell in zip(plan.anchors, plan.dwell_s, strict=True))
 
 
 class WetAgent:

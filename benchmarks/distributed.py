@@ -27,7 +27,6 @@ import tomllib
 from pathlib import Path
 from typing import Self
 
-from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict
 from testbed.experiments.round import execute_round
@@ -65,7 +64,7 @@ def part1(base: dict, seeds: int, tmp: Path) -> None:
     rows.update({v: [] for v in VARIANTS})
     for seed in range(1, seeds + 1):
         scenario = scenario_from_dict({**base, "seed": seed})
-        plan = plan_to_json(plan_scheme("joint", scenario.problem()), scenario.name)
+        plan = plan_scheme("joint", scenario.problem())
         runs = [("centralized", scenario)]
         for variant, ideal in VARIANTS.items():
             data = with_tables({**base, "seed": seed}, **{t: IDEAL[t] for t in ideal})
@@ -155,7 +154,7 @@ def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
         data = with_tables(base, noncooperative={"count": count}, testbed={"max_round_s": sim_s},
                            area={"size_m": [side, side]})
         scenario = scenario_from_dict(data)
-        plan = plan_to_json(plan_scheme("joint", scenario.problem()), scenario.name)
+        plan = plan_scheme("joint", scenario.problem())
         central = run_centralized(scenario, plan, seed=1, log_path=None)
         for asked in (10.0, 1.0):
             t0 = time.monotonic()

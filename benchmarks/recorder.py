@@ -14,7 +14,6 @@ import tempfile
 import time
 from pathlib import Path
 
-from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.config.scenario import load
 from testbed.log.recorder import Recorder
@@ -33,7 +32,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     scenario = load(ROOT / "scenarios" / "paper20.toml")
-    plan = plan_to_json(plan_scheme("joint", scenario.problem()), scenario.name)
+    plan = plan_scheme("joint", scenario.problem())
     print(f"machine: {platform.machine()}, python {platform.python_version()}")
     factors: dict[str, list[float]] = {name: [] for name in WRITERS}
     with tempfile.TemporaryDirectory() as tmp:

@@ -23,7 +23,6 @@ import pybullet
 
 from agents.drive import wheel_speeds
 from benchmarks.testbed_physics import CIRCLE
-from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.config.roster import robot_starts
 from testbed.config.scenario import Scenario, load
@@ -68,14 +67,13 @@ def main() -> None:
             base, noncooperative=dataclasses.replace(base.noncooperative, behaviour=behaviour))
         rows = []
         for seed in range(1, args.seeds + 1):
-            plan = plan_to_json(plan_scheme("joint", scenario.problem(), seed=seed),
-                                scenario.name)
+            plan = plan_scheme("joint", scenario.problem(), seed=seed)
             log = tmp / f"{behaviour}-{seed}.mcap"
             entry = round_report(run_centralized(scenario, plan, seed=seed, log_path=str(log)))
             first = first or (scenario, plan, seed, entry)
-            motion = entry["motion_s"] / plan["predicted"]["motion_s"]
+            motion = entry["motion_s"] / plan.motion_s
             rows.append((entry, motion))
-            print(f"{behaviour:>10} {seed:>4} {plan['predicted']['total_s']:7.1f} {entry['mission_s']:9.1f} "
+            print(f"{behaviour:>10} {seed:>4} {plan.total_s:7.1f} {entry['mission_s']:9.1f} "
                   f"{motion:8.2f} {sum(entry['satisfied']):>4}/{len(entry['satisfied']):<4} "
                   f"{min(entry['energy_j']) * 1e3:8.1f} {entry['collisions']['wet_robot']:8d} "
                   f"{entry['collisions']['total']:8d} {entry['min_clearance_m']:7.3f} "
@@ -86,7 +84,7 @@ def main() -> None:
               f"WET-robot collisions {sum(e['collisions']['wet_robot'] for e, _ in rows)}, "
               f"all collisions {sum(e['collisions']['total'] for e, _ in rows)}")
     if first is None:
-        plan = plan_to_json(plan_scheme("joint", base.problem()), base.name)
+        plan = plan_scheme("joint", base.problem())
         log = tmp / "speed.mcap"
         first = (base, plan, base.seed, round_report(run_centralized(base, plan, seed=base.seed,
                                                                       log_path=str(log))))

@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING, Any
 
 from planner.errors import BadInputError
 from planner.plan import Plan
-from planner.plan import plan_from_json as _plan_from_json
 from planner.plan import plan_to_json as _plan_to_json
 from testbed.config.scenario import Scenario, load
 
@@ -56,16 +55,7 @@ def plan_to_json(plan: Plan) -> dict:
 
 def plan_from_json(scenario: ScenarioLike, data: Mapping) -> Plan:
     """A `wetbed.plan/1` document for this scenario as the typed plan (its predictions as written)."""
-    scenario = _scenario(scenario)
-    return _plan_from_json(data, beams=scenario.transmitter.codebook.size,
-                           harvesters=len(scenario.harvesters.positions))
-
-
-def _plan_json(scenario: Scenario, plan: Plan | Mapping) -> dict:
-    if isinstance(plan, Plan):
-        return _plan_to_json(plan, scenario.name)
-    plan_from_json(scenario, plan)  # a malformed document is bad input before anything starts
-    return dict(plan)
+    return _scenario(scenario).plan_from_json(data)
 
 
 def _check_mode(mode: str, speed: float) -> None:
@@ -86,10 +76,10 @@ def run_round(scenario: ScenarioLike, plan: Plan | Mapping, *, mode: str = "dist
 
     scenario = _scenario(scenario)
     _check_mode(mode, speed)
-    plan_json = _plan_json(scenario, plan)
+    typed = plan if isinstance(plan, Plan) else scenario.plan_from_json(plan)
     if log is not None:
         Path(log).parent.mkdir(parents=True, exist_ok=True)
-    return execute_round(scenario, plan_json, mode=mode, seed=_seed(scenario, seed),
+    return execute_round(scenario, typed, mode=mode, seed=_seed(scenario, seed),
                          log_path=None if log is None else str(log), speed=speed, show_progress=progress)
 
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from agents.interface import AgentEvent, Command, Neighbour, Observation
 from planner.errors import WetbedError
+from planner.plan import Plan
 from planner.plugins import PluginError, load_reference
 from testbed.config.roster import WET_ID, agent_class, agent_kwargs
 from testbed.config.scenario import Scenario, loads
@@ -103,11 +104,10 @@ def _agent_class(scenario: Scenario, robot_id: str, agent: str | type | None) ->
     return agent_class(scenario, robot_id)
 
 
-def _plan(scenario: Scenario) -> dict:
-    from planner.plan import plan_to_json
+def _plan(scenario: Scenario) -> Plan:
     from planner.schemes import plan_scheme
 
-    return plan_to_json(plan_scheme("visit-each", scenario.problem()), scenario.name)
+    return plan_scheme("visit-each", scenario.problem())
 
 
 @dataclass
@@ -117,7 +117,7 @@ class _Run:
     done: bool
 
 
-def _drive(cls: type, scenario: Scenario, plan: dict, robot_id: str, seed: int, ticks: int,
+def _drive(cls: type, scenario: Scenario, plan: Plan, robot_id: str, seed: int, ticks: int,
            failures: list[str]) -> _Run:
     """The agent in a closed kinematic loop; interface failures appended to `failures`."""
     try:

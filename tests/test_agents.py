@@ -22,7 +22,8 @@ SCENARIO = scenario_from_dict({
     "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9]]}, "noncooperative": {"count": 2},
     "planner": {"search_kicks": 1},
 })
-PLAN = plan_to_json(plan_scheme("joint", SCENARIO.problem()), SCENARIO.name)
+PLAN = plan_scheme("joint", SCENARIO.problem())
+PLAN_JSON = plan_to_json(PLAN)
 LIMITS = DriveLimits()
 
 
@@ -82,12 +83,12 @@ def test_wet_agent_visits_every_stop_dwells_the_plan_and_returns():
         yaw += cmd.omega_rps * dt
         x, y, t = x + cmd.v_mps * math.cos(yaw) * dt, y + cmd.v_mps * math.sin(yaw) * dt, t + dt
     kinds = [e.kind for _, e in log]
-    stops = len(PLAN["stops"])
+    stops = len(PLAN_JSON["stops"])
     assert kinds.count("arrive") == stops + 1 and log[-1][1] == AgentEvent("arrive", None)
     assert [e.stop for _, e in log if e.kind == "arrive"][:-1] == list(range(stops))
     starts = [t for t, e in log if e.kind == "dwell_start"]
     ends = [t for t, e in log if e.kind == "dwell_end"]
-    planned = [d["seconds"] for s in PLAN["stops"] for d in s["dwell"]]
+    planned = [d["seconds"] for s in PLAN_JSON["stops"] for d in s["dwell"]]
     assert len(starts) == len(planned)
     for a, b, p in zip(starts, ends, planned, strict=True):
         assert p - 1e-9 <= b - a <= p + dt + 1e-9
@@ -95,7 +96,7 @@ def test_wet_agent_visits_every_stop_dwells_the_plan_and_returns():
 
 def test_wet_agent_faces_the_planned_beam_while_dwelling():
     agent = make_agent(SCENARIO, PLAN, "wet0", seed=5)
-    stop = PLAN["stops"][0]
+    stop = PLAN_JSON["stops"][0]
     beam = stop["dwell"][0]["beam"]
     lo, hi = SCENARIO.transmitter.codebook.sectors_deg[beam]
     # Already at the first anchor, facing the wrong way: it turns in place, then dwells.

@@ -27,7 +27,7 @@ def small():
 
 @pytest.fixture(scope="module")
 def plan(small):
-    return plan_to_json(plan_scheme("joint", small.problem()), small.name)
+    return plan_scheme("joint", small.problem())
 
 
 @pytest.fixture(scope="module")
@@ -46,12 +46,12 @@ def test_round_completes_with_every_harvester_charged_and_no_wet_collision(round
     assert all(entry["satisfied"]), entry["energy_j"]
     assert entry["collisions"]["wet_robot"] == 0
     # Turning, accelerating and avoiding cost time the straight-line plan does not have.
-    assert entry["mission_s"] > plan["predicted"]["total_s"]
-    assert entry["motion_s"] > plan["predicted"]["motion_s"]
+    assert entry["mission_s"] > plan.total_s
+    assert entry["motion_s"] > plan.motion_s
     # The robot dwells the planned seconds, give or take a control period per dwell.
-    dwells = sum(len(s["dwell"]) for s in plan["stops"])
-    assert plan["predicted"]["charging_s"] <= entry["charging_s"] <= plan["predicted"]["charging_s"] + 0.11 * dwells
-    assert len(entry["legs"]) == len(plan["stops"]) + 1
+    dwells = int((plan.dwell_s > 0).sum())
+    assert plan.charging_s <= entry["charging_s"] <= plan.charging_s + 0.11 * dwells
+    assert len(entry["legs"]) == len(plan.anchors) + 1
     assert math.isclose(sum(leg["measured_s"] for leg in entry["legs"]), entry["motion_s"], abs_tol=0.5)
 
 
@@ -69,10 +69,10 @@ def test_log_has_the_contract_topics_at_their_rates(round_one, plan):
     assert np.max(np.diff(power_t)) <= 0.1 + 1e-9
     energy_t = [t for t, _ in log.topic("/harvesters/energy")]
     assert np.max(np.diff(energy_t)) <= 1.0 + 1e-9
-    assert log.topic("/plan")[0][1] == plan
+    assert log.topic("/plan")[0][1] == plan_to_json(plan)
     kinds = [m["event"] for _, m in log.topic("/round")]
     assert kinds[0] == "start" and kinds[-1] == "end"
-    assert kinds.count("dwell_start") == kinds.count("dwell_end") == sum(len(s["dwell"]) for s in plan["stops"])
+    assert kinds.count("dwell_start") == kinds.count("dwell_end") == int((plan.dwell_s > 0).sum())
     assert "scenario" in log.metadata and "run" in log.metadata
 
 

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict, to_toml
 from testbed.experiments.round import execute_round
@@ -40,7 +39,7 @@ def small():
 
 @pytest.fixture(scope="module")
 def plan(small):
-    return plan_to_json(plan_scheme("joint", small.problem()), small.name)
+    return plan_scheme("joint", small.problem())
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +71,7 @@ def test_round_completes_in_separate_processes(round_one, plan, report_validator
     assert entry["completed"], entry["fault"]
     assert all(entry["satisfied"]), entry["energy_j"]
     assert entry["collisions"]["wet_robot"] == 0
-    assert entry["mission_s"] > plan["predicted"]["total_s"]
+    assert entry["mission_s"] > plan.total_s
     names = [p["name"] for p in entry["processes"]]
     assert names == ["orchestrator", "physics", "wet0", "nc0", "nc1"]
     pids = [p["pid"] for p in entry["processes"]]

@@ -70,7 +70,6 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
 
 def handle(args: argparse.Namespace) -> int:
     """Plan, execute one round, print and write what it measured; 1 if the round did not complete."""
-    from planner.plan import plan_to_json
     from testbed.config.scenario import load
     from testbed.experiments.round import execute_round
 
@@ -91,7 +90,7 @@ def handle(args: argparse.Namespace) -> int:
 
     print(summary(problem, plan))
     with interruptible(f"interrupted; the log written so far ({log}) stays readable"):
-        record = execute_round(scenario, plan_to_json(plan, scenario.name), mode=args.mode, seed=seed,
+        record = execute_round(scenario, plan, mode=args.mode, seed=seed,
                                log_path=log, gui=args.gui, speed=args.speed, external=external,
                                listen=args.listen)
     return _show(scenario, args, seed, record, log)

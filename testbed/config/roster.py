@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -15,6 +14,7 @@ from agents.orca import OrcaParams
 from agents.paths import FloorPaths
 from agents.wet import WetAgent, WetConfig, stops_from_plan
 from planner.errors import BadInputError
+from planner.plan import Plan
 from planner.plugins import PluginError, load_reference
 from testbed.config.bodies import HARVESTER_RADIUS_M
 from testbed.config.scenario import Scenario
@@ -68,7 +68,7 @@ def orca_params(scenario: Scenario, robot_id: str) -> OrcaParams:
     return OrcaParams(max_speed_mps=top)
 
 
-def agent_kwargs(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) -> dict[str, Any]:
+def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> dict[str, Any]:
     """The keyword arguments a robot's agent class is constructed with: the built-in one's or a plug-in's."""
     floor = floor_of(scenario)
     period = 1.0 / scenario.testbed.control_hz
@@ -126,6 +126,6 @@ def check_agent_classes(scenario: Scenario) -> None:
         agent_class(scenario, robot_id)
 
 
-def make_agent(scenario: Scenario, plan: Mapping, robot_id: str, seed: int) -> Agent:
+def make_agent(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> Agent:
     """The agent object for one robot: the same object in centralized and distributed mode."""
     return agent_class(scenario, robot_id)(**agent_kwargs(scenario, plan, robot_id, seed))

@@ -28,6 +28,7 @@ import numpy as np
 
 from planner.errors import BadInputError
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
+from planner.plan import Plan, plan_from_json
 from planner.plugins import PluginError, split_reference
 from planner.problem import Problem, SearchBudget
 
@@ -354,6 +355,10 @@ class Scenario:
     uav: UavConfig = field(default_factory=UavConfig)
     path: str | None = field(default=None, compare=False, metadata=_NOT_A_KEY)
     text: str = field(default="", compare=False, repr=False, metadata=_NOT_A_KEY)
+
+    def plan_from_json(self, data: Mapping) -> Plan:
+        """A `wetbed.plan/1` document for this scenario as the typed plan (as written, not recomputed)."""
+        return plan_from_json(data, beams=self.transmitter.codebook.size, harvesters=len(self.harvesters.positions))
 
     def base_dir(self) -> Path:
         """Where a relative plug-in file is looked for: the scenario file's directory, else "."."""

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from planner.allocation import UnreachableHarvesterError
-from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario, loads
 
@@ -115,7 +114,7 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
         return Outcome(job, plan.total_s, plan.total_s * power, True)
     from testbed.experiments.round import execute_round
 
-    record = execute_round(scenario, plan_to_json(plan, scenario.name), mode=job.mode, seed=job.seed,
+    record = execute_round(scenario, plan, mode=job.mode, seed=job.seed,
                            log_path=log, speed=speed, show_progress=False)
     return _measured(job, record, power)
 

@@ -18,7 +18,7 @@ import numpy as np
 from planner.anchors import Candidates, candidate_anchors
 from planner.hil import Measurements, combine, plan_changed, refine_candidates, refit
 from planner.joint import plan_joint
-from planner.plan import Plan, make_plan, plan_to_json
+from planner.plan import Plan, make_plan
 from planner.problem import Problem
 from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario
@@ -81,7 +81,7 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
         if announce is not None:
             announce(f"round {number}: {len(plan.anchors)} stops, {plan.total_s:.1f} s planned")
         log_path = str(log_dir / f"round{number}.mcap")
-        record = execute_round(scenario, plan_to_json(plan, scenario.name), mode=mode, seed=seed,
+        record = execute_round(scenario, plan, mode=mode, seed=seed,
                                log_path=log_path, round_no=number, speed=speed, show_progress=show_progress)
         done.append(HilRound(plan, record, problem))
         if not record.completed:

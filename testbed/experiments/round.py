@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import platform
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
+from planner.plan import Plan
 from testbed.config.roster import check_agent_classes, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
@@ -26,12 +27,12 @@ def run_metadata(scenario: Scenario, mode: str, seed: int, round_no: int) -> dic
             else [{"name": "orchestrator"}, {"name": "physics"}] + [{"name": i} for i in robot_ids(scenario)]}
 
 
-def execute_round(scenario: Scenario, plan: Mapping, *, mode: str, seed: int, log_path: str | None,
+def execute_round(scenario: Scenario, plan: Plan, *, mode: str, seed: int, log_path: str | None,
                   round_no: int = 1, gui: bool = False, show_progress: bool = True, speed: float = 10.0,
                   external: Sequence[str] = (), listen: str | None = None) -> RoundRecord:
     """Run one round of the plan in the testbed and return what it measured."""
     check_agent_classes(scenario)  # a bad agent plug-in is bad input, before any process starts
-    bar = ProgressBar(plan["predicted"]["total_s"], label=f"round {round_no}") if show_progress else None
+    bar = ProgressBar(plan.total_s, label=f"round {round_no}") if show_progress else None
     meta = run_metadata(scenario, mode, seed, round_no)
     try:
         if mode == "centralized":

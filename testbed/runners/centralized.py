@@ -5,17 +5,18 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Mapping
 
+from planner.plan import Plan
 from testbed.config.roster import WET_ID, make_agent
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
 from testbed.sim.physics_round import PhysicsRound
 
 
-def run_centralized(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,
+def run_centralized(scenario: Scenario, plan: Plan, *, seed: int, round_no: int = 1,
                     log_path: str | None = None, run_meta: Mapping | None = None,
                     physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
                     progress: Callable[[float], None] | None = None) -> RoundRecord:
-    """Execute one round of a plan (wetbed.plan/1 JSON) and measure it."""
+    """Execute one round of a plan and measure it."""
     physics = PhysicsRound(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                            run_meta=run_meta, physics_hz=physics_hz, solver_iterations=solver_iterations,
                            gui=gui)

@@ -14,7 +14,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from planner.errors import FaultError
+from planner.errors import BadInputError, FaultError
+from planner.plan import Plan, plan_to_json
 from testbed.config.roster import WET_ID, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord, record_from_json
@@ -48,7 +49,7 @@ def agent_command(robot_id: str, connect: str, run: str) -> list[str]:
             "--connect", connect, "--run", run]
 
 
-def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,
+def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int = 1,
                     log_path: str | None = None, run_meta: Mapping | None = None, speed: float = 10.0,
                     external: Sequence[str] = (), listen: str | None = None,
                     progress: Callable[[float], None] | None = None,
@@ -58,12 +59,12 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
     ids = robot_ids(scenario)
     unknown = sorted(set(external) - set(ids))
     if unknown:
-        raise ValueError(f"--external names robots this scenario does not have: {', '.join(unknown)} "
+        raise BadInputError(f"--external names robots this scenario does not have: {', '.join(unknown)} "
                          f"(robots: {', '.join(ids)})")
     run = run_name(scenario, seed, round_no)
     listen = listen or endpoint(free_port())
     connect = listen.replace("0.0.0.0", "127.0.0.1")
-    config = process_config(scenario, plan, seed=seed, round_no=round_no, speed=speed, log_path=log_path,
+    config = process_config(scenario, plan_to_json(plan, scenario.name), seed=seed, round_no=round_no, speed=speed, log_path=log_path,
                             run_meta=dict(run_meta or {}, run=run))
     result: dict[str, dict] = {}
     got_result = threading.Event()
@@ -137,7 +138,7 @@ def run_distributed(scenario: Scenario, plan: Mapping, *, seed: int, round_no: i
                             processes)
 
 
-def _record_from_log(scenario: Scenario, plan: Mapping, round_no: int, log_path: str | None, fault: str,
+def _record_from_log(scenario: Scenario, plan: Plan, round_no: int, log_path: str | None, fault: str,
                      processes: tuple) -> RoundRecord:
     """What can be said of a round whose physics server died: its log up to the last flush."""
     from testbed.log.reader import LogError, read_log
@@ -149,7 +150,7 @@ def _record_from_log(scenario: Scenario, plan: Mapping, round_no: int, log_path:
         record = None
     if record is None:
         k = len(scenario.harvesters.positions)
-        record = RoundRecord(round=round_no, plan=plan, events=(), energy_j=np.zeros(k),
+        record = RoundRecord(round=round_no, plan=plan_to_json(plan, scenario.name), events=(), energy_j=np.zeros(k),
                              requirement_j=np.full(k, scenario.harvesters.requirement_j),
                              collisions={"wet_robot": 0, "total": 0}, min_clearance_m=0.0, sim_s=0.0, wall_s=0.0,
                              completed=False, fault=fault, log=log_path)

@@ -40,7 +40,7 @@ def open_round(scenario: Scenario, config: Mapping) -> PhysicsRound:
     # The log is written here, not by a recorder process: every core is already busy with a
     # robot process, so the offload gains little, and with one more process competing two
     # rounds of a demo's ten lost a lease.
-    return PhysicsRound(scenario, config["plan"], seed=config["seed"], round_no=config["round"],
+    return PhysicsRound(scenario, scenario.plan_from_json(config["plan"]), seed=config["seed"], round_no=config["round"],
                         log_path=config["log"], run_meta=config["run_meta"], recorder_process=False)
 
 

@@ -96,7 +96,7 @@ class RobotProcess:
         seed = config["seed"]
         self.bus = bus
         self.robot_id = robot_id
-        self.agent = make_agent(scenario, config["plan"], robot_id, seed)
+        self.agent = make_agent(scenario, scenario.plan_from_json(config["plan"]), robot_id, seed)
         self.clock = robot_clock(scenario, seed, robot_id)
         self.timer = Timer(self.clock, 1.0 / scenario.testbed.control_hz, rng_for(seed, f"timer/{robot_id}"))
         self.net = Network(scenario.network, rng_for(seed, f"net/{robot_id}"))

@@ -9,6 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from agents.interface import AgentEvent, Command, Neighbour, Observation
+from planner.plan import Plan, plan_to_json
 from testbed.config.roster import WET_ID, orca_params, robot_ids, robot_starts
 from testbed.config.scenario import Scenario
 from testbed.log.recorder import Recorder
@@ -29,13 +30,13 @@ def _every(physics_hz: int, rate_hz: int) -> int:
 class PhysicsRound:
     """Steps the world for one round and writes everything the contract logs, in simulated time."""
 
-    def __init__(self, scenario: Scenario, plan: Mapping, *, seed: int, round_no: int = 1,
+    def __init__(self, scenario: Scenario, plan: Plan, *, seed: int, round_no: int = 1,
                  log_path: str | None = None, run_meta: Mapping | None = None,
                  physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
                  recorder_process: bool = True):
         # recorder_process: write the log from a process of its own (PipedRecorder), or here.
         self.scenario = scenario
-        self.plan = dict(plan)
+        self.plan = plan_to_json(plan, scenario.name)  # as the log and the round's record carry it
         self.seed = seed
         self.round_no = round_no
         self.ids = robot_ids(scenario)
