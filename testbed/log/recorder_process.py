@@ -17,7 +17,7 @@ import sys
 import threading
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from planner.errors import FaultError
 from testbed.log.recorder import Recorder, _ns, pose_json
@@ -53,7 +53,9 @@ class PipedRecorder(Recorder):
         self._child = spawn([sys.executable, "-m", "testbed.log.recorder_process", "--log", str(self.path),
                              "--flush-every-s", repr(flush_every_s)],
                             "recorder", stdin=subprocess.PIPE, deathsig=signal.SIGTERM, block_deathsig=True)
-        self._pipe = self._child.popen.stdin
+        pipe = self._child.popen.stdin
+        assert pipe is not None  # spawned with stdin=subprocess.PIPE
+        self._pipe: IO[bytes] = pipe
         self._send(("open", scenario_text, dict(run)))
 
     @property

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,6 +81,11 @@ def record_from_log(log: Log) -> RoundRecord:
         log=str(log.path), uwb_rmse_m=uwb_rmse(log))
 
 
+def _xy(point: Sequence[float]) -> tuple[float, float]:
+    """A plan's point (x, y) as a pair."""
+    return point[0], point[1]
+
+
 def measurements(log: Log, harvesters: np.ndarray) -> Measurements:
     """What HIL refits its models from: every leg's measured time and driven path, and the
     received and harvested power of every harvester inside the beam against its true distance."""
@@ -88,7 +93,7 @@ def measurements(log: Log, harvesters: np.ndarray) -> Measurements:
     truth = log.poses("wet0")
     spans = leg_spans(record)
     ends = leg_points(record.plan)
-    legs = tuple((tuple(ends[i][0]), tuple(ends[i][1]), b - a) for i, (a, b) in enumerate(spans))
+    legs = tuple((_xy(ends[i][0]), _xy(ends[i][1]), b - a) for i, (a, b) in enumerate(spans))
     paths = tuple(truth[(truth[:, 0] >= a) & (truth[:, 0] <= b), 1:3] for a, b in spans)
     samples = log.typed(HarvesterPower.TOPIC, HarvesterPower)
     h = np.asarray(harvesters, float).reshape(-1, 2)

@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
+from typing import TYPE_CHECKING, Generic, TypeVar
 
 import numpy as np
 import zenoh
@@ -39,6 +40,9 @@ from testbed.log.report import record_to_json
 from testbed.sim.clocks import LocalClock, clock_seed
 from testbed.transport.bus import Bus
 from testbed.transport.processes import exit_with_parent
+
+if TYPE_CHECKING:  # imported for its type only: at run time only the physics server imports it (PyBullet)
+    from testbed.sim.physics_round import PhysicsRound
 
 PHYSICS = "physics"
 CLOCK_HZ = 20  # /clock messages per simulated second (robots extrapolate between them)
@@ -97,23 +101,26 @@ def fetch_config(bus: Bus, name: str, timeout_s: float = CONFIG_TIMEOUT_S) -> di
     raise TimeoutError(f"no configuration for {name} from the orchestrator within {timeout_s:g} s")
 
 
-class Inbox:
+T = TypeVar("T")
+
+
+class Inbox(Generic[T]):
     """Messages held back until their emulated arrival (simulated seconds); thread-safe."""
 
     def __init__(self) -> None:
-        self._heap: list[tuple[float, int, object]] = []
+        self._heap: list[tuple[float, int, T]] = []
         self._count = 0
         self._lock = threading.Lock()
 
-    def put(self, arrive_s: float, item: object) -> None:
+    def put(self, arrive_s: float, item: T) -> None:
         """Queue an item that arrives at simulated time `arrive_s`."""
         with self._lock:
             heapq.heappush(self._heap, (arrive_s, self._count, item))
             self._count += 1
 
-    def due(self, now_s: float) -> list[tuple[float, object]]:
+    def due(self, now_s: float) -> list[tuple[float, T]]:
         """Every item arrived by `now_s`, oldest first, with its arrival time."""
-        out = []
+        out: list[tuple[float, T]] = []
         with self._lock:
             while self._heap and self._heap[0][0] <= now_s:
                 arrive, _, item = heapq.heappop(self._heap)
@@ -127,7 +134,7 @@ class Inbox:
 def physics_main(connect: str, run: str) -> int:
     """The physics server of one distributed round; returns the exit status."""
     with Bus.client(run, connect) as bus:
-        holder: dict[str, object] = {}
+        holder: dict[str, PhysicsRound] = {}
         exit_with_parent(bus, on_exit=lambda: holder["physics"].close() if "physics" in holder else None)
         # Only this process needs PyBullet.
         from testbed.runners.physics_server import PhysicsServer, open_round

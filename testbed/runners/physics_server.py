@@ -29,7 +29,7 @@ from testbed.runners.distributed import (
 )
 from testbed.sim.physics_round import PhysicsRound
 from testbed.sim.sensors import Compass, Network, UwbSensor
-from testbed.transport.bus import BusLike
+from testbed.transport.bus import BusLike, MailboxLike
 
 # Pacing sleeps only when the world is at least this far (wall seconds) ahead of its schedule.
 PACE_SLACK_S = 0.002
@@ -68,7 +68,9 @@ class PhysicsServer:
         self.clock_every = max(1, self.world.physics_hz // CLOCK_HZ)
         self.limit_s = scenario.testbed.max_round_s
         # What arrived, held back until its emulated arrival (simulated time).
-        self.commands, self.estimates, self.events = Inbox(), Inbox(), Inbox()
+        self.commands: Inbox[tuple[str, CmdVel]] = Inbox()  # (robot, its command)
+        self.estimates: Inbox[tuple[str, Estimate]] = Inbox()  # (robot, its estimate)
+        self.events: Inbox[AgentEventMessage] = Inbox()
         self.last_sent: dict[str, float] = {}  # robot -> simulated time its latest command was sent
         self.started = threading.Event()
         self.stop: str | None = None  # why the orchestrator stopped the round, once it has
@@ -76,7 +78,10 @@ class PhysicsServer:
         self._wall0 = monotonic()
         self._achieved = self.speed  # the speed /clock tells, smoothed
         self._last_clock = (0.0, self._wall0)  # (simulated, wall) time of the latest /clock
-        self._command_box = self._estimate_box = self._event_box = None
+        # The robots' topics, subscribed to by _initialize.
+        self._command_box: MailboxLike
+        self._estimate_box: MailboxLike
+        self._event_box: MailboxLike
 
     def run(self) -> RoundRecord:
         """Serve the round from the start message to its end; its record."""
@@ -138,14 +143,14 @@ class PhysicsServer:
         last_sent = self.last_sent
         for topic, data in self._command_box.drain():
             robot_id = topic.split("/")[2]
-            envelope = Envelope.from_json(data, CmdVel)
-            sent = envelope.sent_sim_s
+            command = Envelope.from_json(data, CmdVel)
+            sent = command.sent_sim_s
             last_sent[robot_id] = max(last_sent.get(robot_id, sent), sent)
-            if not envelope.lost:
-                self.commands.put(envelope.arrive_s, (robot_id, envelope.msg))
+            if not command.lost:
+                self.commands.put(command.arrive_s, (robot_id, command.msg))
         for topic, data in self._estimate_box.drain():
-            envelope = Envelope.from_json(data, Estimate)
-            self.estimates.put(envelope.arrive_s, (topic.split("/")[2], envelope.msg))
+            estimate = Envelope.from_json(data, Estimate)
+            self.estimates.put(estimate.arrive_s, (topic.split("/")[2], estimate.msg))
         for _, data in self._event_box.drain():
             self.events.put(self.sim_s, AgentEventMessage.from_json(data))
 

@@ -39,7 +39,7 @@ from testbed.runners.distributed import (
 from testbed.runners.regions import NearEstimates, cell_of, cell_topic
 from testbed.sim.clocks import Timer
 from testbed.sim.sensors import Network
-from testbed.transport.bus import BusLike
+from testbed.transport.bus import BusLike, MailboxLike
 
 NO_CLOCK_WAIT_S = 0.005  # how long a robot that has heard no /clock yet waits before it looks again
 
@@ -106,7 +106,9 @@ class RobotProcess:
         # Only robots within ORCA's reach matter; the margin covers their motion between estimates.
         self.reach_m = orca.neighbour_dist_m + REACH_MARGIN_M
         self.sim = SimClock(monotonic)
-        self.fixes, self.others = Inbox(), Inbox()  # held back until their emulated arrival
+        # Held back until their emulated arrival: own fixes, and (robot, estimate) of the others.
+        self.fixes: Inbox[UwbFix] = Inbox()
+        self.others: Inbox[tuple[str, Estimate]] = Inbox()
         self.stopped = threading.Event()
         self._wait = self.stopped.wait if wait is None else wait
         # other robot -> (local arrival time, x, y, vx, vy, largest position sigma)
@@ -114,8 +116,10 @@ class RobotProcess:
         self.filter_local: float | None = None  # local time the filter's state is at
         self.compass: tuple[float, float] | None = None  # (local time, yaw) of the latest fix
         self.yaw_rate = 0.0  # the latest command's
-        self.near: NearEstimates | None = None
-        self._clock_box = self._fix_box = None
+        # Subscribed to by _initialize: /clock, this robot's fixes and the cells near it.
+        self._clock_box: MailboxLike
+        self._fix_box: MailboxLike
+        self.near: NearEstimates
 
     def run(self) -> None:
         """Drive the robot until the orchestrator stops the round."""
@@ -155,21 +159,22 @@ class RobotProcess:
             latest = ticks[-1][1]
             self.sim.heard(latest["sim_s"], latest["speed"])
         for _, data in self._fix_box.drain():
-            envelope = Envelope.from_json(data, UwbFix)
-            self.fixes.put(envelope.arrive_s, envelope.msg)
+            fix = Envelope.from_json(data, UwbFix)
+            self.fixes.put(fix.arrive_s, fix.msg)
         for other, data in self.near.drain():
             if other != self.robot_id:
-                envelope = Envelope.from_json(data, Estimate)
-                self.others.put(envelope.arrive_s, (other, envelope.msg))
+                estimate = Envelope.from_json(data, Estimate)
+                self.others.put(estimate.arrive_s, (other, estimate.msg))
 
     def _tick(self, now: float, local: float) -> None:
         """A control tick at simulated time `now`, local time `local`."""
         self._take_fixes(now)
         self._take_estimates(now, local)
         self.timer.advance()
-        if self.filter_local is None or self.compass is None:
+        filter_local, compass = self.filter_local, self.compass
+        if filter_local is None or compass is None:
             return  # no fix yet: nothing to steer by
-        yaw = self._predict(local)
+        yaw = self._predict(local, filter_local, compass)
         self.near.follow(*self.estimator.position)
         command = self.agent.step(self._observe(local, yaw), local)
         self.yaw_rate = command.omega_rps
@@ -185,7 +190,9 @@ class RobotProcess:
                 self.estimator.predict(max(stamp - self.filter_local, 0.0))
             self.estimator.update(fix.x_m, fix.y_m)
             self.filter_local = stamp
-            self.compass = (stamp, float(fix.yaw_rad))
+            yaw = fix.yaw_rad
+            assert yaw is not None, "a fix on the wire carries its compass heading"  # PhysicsServer._publish_uwb
+            self.compass = (stamp, float(yaw))
 
     def _take_estimates(self, now: float, local: float) -> None:
         """Keep the latest estimate of each other robot arrived by `now`; forget those gone stale."""
@@ -197,12 +204,13 @@ class RobotProcess:
         for other in [o for o, entry in latest.items() if local - entry[0] > NEIGHBOUR_STALE_S]:
             del latest[other]  # gone out of reach (or silent): no longer extrapolated
 
-    def _predict(self, local: float) -> float:
-        """Bring the filter to local time `local`; the heading then."""
-        self.estimator.predict(max(local - self.filter_local, 0.0))
+    def _predict(self, local: float, filter_local: float, compass: tuple[float, float]) -> float:
+        """Bring the filter from local time `filter_local` (its state's) to `local`; the heading then,
+        from `compass`, the (local time, yaw) of the latest fix."""
+        self.estimator.predict(max(local - filter_local, 0.0))
         self.filter_local = local
         # The compass is read at the fix; since then the robot has turned at the rate it commanded.
-        stamp, yaw = self.compass
+        stamp, yaw = compass
         return yaw + self.yaw_rate * (local - stamp)
 
     def _observe(self, local: float, yaw: float) -> Observation:

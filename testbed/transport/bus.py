@@ -319,14 +319,15 @@ class Bus:
         replies = self.session.get(ctl_key(self.run, path), timeout=timeout_s,
                                    payload=None if request is None else encode(request))
         for reply in replies:
-            if reply.ok is not None:
-                return decode(reply.ok.payload)
+            result = reply.result  # a Sample, or the ReplyError of a reply that is not ok
+            if isinstance(result, zenoh.Sample):
+                return decode(result.payload)
             try:
-                error = decode(reply.err.payload).get("error")
+                error = decode(result.payload).get("error")
             except ValueError:
                 # Not a handler's error but Zenoh's own (its payload is plain text, "Timeout"): the
                 # queryable did not answer in time, which a loaded machine makes routine.
-                _log.debug("%s: %s", ctl_key(self.run, path), reply.err.payload.to_string())
+                _log.debug("%s: %s", ctl_key(self.run, path), result.payload.to_string())
                 return None
             raise BusError(f"{ctl_key(self.run, path)}: {error}")
         return None
@@ -341,7 +342,7 @@ class Mailbox:
 
     def drain(self, limit: int = 100_000) -> list[tuple[str, dict]]:
         """Every message waiting, oldest first, as (topic, message)."""
-        out = []
+        out: list[tuple[str, dict]] = []
         while len(out) < limit:
             sample = self.subscriber.try_recv()
             if sample is None:
