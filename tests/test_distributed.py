@@ -154,16 +154,26 @@ def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, t
 
 
 def find_process(*words):
-    """The pid of the process whose command line holds every word (as `ps` would show it)."""
-    for pid in os.listdir("/proc"):
-        if pid.isdigit():
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if all(w.encode() in cmd for w in words):
-                return int(pid)
+    """The pid of this test's own descendant whose command line holds every word (as `ps` would show
+    it): never a process of another run on the same machine."""
+    for pid in descendants(os.getpid()):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if all(w.encode() in cmd for w in words):
+            return pid
     return None
+
+
+def descendants(pid):
+    """Every process below `pid`, children first."""
+    out, todo = [], [pid]
+    while todo:
+        kids = children_of(todo.pop())
+        out += kids
+        todo += kids
+    return out
 
 
 def signal_mid_round(log, sig, *words):
