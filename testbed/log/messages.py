@@ -26,7 +26,9 @@ it was sent, applied or received.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
+from importlib import resources
 from dataclasses import dataclass
 from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
 
@@ -147,19 +149,9 @@ class CmdVel:
 
 # The robot's agent event travels only on the wire (the physics server logs it as a RoundEvent),
 # so its schema is not among the log's files.
-AGENT_EVENT_SCHEMA: Json = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "wetbed.AgentEvent",
-    "description": "Something the WET robot's agent did in a tick, as it tells the physics server",
-    "type": "object",
-    "properties": {
-        "kind": {"enum": ["arrive", "dwell_start", "dwell_end", "end"]},
-        "stop": {"type": ["integer", "null"], "minimum": 0, "description": "index of the plan's stop, or null"},
-        "detail": {"type": "string", "description": "free text"},
-        "stamp_local_s": {"type": "number", "description": "the sender's own clock, seconds"},
-    },
-    "required": ["kind", "stop", "detail", "stamp_local_s"],
-}
+# On the wire only, never logged; the schema ships beside the log's (testbed/schemas/).
+AGENT_EVENT_SCHEMA: Json = json.loads(
+    (resources.files("testbed") / "schemas" / "wetbed.AgentEvent.json").read_text(encoding="utf-8"))
 
 
 @dataclass(frozen=True, slots=True)
