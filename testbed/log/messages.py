@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from importlib import resources
 from dataclasses import dataclass
+from importlib import resources
 from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
 
 Json = dict[str, Any]
