@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import small_scenario
 
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict, to_toml
@@ -20,15 +21,7 @@ from testbed.log.report import report
 from testbed.runners.distributed import MAX_ROBOT_LAG_S
 from testbed.runners.orchestrator import agent_command, run_distributed
 
-SMALL = {
-    "name": "small-distributed",
-    "seed": 4,
-    "area": {"size_m": [5.0, 5.0]},
-    "wet_robot": {"start": [0.5, 0.5]},
-    "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9], [4.0, 3.5]]},
-    "noncooperative": {"count": 2},
-    "planner": {"search_kicks": 2},
-}
+SMALL = small_scenario("small-distributed", seed=4)
 SPEED = 20.0
 
 

@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable
 
 import pytest
+from conftest import small_scenario
 
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
@@ -29,15 +30,7 @@ from testbed.runners.regions import cell_of, cell_topic
 from testbed.runners.robot_process import RobotProcess, SimClock
 from testbed.transport.bus import decode, encode
 
-SMALL = {
-    "name": "small-loops",
-    "seed": 4,
-    "area": {"size_m": [5.0, 5.0]},
-    "wet_robot": {"start": [0.5, 0.5]},
-    "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9], [4.0, 3.5]]},
-    "noncooperative": {"count": 2},
-    "planner": {"search_kicks": 2},
-}
+SMALL = small_scenario("small-loops", seed=4)
 
 
 # --- an in-memory bus and a wall clock the test moves ------------------------------------------------

@@ -10,22 +10,14 @@ import time
 import jsonschema
 import numpy as np
 import pytest
-from conftest import default_sigint
+from conftest import default_sigint, small_scenario
 
 from testbed.config.scenario import to_toml
 from testbed.log.reader import read_log
 from testbed.log.recorder import schema
 from testbed.transport.bus import Bus, endpoint, free_port
 
-SMALL = {
-    "name": "small-replay",
-    "seed": 2,
-    "area": {"size_m": [5.0, 5.0]},
-    "wet_robot": {"start": [0.5, 0.5]},
-    "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9], [4.0, 3.5]]},
-    "noncooperative": {"count": 2},
-    "planner": {"search_kicks": 2},
-}
+SMALL = small_scenario("small-replay", seed=2)
 
 
 def wetbed(*args, cwd, timeout=300):
