@@ -64,12 +64,12 @@ def handle(args: argparse.Namespace) -> int:
         outcomes = compare(scenario, seeds=args.seeds, modes=modes, out_dir=out, hil_rounds=args.hil_rounds,
                            speed=args.speed, progress=_progress, schemes=schemes)
     summary = summarise(outcomes)
-    print(f"\n{scenario.name}: mission time (mean ± spread over {args.seeds} seeds) and energy spent")
+    print(f"\n{scenario.name}: mission time (mean ± spread over {_seeds(args.seeds)}) and energy spent")
     print(table_text(summary, modes))
     write_json(out / "compare.json", {"scenario": scenario.name, "seeds": args.seeds, "modes": modes,
                                       "schemes": summary})
     plot_compare(summary, modes, out / "compare.png", title=f"{scenario.name}: mission time by scheme "
-                                                             f"({args.seeds} seeds)")
+                                                             f"({_seeds(args.seeds)})")
     print(f"table in {out / 'compare.json'}, chart in {out / 'compare.png'}, logs in {out / 'logs'}")
     return EXIT_OK
 
@@ -95,3 +95,7 @@ def _progress(outcome: Outcome, done: int, total: int) -> None:
     j = outcome.job
     value = "-" if outcome.mission_s is None else f"{outcome.mission_s:.1f} s"
     print(f"  [{done:>3}/{total}] {j.scheme:<11} {j.mode:<11} seed {j.seed}: {value} {outcome.note}", flush=True)
+
+
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
