@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import small_scenario
+from conftest import alive, small_scenario, wait_gone, wait_until
 
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict, to_toml
@@ -42,18 +42,6 @@ def round_one(small, plan, tmp_path_factory):
     record = execute_round(small, plan, mode="distributed", seed=small.seed, log_path=str(log), speed=SPEED,
                            show_progress=False)
     return record, log
-
-
-def alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # A zombie is gone for our purposes: it runs nothing.
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_round_completes_in_separate_processes(round_one, plan, report_validator):
@@ -267,20 +255,18 @@ def test_sigkill_of_the_orchestrator_ends_every_child(tmp_path):
                                      "distributed", "--speed", "5", "--log", str(tmp_path / "k.mcap")],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 60
-        kids = []
-        while time.monotonic() < deadline and len(kids) < 4:
-            time.sleep(0.2)
-            kids = children_of(orchestrator.pid)
+        def all_four():
+            found = children_of(orchestrator.pid)
+            return found if len(found) >= 4 else []
+
+        kids = wait_until(all_four, 60)
         assert len(kids) == 4, kids  # physics, wet0, nc0, nc1
         log_path = tmp_path / "k.mcap"
-        while time.monotonic() < deadline and (not log_path.exists() or log_path.stat().st_size < 20000):
-            time.sleep(0.1)
+        assert wait_until(lambda: log_path.exists() and log_path.stat().st_size >= 20000, 60)
     finally:
         orchestrator.send_signal(signal.SIGKILL)
         orchestrator.wait()
-    time.sleep(2.0)
-    assert not [k for k in kids if alive(k)]
+    assert wait_gone(kids, 2.0), [k for k in kids if alive(k)]
     # The log stays readable: finished if the physics server saw the orchestrator go in time,
     # else up to its last flush.
     log = read_log(log_path)

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import publish_until
 
 from testbed.runners.regions import CELL_M, NearEstimates, cell_of, cell_topic, cells_within, robot_of
 from testbed.transport.bus import Bus
@@ -67,18 +68,22 @@ def test_near_estimates_follow_the_robot(router):
         near = NearEstimates(listener, reach_m=4.5)
         near.follow(1.0, 1.0)
         assert set(near.boxes) == cells_within(1.0, 1.0, 4.5)
-        time.sleep(0.3)  # let the router learn the subscriptions
-        talker.publish(cell_topic(cell_of(3.0, 2.0), "nc1"), {"x_m": 3.0})
-        assert _heard(near) == ["nc1"]
+        # A fresh subscription reaches the router a little later: publish until it is heard.
+        heard: list[str] = []
+        assert publish_until(lambda: talker.publish(cell_topic(cell_of(3.0, 2.0), "nc1"), {"x_m": 3.0}),
+                             lambda: heard.extend(r for r, _ in near.drain()) or heard)
+        assert set(heard) == {"nc1"}
         far = cell_of(20.0, 20.0)
         talker.publish(cell_topic(far, "nc2"), {"x_m": 20.0})
         assert _heard(near, 0.5) == []
         near.follow(18.0, 19.0)  # the listener drove over there
         assert far in near.boxes and cell_of(1.0, 1.0) not in near.boxes
-        time.sleep(0.3)
-        talker.publish(cell_topic(far, "nc2"), {"x_m": 20.0})
+        heard.clear()
+        assert publish_until(lambda: talker.publish(cell_topic(far, "nc2"), {"x_m": 20.0}),
+                             lambda: heard.extend(r for r, _ in near.drain()) or heard)
+        assert set(heard) == {"nc2"}
         talker.publish(cell_topic(cell_of(1.0, 1.0), "nc1"), {"x_m": 1.0})
-        assert _heard(near) == ["nc2"]
+        assert _heard(near, 0.5) == []  # the cell it left is no longer heard
         # On a border, small moves keep the subscriptions (hysteresis).
         before = set(near.boxes)
         near.follow(18.0 + 0.3, 19.0 - 0.3)
