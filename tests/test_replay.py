@@ -10,7 +10,7 @@ import time
 import jsonschema
 import numpy as np
 import pytest
-from conftest import default_sigint, small_scenario
+from conftest import default_sigint, small_scenario, wait_until
 
 from testbed.config.scenario import to_toml
 from testbed.log.reader import read_log
@@ -102,7 +102,8 @@ def test_republish_replays_the_topics_on_zenoh_at_their_pace_and_stops_on_ctrl_c
                 with lock:
                     received.append((time.monotonic(), topic, msg))
             bus.subscribe("/truth/wet0/pose", on_pose)
-            time.sleep(6.0)
+            # Two wall seconds of poses (30 Hz of log time at 4 times its pace), then Ctrl-C mid-replay.
+            assert wait_until(lambda: len(received) >= 240, 30.0), len(received)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
     finally:
