@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import inspect
-import math
 from typing import Any
 
 import numpy as np
@@ -18,10 +17,9 @@ from planner.plan import Plan
 from planner.plugins import PluginError, load_reference
 from testbed.config.bodies import HARVESTER_RADIUS_M
 from testbed.config.scenario import Scenario
+from testbed.config.starts import noncooperative_starts
 
 WET_ID = "wet0"
-# Noncooperative robots start at least this far from harvesters, walls, each other and the WET robot.
-START_GAP_M = 0.6
 
 
 def robot_ids(scenario: Scenario) -> list[str]:
@@ -43,23 +41,10 @@ def robot_seed(seed: int, robot_id: str) -> int:
 
 def robot_starts(scenario: Scenario, seed: int) -> dict[str, tuple[float, float, float]]:
     """Start poses: the WET robot at the scenario's start facing +x, the others seeded at random."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 9999]))
-    size = np.asarray(scenario.area.size_m, float)
-    taken = [np.asarray(scenario.wet_robot.start, float)]
-    harvesters = scenario.harvester_array()
     x0, y0 = scenario.wet_robot.start
-    starts = {WET_ID: (float(x0), float(y0), 0.0)}
-    for robot_id in robot_ids(scenario)[1:]:
-        for _ in range(10000):
-            p = rng.uniform(START_GAP_M, size - START_GAP_M)
-            if (np.min(np.linalg.norm(harvesters - p, axis=1)) > START_GAP_M
-                    and min(math.dist(p, q) for q in taken) > 2 * START_GAP_M):
-                break
-        else:
-            raise BadInputError(f"no room on the floor for noncooperative robot {robot_id}")
-        taken.append(p)
-        starts[robot_id] = (float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi)))
-    return starts
+    others = noncooperative_starts(scenario.area.size_m, scenario.wet_robot.start, scenario.harvester_array(),
+                                   scenario.noncooperative.count, seed)
+    return {WET_ID: (float(x0), float(y0), 0.0)} | dict(zip(robot_ids(scenario)[1:], others))
 
 
 def orca_params(scenario: Scenario, robot_id: str) -> OrcaParams:

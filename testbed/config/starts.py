@@ -1,0 +1,73 @@
+"""Where the noncooperative robots start: seeded random poses, spaced out on the floor.
+
+Shared by the scenario loader (a floor that cannot hold the robots is a bad scenario) and the
+roster (the poses a round starts from), so both find the same answer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from planner.errors import BadInputError
+
+Pose = tuple[float, float, float]
+
+# Noncooperative robots start at least this far from harvesters, walls, each other and the WET robot.
+START_GAP_M = 0.6
+TRIES = 10000  # random tries per robot before the floor is declared full
+_FIRST_BATCH = 8  # tries drawn at once, growing fourfold: most robots are placed at the first try
+
+
+class NoRoom(BadInputError):
+    """No room on the floor for the next noncooperative robot; `placed` robots did fit."""
+
+    def __init__(self, placed: int) -> None:
+        self.placed = placed
+        super().__init__(f"no room on the floor for noncooperative robot nc{placed}")
+
+
+def _clear(points: np.ndarray, harvesters: np.ndarray, taken: np.ndarray) -> np.ndarray:
+    """Which points are far enough from every harvester and every robot placed so far."""
+    from_harvesters = np.linalg.norm(points[:, None, :] - harvesters[None], axis=2).min(axis=1, initial=np.inf)
+    from_robots = np.linalg.norm(points[:, None, :] - taken[None], axis=2).min(axis=1, initial=np.inf)
+    return (from_harvesters > START_GAP_M) & (from_robots > 2 * START_GAP_M)
+
+
+def _place_one(rng: np.random.Generator, hi: np.ndarray, harvesters: np.ndarray,
+               taken: np.ndarray) -> np.ndarray | None:
+    """The first of up to TRIES uniform draws that is clear, the generator left just after it; None if none."""
+    left, batch = TRIES, _FIRST_BATCH
+    while left:
+        n = min(batch, left)
+        state = rng.bit_generator.state
+        points = rng.uniform(START_GAP_M, hi, (n, 2))
+        clear = _clear(points, harvesters, taken)
+        if clear.any():
+            first = int(np.argmax(clear))
+            rng.bit_generator.state = state
+            rng.uniform(START_GAP_M, hi, (first + 1, 2))  # consume exactly the tries made, as one by one
+            return points[first]
+        left, batch = left - n, batch * 4
+    return None
+
+
+def noncooperative_starts(size_m: Sequence[float], wet_start: Sequence[float], harvesters: np.ndarray,
+                          count: int, seed: int) -> list[Pose]:
+    """Poses of nc0, nc1, ...: uniform at START_GAP_M from walls and harvesters, twice that apart; NoRoom if full.
+
+    The first n poses are the same whatever the count, so NoRoom(n) means: at most n fit with this seed."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 9999]))
+    hi = np.asarray(size_m, float) - START_GAP_M
+    taken = [np.asarray(wet_start, float)]
+    harvesters = np.asarray(harvesters, float).reshape(-1, 2)
+    starts: list[Pose] = []
+    for placed in range(count):
+        p = _place_one(rng, hi, harvesters, np.array(taken)) if np.all(hi > START_GAP_M) else None
+        if p is None:
+            raise NoRoom(placed)
+        taken.append(p)
+        starts.append((float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi))))
+    return starts
