@@ -20,12 +20,20 @@ class Neighbour:
 
 @dataclass(frozen=True)
 class Observation:
-    """One control tick's view of the world from one robot."""
+    """One control tick's view of the world from one robot.
+
+    `proximity` is what the robot's short-range ring of range sensors sees: the nearest point of each
+    body (robot, harvester, wall) within its range, in the robot's own frame (x ahead, y left), exact in
+    centralized mode and noisy in distributed mode; empty for robots that carry no such ring.
+    `position_sigma_m` is the largest standard deviation of the robot's own position estimate (0 with
+    perfect state)."""
 
     position: Vec
     yaw_rad: float
     velocity: Vec
     neighbours: tuple[Neighbour, ...] = ()
+    proximity: tuple[Vec, ...] = ()
+    position_sigma_m: float = 0.0
 
 
 @dataclass(frozen=True)

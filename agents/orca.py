@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.interface import Floor, Neighbour
+from agents.interface import Disc, Floor, Neighbour
 
 RECIPROCAL = 0.5
 _EPSILON = 1e-5  # RVO_EPSILON: below this two lines count as parallel
@@ -59,22 +59,28 @@ class OrcaParams:
 
 def orca_velocity(position, velocity, preferred, neighbours: Sequence[Neighbour], floor: Floor,
                   params: OrcaParams, responsibility: Mapping[str, float] | None = None,
-                  time_step_s: float = 0.1, include_robots: bool = True) -> np.ndarray:
-    """The collision-free velocity (2,) closest to `preferred`."""
+                  time_step_s: float = 0.1, include_robots: bool = True, static_margin_m: float = 0.0,
+                  sensed: Sequence[Disc] = ()) -> np.ndarray:
+    """The collision-free velocity (2,) closest to `preferred`.
+
+    The floor's walls and discs are kept `static_margin_m` farther than the radius (they are placed by
+    the robot's estimate of itself); `sensed` are static obstacles placed by its own sensors, kept at
+    the radius alone."""
     px, py = float(position[0]), float(position[1])
     v = (float(velocity[0]), float(velocity[1]))
     r = params.radius_m
     inv_step = 1.0 / time_step_s
 
-    lines = wall_lines((px, py), floor.size_m, r, params.obstacle_horizon_s, time_step_s,
+    lines = wall_lines((px, py), floor.size_m, r + static_margin_m, params.obstacle_horizon_s, time_step_s,
                        params.max_speed_mps)
     # RVO2's obstacle range: nothing farther than max speed covers within the horizon can constrain.
     reach = params.obstacle_horizon_s * params.max_speed_mps
-    for disc in floor.obstacles:
-        rel = (disc.position[0] - px, disc.position[1] - py)
-        if math.hypot(*rel) - disc.radius_m - r < reach:
-            lines.append(round_line(rel, v, r + disc.radius_m, 1.0 / params.obstacle_horizon_s, 1.0,
-                                    inv_step, v))
+    for margin, discs in ((static_margin_m, floor.obstacles), (0.0, sensed)):
+        for disc in discs:
+            rel = (disc.position[0] - px, disc.position[1] - py)
+            combined = r + disc.radius_m + margin
+            if math.hypot(*rel) - combined < reach:
+                lines.append(round_line(rel, v, combined, 1.0 / params.obstacle_horizon_s, 1.0, inv_step, v))
     num_static = len(lines)
 
     if include_robots:

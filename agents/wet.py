@@ -12,6 +12,7 @@ from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
 from agents.interface import AgentEvent, Command, Floor, Observation
 from agents.orca import OrcaParams, orca_velocity
 from agents.paths import FloorPaths, Pursuit
+from agents.safety import SafetyConfig, brake, sensed_obstacles, static_margin, threat
 from planner.plan import Plan
 
 Vec = tuple[float, float]
@@ -45,8 +46,11 @@ class WetConfig:
     approach_m: float = 0.3
     # Symmetric ORCA scenes deadlock without a little noise on the preferred velocity.
     noise_mps: float = 0.01
+    # Farther than this from its anchor (pushed, or after an evasion) the robot drives back first.
+    return_m: float = 0.2
     orca: OrcaParams = field(default_factory=OrcaParams)
     drive: DriveLimits = field(default_factory=DriveLimits)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     control_period_s: float = 0.1
 
 
@@ -60,7 +64,10 @@ def stops_from_plan(plan: Plan, beams_deg: Sequence[Sequence[float]]) -> tuple[S
 
 
 class WetAgent:
-    """Follows the plan: drive (ORCA) to the next anchor, turn to each beam, dwell, next; then home."""
+    """Follows the plan: drive (ORCA) to the next anchor, turn to each beam, dwell, next; then home.
+
+    A robot on course to hit it at a stop interrupts the dwell: it evades (ORCA, holding on to the
+    anchor as its goal), drives back, turns to the beam again and dwells for the seconds left."""
 
     def __init__(self, stops: Sequence[Stop], start: Vec, floor: Floor, config: WetConfig = WetConfig(),
                  responsibility: Mapping[str, float] | None = None, robot_id: str = "wet0", seed: int = 0,
@@ -76,6 +83,8 @@ class WetAgent:
         self._stop = 0  # index of the stop being driven to or served; len(stops) means home
         self._dwell = -1  # dwell being turned to or held; -1 while driving
         self._dwell_ends: float | None = None
+        self._remaining: float | None = None  # seconds left of an interrupted dwell
+        self._evade_until: float | None = None  # local time an evasion lasts to, unless threatened again
         self._events: list[AgentEvent] = []
         self._done = False
 
@@ -104,9 +113,10 @@ class WetAgent:
                 return Command()
             self._dwell = 0
             return self._serve(observation, local_time_s)
-        return self._drive(observation, goal)
+        return self._move(observation, goal)
 
-    def _drive(self, observation: Observation, goal: Vec) -> Command:
+    def _move(self, observation: Observation, goal: Vec) -> Command:
+        """Toward the goal along the floor's paths, ORCA among robots, the safety layer below."""
         c = self.config
         target, final = self.pursuit.target(observation.position, goal)
         offset = np.subtract(target, observation.position)
@@ -114,19 +124,48 @@ class WetAgent:
         speed = c.orca.max_speed_mps * (min(1.0, distance / c.approach_m) if final else 1.0)
         noise = self.rng.normal(0.0, c.noise_mps, 2) * speed / c.orca.max_speed_mps
         preferred = offset / max(distance, 1e-9) * speed + noise
+        margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
+        sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity)
         velocity = orca_velocity(observation.position, observation.velocity, preferred,
                                  observation.neighbours, self.floor, c.orca, self.responsibility,
-                                 time_step_s=c.control_period_s)
-        return velocity_command(velocity, observation.yaw_rad, c.drive)
+                                 time_step_s=c.control_period_s, static_margin_m=margin, sensed=sensed)
+        return brake(velocity_command(velocity, observation.yaw_rad, c.drive), observation.proximity, c.safety)
 
     def _serve(self, observation: Observation, local_time_s: float) -> Command:
+        """At a stop: evade a robot on course to hit, drive back if away, else turn and dwell."""
+        anchor = self.stops[self._stop].anchor
+        c = self.config
+        if threat(observation.position, observation.velocity, observation.neighbours, c.orca.radius_m,
+                  self.responsibility, c.safety) is not None:
+            self._interrupt(local_time_s)
+            self._evade_until = local_time_s + c.safety.clear_s
+        if self._evade_until is not None:
+            if local_time_s < self._evade_until:
+                return self._move(observation, anchor)
+            self._evade_until = None
+        if math.dist(observation.position, anchor) > c.return_m:
+            self._interrupt(local_time_s)
+            return self._move(observation, anchor)
+        return self._dwell_step(observation, local_time_s)
+
+    def _interrupt(self, local_time_s: float) -> None:
+        """End the dwell being held, if one is, keeping the seconds it has left."""
+        if self._dwell_ends is None:
+            return
+        self._remaining = max(self._dwell_ends - local_time_s, 0.0)
+        self._dwell_ends = None
+        self._events.append(AgentEvent("dwell_end", self._stop, "interrupted"))
+
+    def _dwell_step(self, observation: Observation, local_time_s: float) -> Command:
         """Turn to the current dwell's heading, hold it for its seconds, then the next dwell or stop."""
         dwell = self.stops[self._stop].dwells[self._dwell]
         error = abs(wrap_angle(dwell.heading_rad - observation.yaw_rad))
         if self._dwell_ends is None:
             if error > self.config.heading_tolerance_rad:
                 return turn_command(dwell.heading_rad, observation.yaw_rad, self.config.drive)
-            self._dwell_ends = local_time_s + dwell.seconds
+            seconds = dwell.seconds if self._remaining is None else self._remaining
+            self._remaining = None
+            self._dwell_ends = local_time_s + seconds
             self._events.append(AgentEvent("dwell_start", self._stop, f"beam {dwell.beam}"))
         if local_time_s < self._dwell_ends:
             # Hold the heading: a push from another robot must not turn the beam away.
@@ -138,4 +177,4 @@ class WetAgent:
             self._dwell = -1
             self._stop += 1
             return Command()
-        return self._serve(observation, local_time_s)
+        return self._dwell_step(observation, local_time_s)

@@ -15,6 +15,7 @@ from testbed.config.scenario import Scenario
 from testbed.log.recorder import Recorder
 from testbed.log.recorder_process import PipedRecorder
 from testbed.log.report import Event, RoundRecord
+from testbed.sim.sensors import PROXIMITY_RANGE_M
 from testbed.sim.world import World
 
 POSE_HZ = 30
@@ -153,7 +154,11 @@ class PhysicsRound:
         velocities = {i: w.velocity(i) for i in self.ids}
         seen = {i: Neighbour(i, poses[i][:2], velocities[i], self.radius[i]) for i in self.ids}
         return {i: Observation(poses[i][:2], poses[i][2], velocities[i],
-                               tuple(n for j, n in seen.items() if j != i)) for i in self.ids}
+                               tuple(n for j, n in seen.items() if j != i), self.proximity(i)) for i in self.ids}
+
+    def proximity(self, robot_id: str) -> tuple[tuple[float, float], ...]:
+        """What a robot's proximity ring sees (only the WET robot carries one), exact."""
+        return tuple(self.world.proximity(robot_id, PROXIMITY_RANGE_M)) if robot_id == WET_ID else ()
 
     # --- ending --------------------------------------------------------------------------------
 

@@ -12,7 +12,10 @@ if TYPE_CHECKING:  # the scenario module pulls in the planner; these modules nee
     from testbed.config.scenario import NetworkConfig, UwbConfig
 
 COMPASS_SIGMA_RAD = math.radians(1.0)  # a calibrated IMU/magnetometer yaw indoors
-LATENCY_JITTER_FRACTION = 0.1  # mean of the exponential queueing delay, as a fraction of the latency
+LATENCY_JITTER_FRACTION = 0.1
+# The WET robot's ring of short-range sensors (bumper-height IR or ultrasound): what it sees and how well.
+PROXIMITY_RANGE_M = 0.3  # surface distance
+PROXIMITY_SIGMA_M = 0.01  # per coordinate, distributed mode  # mean of the exponential queueing delay, as a fraction of the latency
 
 
 @dataclass(frozen=True)
@@ -99,3 +102,18 @@ class Network:
     def arrival_s(self, sent_s: float) -> float | None:
         """When a message sent at `sent_s` arrives, or None when it is dropped."""
         return sent_s + self.latency_s() if self.deliver() else None
+
+
+class ProximitySensor:
+    """Noisy readings of the proximity ring: each point moved by Gaussian noise of `sigma_m` per axis."""
+
+    def __init__(self, rng: np.random.Generator, sigma_m: float = PROXIMITY_SIGMA_M) -> None:
+        self._rng = rng
+        self.sigma_m = sigma_m
+
+    def read(self, points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        """The points as the sensor reports them."""
+        if not points or self.sigma_m <= 0.0:
+            return list(points)
+        noise = self._rng.normal(0.0, self.sigma_m, size=(len(points), 2))
+        return [(float(x + ex), float(y + ey)) for (x, y), (ex, ey) in zip(points, noise, strict=True)]

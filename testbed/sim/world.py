@@ -378,6 +378,26 @@ class World:
         """Current surface distance from the WET robot to the nearest other body."""
         return self._clearance(math.inf)
 
+    def proximity(self, robot_id: str, range_m: float) -> list[tuple[float, float]]:
+        """The nearest point of each body within range_m of a robot's base, in the robot's frame."""
+        cid = self.client_id
+        body = self.bodies[robot_id]
+        lo, hi = pb.getAABB(body, -1, physicsClientId=cid)
+        near = pb.getOverlappingObjects([v - range_m for v in lo], [v + range_m for v in hi],
+                                        physicsClientId=cid) or ()
+        # Each wall is a link of its own; a robot's or harvester's base encloses the rest of it.
+        parts = sorted({(b, link if b == self.walls else -1) for b, link in near if b not in (body, self.floor)})
+        x, y, yaw = self.pose(robot_id)
+        c, s = math.cos(yaw), math.sin(yaw)
+        points = []
+        for other, link in parts:
+            hits = pb.getClosestPoints(body, other, range_m, linkIndexA=-1, linkIndexB=link, physicsClientId=cid)
+            if hits:
+                px, py, _ = min(hits, key=lambda h: h[8])[6]
+                dx, dy = px - x, py - y
+                points.append((c * dx + s * dy, -s * dx + c * dy))
+        return points
+
     # --- contacts -----------------------------------------------------------------------------
 
     def _check_contacts(self) -> None:
