@@ -9,6 +9,7 @@ import pytest
 from testbed.log.messages import (
     AGENT_EVENT_SCHEMA,
     LOGGED,
+    PROXIMITY_SCHEMA,
     AgentEventMessage,
     CmdVel,
     Collisions,
@@ -17,6 +18,7 @@ from testbed.log.messages import (
     HarvesterEnergy,
     HarvesterPower,
     ProcessEntry,
+    Proximity,
     RoundEvent,
     RoundSummary,
     UwbFix,
@@ -30,6 +32,8 @@ EXAMPLES = [
     CmdVel(4.5, 0.2, -1.5),
     AgentEventMessage("arrive", None, "", 7.25),
     AgentEventMessage("dwell_start", 2, "beam 1", 8.0),
+    Proximity(8.0, ((0.25, -0.05), (-0.1, 0.2))),
+    Proximity(8.1, ()),
     HarvesterEnergy((0.0, 0.5, 1e-3)),
     HarvesterEnergy(()),
     HarvesterPower((8.2e-3, 0.0), (3.9e-3, 0.0)),
@@ -42,14 +46,16 @@ EXAMPLES = [
 
 
 def schema_of(cls):
-    return AGENT_EVENT_SCHEMA if cls is AgentEventMessage else schema(cls.SCHEMA)
+    wire_only = {AgentEventMessage: AGENT_EVENT_SCHEMA, Proximity: PROXIMITY_SCHEMA}
+    return wire_only[cls] if cls in wire_only else schema(cls.SCHEMA)
 
 
 def test_every_schema_has_a_class():
     wetbed = {name for name in SCHEMA_FILES if name.startswith("wetbed.") and not name.startswith("wetbed.plan")}
     assert {cls.SCHEMA for cls in LOGGED} == wetbed
-    assert {type(m) for m in EXAMPLES} == {*LOGGED, AgentEventMessage}
+    assert {type(m) for m in EXAMPLES} == {*LOGGED, AgentEventMessage, Proximity}
     jsonschema.Draft202012Validator.check_schema(AGENT_EVENT_SCHEMA)
+    jsonschema.Draft202012Validator.check_schema(PROXIMITY_SCHEMA)
 
 
 @pytest.mark.parametrize("msg", EXAMPLES, ids=lambda m: type(m).__name__)

@@ -19,7 +19,7 @@ What the emulated network adds to a message travels in an `Envelope`, beside the
 
 Enveloped, one JSON object per Zenoh sample: `/robots/<id>/uwb` (a `UwbFix` with the compass
 heading), `/robots/<id>/cmd_vel` (`CmdVel`), `/robots/<id>/estimate` and `/near/<cx>_<cy>/<id>`
-(`Estimate`). Bare, because a testbed sends them reliably: `/robots/wet0/events` (`AgentEventMessage`),
+(`Estimate`), `/robots/wet0/proximity` (`Proximity`). Bare, because a testbed sends them reliably: `/robots/wet0/events` (`AgentEventMessage`),
 `/clock` and `/ctl/*`. The log never holds envelopes: it records each payload at the simulated time
 it was sent, applied or received.
 """
@@ -178,6 +178,34 @@ class AgentEventMessage:
     def from_json(cls, data: Mapping[str, Any]) -> Self:
         """The message from a JSON object."""
         return cls(data["kind"], data["stop"], data.get("detail", ""), data["stamp_local_s"])
+
+
+PROXIMITY_SCHEMA: Json = json.loads(
+    (resources.files("testbed") / "schemas" / "wetbed.Proximity.json").read_text(encoding="utf-8"))
+
+
+@dataclass(frozen=True, slots=True)
+class Proximity:
+    """What a robot's proximity ring sees -> /robots/<id>/proximity (wire only, the WET robot's)."""
+
+    SCHEMA: ClassVar[str] = "wetbed.Proximity"
+
+    stamp_local_s: float
+    points: tuple[tuple[float, float], ...]
+
+    @staticmethod
+    def topic(robot_id: str) -> str:
+        """The topic of a robot's proximity readings."""
+        return f"/robots/{robot_id}/proximity"
+
+    def to_json(self) -> Json:
+        """The message as a JSON object."""
+        return {"stamp_local_s": self.stamp_local_s, "points": [list(p) for p in self.points]}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Self:
+        """The message from a JSON object."""
+        return cls(data["stamp_local_s"], tuple((float(x), float(y)) for x, y in data["points"]))
 
 
 # -- the harvesters' and the round's topics ------------------------------------------------------

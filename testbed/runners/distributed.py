@@ -67,6 +67,8 @@ UNCERTAINTY_SIGMAS = 1.0
 REACH_MARGIN_M = 0.5
 # An estimate this old (local seconds since it arrived) is dropped: its robot went out of reach.
 NEIGHBOUR_STALE_S = 1.0
+# A proximity reading this old (local seconds since it was taken) no longer describes the surroundings.
+PROXIMITY_STALE_S = 0.3
 # A robot sleeps to its next tick, but wakes at least this often (wall) to follow simulated time.
 MAX_SLEEP_S = 0.05
 MIN_SLEEP_S = 0.001

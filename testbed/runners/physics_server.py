@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from agents.interface import AgentEvent, Command
 from testbed.config.roster import WET_ID
 from testbed.config.scenario import Scenario
-from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, UwbFix
+from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, Proximity, UwbFix
 from testbed.log.report import RoundRecord
 from testbed.runners.distributed import (
     CLOCK_HZ,
@@ -28,7 +28,7 @@ from testbed.runners.distributed import (
     robot_clock,
 )
 from testbed.sim.physics_round import PhysicsRound
-from testbed.sim.sensors import Compass, Network, UwbSensor
+from testbed.sim.sensors import PROXIMITY_RANGE_M, Compass, Network, ProximitySensor, UwbSensor
 from testbed.transport.bus import BusLike, MailboxLike
 
 # Pacing sleeps only when the world is at least this far (wall seconds) ahead of its schedule.
@@ -65,6 +65,9 @@ class PhysicsServer:
         self.sensors = {i: UwbSensor(scenario.uwb, rng_for(seed, f"uwb/{i}")) for i in self.ids}
         self.compasses = {i: Compass(rng_for(seed, f"compass/{i}")) for i in self.ids}
         self.uwb_every = max(1, round(self.world.physics_hz / scenario.uwb.rate_hz))
+        # The proximity ring is read once per control tick; only the WET robot carries one.
+        self.proximity = {WET_ID: ProximitySensor(rng_for(seed, f"proximity/{WET_ID}"))}
+        self.proximity_every = max(1, self.world.physics_hz // scenario.testbed.control_hz)
         self.clock_every = max(1, self.world.physics_hz // CLOCK_HZ)
         self.limit_s = scenario.testbed.max_round_s
         # What arrived, held back until its emulated arrival (simulated time).
@@ -108,6 +111,7 @@ class PhysicsServer:
                                               f"testbed.max_round_s = {self.limit_s:g} s")
         self._publish_clock(t)
         self._publish_uwb(t)
+        self._publish_proximity(t)
         self._step()
         return None
 
@@ -211,6 +215,18 @@ class PhysicsServer:
             if net.deliver():
                 heard = UwbFix(stamp, fix.x_m, fix.y_m, fix.outlier, self.compasses[i].yaw(yaw))
                 self.bus.publish(UwbFix.topic(i), Envelope(heard, t, net.latency_s()).to_json())
+
+    def _publish_proximity(self, t: float) -> None:
+        """Once per control tick, what each proximity ring sees, noisy, stamped on its robot's clock,
+        unless the network drops it."""
+        if self.world.steps % self.proximity_every:
+            return
+        for i, sensor in self.proximity.items():
+            if not self.net.deliver():
+                continue
+            points = sensor.read(self.world.proximity(i, PROXIMITY_RANGE_M))
+            reading = Proximity(self.clocks[i].local(t), tuple(points))
+            self.bus.publish(Proximity.topic(i), Envelope(reading, t, self.net.latency_s()).to_json())
 
     def _step(self) -> None:
         """One physics step, then sleep as far as the world is ahead of `speed` times wall time."""

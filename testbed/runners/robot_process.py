@@ -13,6 +13,7 @@ planner's search (a test checks).
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -21,7 +22,7 @@ from agents.estimator import UwbFilter, largest_sigma
 from agents.interface import Command, Neighbour, Observation
 from testbed.config.roster import make_agent, orca_params
 from testbed.config.scenario import Scenario
-from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, UwbFix
+from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, Proximity, UwbFix
 from testbed.runners.distributed import (
     CLOCK_AHEAD_S,
     CLOCK_HZ,
@@ -30,6 +31,7 @@ from testbed.runners.distributed import (
     MAX_SLEEP_S,
     MIN_SLEEP_S,
     NEIGHBOUR_STALE_S,
+    PROXIMITY_STALE_S,
     REACH_MARGIN_M,
     UNCERTAINTY_SIGMAS,
     Inbox,
@@ -109,6 +111,8 @@ class RobotProcess:
         # Held back until their emulated arrival: own fixes, and (robot, estimate) of the others.
         self.fixes: Inbox[UwbFix] = Inbox()
         self.others: Inbox[tuple[str, Estimate]] = Inbox()
+        self.readings: Inbox[Proximity] = Inbox()
+        self.proximity: Proximity | None = None  # the latest reading arrived
         self.stopped = threading.Event()
         self._wait = self.stopped.wait if wait is None else wait
         # other robot -> (local arrival time, x, y, vx, vy, largest position sigma)
@@ -116,9 +120,11 @@ class RobotProcess:
         self.filter_local: float | None = None  # local time the filter's state is at
         self.compass: tuple[float, float] | None = None  # (local time, yaw) of the latest fix
         self.yaw_rate = 0.0  # the latest command's
+        self.speed = 0.0  # the latest command's
         # Subscribed to by _initialize: /clock, this robot's fixes and the cells near it.
         self._clock_box: MailboxLike
         self._fix_box: MailboxLike
+        self._proximity_box: MailboxLike
         self.near: NearEstimates
 
     def run(self) -> None:
@@ -148,6 +154,7 @@ class RobotProcess:
         bus = self.bus
         self._clock_box = bus.mailbox("/clock")
         self._fix_box = bus.mailbox(UwbFix.topic(self.robot_id))
+        self._proximity_box = bus.mailbox(Proximity.topic(self.robot_id))
         self.near = NearEstimates(bus, self.reach_m)
         bus.subscribe("/ctl/stop", lambda topic, msg: self.stopped.set())
         bus.declare_alive(self.robot_id)
@@ -161,6 +168,9 @@ class RobotProcess:
         for _, data in self._fix_box.drain():
             fix = Envelope.from_json(data, UwbFix)
             self.fixes.put(fix.arrive_s, fix.msg)
+        for _, data in self._proximity_box.drain():
+            reading = Envelope.from_json(data, Proximity)
+            self.readings.put(reading.arrive_s, reading.msg)
         for other, data in self.near.drain():
             if other != self.robot_id:
                 estimate = Envelope.from_json(data, Estimate)
@@ -170,6 +180,8 @@ class RobotProcess:
         """A control tick at simulated time `now`, local time `local`."""
         self._take_fixes(now)
         self._take_estimates(now, local)
+        for _, reading in self.readings.due(now):
+            self.proximity = reading
         self.timer.advance()
         filter_local, compass = self.filter_local, self.compass
         if filter_local is None or compass is None:
@@ -177,7 +189,7 @@ class RobotProcess:
         yaw = self._predict(local, filter_local, compass)
         self.near.follow(*self.estimator.position)
         command = self.agent.step(self._observe(local, yaw), local)
-        self.yaw_rate = command.omega_rps
+        self.yaw_rate, self.speed = command.omega_rps, command.v_mps
         self._publish_command(command, now, local)
         self._publish_estimate(now, local, yaw)
         self._publish_events(local)
@@ -224,7 +236,19 @@ class RobotProcess:
             Neighbour(o, (x + vx * (local - t0), y + vy * (local - t0)), (vx, vy),
                       radius + UNCERTAINTY_SIGMAS * (own_sigma + sigma))
             for o, (t0, x, y, vx, vy, sigma) in sorted(self.latest.items()))
-        return Observation(self.estimator.position, yaw, self.estimator.velocity, neighbours)
+        return Observation(self.estimator.position, yaw, self.estimator.velocity, neighbours,
+                           self._sensed(local), own_sigma)
+
+    def _sensed(self, local: float) -> tuple[tuple[float, float], ...]:
+        """The latest proximity reading, carried to `local` by the robot's own commanded motion since."""
+        reading = self.proximity
+        if reading is None or not 0.0 <= local - reading.stamp_local_s <= PROXIMITY_STALE_S:
+            return ()
+        dt = local - reading.stamp_local_s
+        turn, ahead = self.yaw_rate * dt, self.speed * dt
+        c, s = math.cos(turn), math.sin(turn)
+        # In the robot's frame now: back by the distance driven, then turned back by the angle turned.
+        return tuple((c * (x - ahead) + s * y, -s * (x - ahead) + c * y) for x, y in reading.points)
 
     def _publish_command(self, command: Command, now: float, local: float) -> None:
         """Send the tick's command, stamped on the local clock."""
