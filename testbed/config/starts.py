@@ -18,7 +18,7 @@ Pose = tuple[float, float, float]
 # Noncooperative robots start at least this far from harvesters, walls, each other and the WET robot.
 START_GAP_M = 0.6
 TRIES = 10000  # random tries per robot before the floor is declared full
-_FIRST_BATCH = 8  # tries drawn at once, growing fourfold: most robots are placed at the first try
+_FIRST_BATCH = 1  # tries drawn at once, growing eightfold: most robots are placed at the first try
 
 
 class NoRoom(BadInputError):
@@ -31,9 +31,15 @@ class NoRoom(BadInputError):
 
 def _clear(points: np.ndarray, harvesters: np.ndarray, taken: np.ndarray) -> np.ndarray:
     """Which points are far enough from every harvester and every robot placed so far."""
-    from_harvesters = np.linalg.norm(points[:, None, :] - harvesters[None], axis=2).min(axis=1, initial=np.inf)
-    from_robots = np.linalg.norm(points[:, None, :] - taken[None], axis=2).min(axis=1, initial=np.inf)
-    return (from_harvesters > START_GAP_M) & (from_robots > 2 * START_GAP_M)
+    with np.errstate(over="ignore"):  # a floor of 1e308 m: distances beyond a float are far enough
+        return _far(points, harvesters, START_GAP_M) & _far(points, taken, 2 * START_GAP_M)
+
+
+def _far(points: np.ndarray, others: np.ndarray, gap: float) -> np.ndarray:
+    """Which points are farther than `gap` from all of `others`."""
+    dx = points[:, 0, None] - others[None, :, 0]
+    dy = points[:, 1, None] - others[None, :, 1]
+    return np.min(dx * dx + dy * dy, axis=1, initial=np.inf) > gap * gap
 
 
 def _place_one(rng: np.random.Generator, hi: np.ndarray, harvesters: np.ndarray,
@@ -47,10 +53,11 @@ def _place_one(rng: np.random.Generator, hi: np.ndarray, harvesters: np.ndarray,
         clear = _clear(points, harvesters, taken)
         if clear.any():
             first = int(np.argmax(clear))
-            rng.bit_generator.state = state
-            rng.uniform(START_GAP_M, hi, (first + 1, 2))  # consume exactly the tries made, as one by one
+            if first + 1 < n:
+                rng.bit_generator.state = state
+                rng.uniform(START_GAP_M, hi, (first + 1, 2))  # consume exactly the tries made, as one by one
             return points[first]
-        left, batch = left - n, batch * 4
+        left, batch = left - n, batch * 8
     return None
 
 
