@@ -19,6 +19,7 @@ import re
 import tomllib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import MISSING, Field, dataclass, field, fields, is_dataclass, replace
+from datetime import date, time
 from functools import cache
 from pathlib import Path
 from types import UnionType
@@ -42,18 +43,24 @@ UNITLESS = "-"
 # Marks a required key (as a default) and an absent value (as what was got).
 _MISSING: Any = object()
 _MAX_SHOWN = 120
+# TOML's integers are 64-bit; tomllib reads longer ones, which would overflow a float downstream.
+_INT64 = (-(2**63), 2**63 - 1)
 
 
 def free_space_pathloss_1m_db(frequency_hz: float) -> float:
     """Pathloss at 1 m used when [channel] pathloss_1m_db is not given: 32.4 + 20 log10(f / 1 GHz)."""
-    return 32.4 + 20.0 * math.log10(frequency_hz / 1e9)
+    ghz = frequency_hz / 1e9
+    return 32.4 + 20.0 * (math.log10(ghz) if ghz > 0.0 else math.log10(frequency_hz) - 9.0)  # 5e-324 Hz
 
 
 def _show(value: object) -> str:
     """What was found, as one short line."""
     if value is _MISSING:
         return "nothing"
-    text = " ".join(repr(value).split())
+    try:
+        text = value.isoformat() if isinstance(value, (date, time)) else " ".join(repr(value).split())
+    except RecursionError:
+        text = f"a {type(value).__name__} nested too deeply to show"
     return text if len(text) <= _MAX_SHOWN else text[: _MAX_SHOWN - 3] + "..."
 
 
@@ -75,10 +82,10 @@ class ScenarioError(BadInputError):
         self.got = None if got is _MISSING else got
         self.reason = reason
         if key is None:
-            message = f"{file}: {' '.join(str(reason).split())}"
+            message = f"{file}: {reason}"
         else:
             message = f"{file}: {key}: expected {expected}, got {_show(got)}"
-        super().__init__(message)
+        super().__init__(" ".join(message.split()))
 
 
 # --- how keys are declared --------------------------------------------------------------------
@@ -416,6 +423,11 @@ def _is_integer(value: object) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
+def _fits_toml(value: object) -> bool:
+    """Whether a number can be TOML's: an integer of 64 bits (a longer one would overflow a float)."""
+    return not isinstance(value, numbers.Integral) or _INT64[0] <= int(value) <= _INT64[1]
+
+
 def _within(value: float, rules: KeySpec) -> bool:
     return ((rules.gt is None or value > rules.gt) and (rules.ge is None or value >= rules.ge)
             and (rules.le is None or value <= rules.le))
@@ -469,6 +481,15 @@ def _expected(hint: Any, rules: KeySpec) -> str:
     return _describe("an integer" if hint is int else "a number", rules)
 
 
+def _is_text(value: str) -> bool:
+    """Whether a string can be written out (as UTF-8): TOML's \\ud800 escapes read as lone surrogates."""
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def _convert(hint: Any, rules: KeySpec, raw: Any) -> Any:
     """`raw` as a value of `hint` within the bounds and choices, or _MISSING."""
     if get_origin(hint) is tuple:
@@ -479,12 +500,12 @@ def _convert(hint: Any, rules: KeySpec, raw: Any) -> Any:
     if hint is bool:
         return raw if isinstance(raw, bool) else _MISSING
     if hint is str:
-        fits = isinstance(raw, str) and raw and (not rules.choices or raw in rules.choices)
+        fits = isinstance(raw, str) and raw and _is_text(raw) and (not rules.choices or raw in rules.choices)
         return raw if fits else _MISSING
     if hint is int:
-        return int(raw) if _is_integer(raw) and _within(raw, rules) else _MISSING
+        return int(raw) if _is_integer(raw) and _fits_toml(raw) and _within(raw, rules) else _MISSING
     if hint is float:
-        fits = _is_number(raw) and math.isfinite(raw) and _within(raw, rules)
+        fits = _is_number(raw) and _fits_toml(raw) and math.isfinite(raw) and _within(raw, rules)
         return float(raw) if fits else _MISSING
     raise TypeError(f"a scenario key cannot be of type {hint!r}")
 
@@ -553,8 +574,9 @@ def _read_table(cls: type, data: Mapping[str, Any], at: _At, base: Any = None,
         else:
             values[f.name] = _read_key(f, _hints(cls)[f.name], rules, raw, at, base)
     for name, value in data.items():
-        if name not in names:
-            raise at.fail(name, f"a known key ({', '.join(names)})", value)
+        if name not in names:  # named as TOML would write it: quoted unless bare
+            shown = name if isinstance(name, str) and _BARE_KEY.fullmatch(name) else json.dumps(str(name))
+            raise at.fail(shown, f"a known key ({', '.join(names)})", value)
     return cls(**values)
 
 
@@ -606,7 +628,8 @@ def _read_value(hint: Any, rules: KeySpec, raw: Any, at: _At, name: str) -> Any:
         return tuple(_read_value(item, rules, v, at, f"{name}[{i}]") for i, v in enumerate(raw))
     value = _convert(hint, rules, raw)
     if value is _MISSING:
-        raise at.fail(name, _expected(hint, rules), raw)
+        too_long = "" if _fits_toml(raw) else " (TOML's integers are of 64 bits)"
+        raise at.fail(name, _expected(hint, rules) + too_long, raw)
     problem = rules.check(value, at.tables) if rules.check else None
     if problem:
         raise at.fail(name, problem, raw)
@@ -629,7 +652,7 @@ def load(path: str | Path) -> Scenario:
     file = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not UTF-8, or a NUL in the path
         raise ScenarioError(file, reason=f"cannot read: {exc}") from exc
     return loads(text, file, path=file)
 
@@ -640,6 +663,11 @@ def loads(text: str, file: str = "<text>", *, path: str | None = None) -> Scenar
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, reason=f"not valid TOML: {exc}") from exc
+    except ValueError as exc:  # Python's own limit on the digits of an integer
+        raise ScenarioError(file, reason="not valid TOML: an integer of thousands of digits "
+                            "(TOML's integers are of 64 bits)") from exc
+    except RecursionError as exc:
+        raise ScenarioError(file, reason="not valid TOML: arrays or tables nested too deeply") from exc
     return _build(data, file, path if path is not None else _file_path(file), text)
 
 
