@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +92,7 @@ def test_minimal_file_has_every_default(tmp_path: Path) -> None:
     assert p.dbscan_eps_m == (0.6, 1.0, 1.5, 2.2, 3.0) and p.grid_spacing_m == Problem.grid_spacing_m
     assert (p.search_kicks, p.search_moves_per_pass, p.time_limit_s) == (SearchBudget.kicks, SearchBudget.moves_per_pass, None)
     t = s.testbed
-    assert (t.physics_hz, t.control_hz, t.arrival_tolerance_m, t.max_round_s) == (240, 10, 0.1, 1800)
+    assert (t.physics_hz, t.control_hz, t.arrival_tolerance_m, t.max_round_s, t.stall_s) == (240, 10, 0.1, 1800, 120)
     assert isinstance(t.physics_hz, int) and isinstance(t.max_round_s, float)
     u = s.uwb
     assert (u.rate_hz, u.sigma_m, u.outlier_probability, u.outlier_bias_m, u.dropout_probability) == (
@@ -123,7 +124,7 @@ def test_every_table_is_read() -> None:
         "testbed.physics_hz": 120,
         "uwb.sigma_m": 0,
         "clocks.jitter_ms": 0.5,
-        "network.drop_probability": 1,
+        "network.drop_probability": 0.5,
         "uav.speed_mps": 8,
         "world.channel": {"exponent": 2.0},
         "world.harvester_model": {"p_max_w": 0.01},
@@ -132,7 +133,7 @@ def test_every_table_is_read() -> None:
     assert s.harvesters.model.tau == 300.0 and s.noncooperative.behaviour == "oblivious"
     assert s.planner.time_limit_s == 2.5 and s.planner.dbscan_eps_m == (1.0, 2.0)
     assert s.testbed.physics_hz == 120 and s.uwb.sigma_m == 0.0 and s.clocks.jitter_ms == 0.5
-    assert s.network.drop_probability == 1.0 and s.uav.speed_mps == 8.0
+    assert s.network.drop_probability == 0.5 and s.uav.speed_mps == 8.0
     # Partial [world] tables take the rest from the planner's models.
     assert s.world.channel == Channel(s.channel.pathloss_1m_db, 2.0, 6.0)
     assert s.world.harvester_model == HarvesterCurve(0.01, 6.4e-5, 300.0, 0.29)
@@ -146,9 +147,9 @@ def test_world_energy_defaults_to_the_planners_models() -> None:
     assert s.world_energy() == s.problem().energy
 
 
-def test_edges_of_the_area_are_allowed() -> None:
+def test_bodies_may_touch_the_walls() -> None:
     s = scenario_from_dict(changed({
-        "wet_robot.start": [0, 0], "harvesters.positions": [[10, 8], [0, 8], [10, 0]]}))
+        "wet_robot.start": [0.18, 0.18], "harvesters.positions": [[9.95, 7.95], [0.05, 7.95], [9.95, 0.05]]}))
     assert s.harvester_array().shape == (3, 2)
 
 
@@ -255,8 +256,10 @@ BAD = [
     ({"transmitter.beams_deg": [[0, 20]], "planner.beam_margin_deg": 10}, "planner.beam_margin_deg"),
     # defaults are checked against the keys given before them
     ({"transmitter.beams_deg": [[0, 9]]}, "planner.beam_margin_deg"),
-    ({"area.size_m": [0.6, 20], "wet_robot.start": [0.1, 0.1], "harvesters.positions": [[0.2, 0.2]]},
-     "planner.wall_clearance_m"),
+    ({"area.size_m": [0.6, 20], "wet_robot.start": [0.3, 0.5], "harvesters.positions": [[0.3, 10]],
+      "noncooperative.count": 0}, "planner.wall_clearance_m"),
+    ({"area.size_m": [2, 2], "wet_robot.start": [0.5, 0.5], "harvesters.positions": [[1.5, 1.5]]},
+     "noncooperative.count"),
     # choices
     ({"noncooperative.behaviour": "chaotic"}, "noncooperative.behaviour"),
     # plug-in agents: the form only
@@ -456,3 +459,129 @@ def test_the_walker_reads_any_declared_dataclass() -> None:
         with pytest.raises(ScenarioError) as info:
             read(data)
         assert (info.value.key, info.value.expected) == (key, expected)
+
+
+# --- keys fine one by one, impossible together -------------------------------------------------
+
+CONFLICTS = [
+    # bodies inside each other or inside the walls
+    ({"wet_robot.start": [0.1, 4]}, "wet_robot.start", ["area.size_m", "0.18 m"]),
+    ({"wet_robot.start": [9.9, 4]}, "wet_robot.start", ["area.size_m"]),
+    ({"harvesters.positions": [[1, 1], [0.03, 5]]}, "harvesters.positions[1]", ["area.size_m", "0.05 m"]),
+    ({"harvesters.positions": [[1, 1], [5, 7.99]]}, "harvesters.positions[1]", ["area.size_m"]),
+    ({"harvesters.positions": [[1, 1], [0.5, 0.5]]}, "harvesters.positions[1]", ["wet_robot.start", "0.23 m"]),
+    ({"harvesters.positions": [[1, 1], [0.6, 0.65]]}, "harvesters.positions[1]", ["wet_robot.start"]),
+    ({"harvesters.positions": [[1, 1], [2, 2], [1, 1]]}, "harvesters.positions[2]",
+     ["harvesters.positions[0]", "0.1 m"]),
+    ({"harvesters.positions": [[1, 1], [2, 2], [3, 3], [2.06, 2.05]]}, "harvesters.positions[3]",
+     ["harvesters.positions[1]"]),
+    ({"planner.min_anchor_clearance_m": 0.2}, "planner.min_anchor_clearance_m", ["0.23 m"]),
+    ({"planner.wall_clearance_m": 0.1}, "planner.wall_clearance_m", ["0.18 m"]),
+    # more robots than the floor holds
+    ({"noncooperative.count": 60}, "noncooperative.count", ["area.size_m", "harvesters.positions",
+                                                           "wet_robot.start", "seed 1", "no room"]),
+    ({"area.size_m": [2, 2], "harvesters.positions": [[1.5, 1.5]]}, "noncooperative.count",
+     ["area.size_m", "(the default)"]),
+    ({"noncooperative.count": 1001, "area.size_m": [500, 500]}, "noncooperative.count", ["[0, 1000]"]),
+    # rates
+    ({"testbed.control_hz": 500}, "testbed.control_hz", ["testbed.physics_hz (240)"]),
+    ({"testbed.physics_hz": 100, "testbed.control_hz": 30}, "testbed.control_hz", ["testbed.physics_hz (100)"]),
+    ({"uwb.rate_hz": 241}, "uwb.rate_hz", ["testbed.physics_hz (240)"]),
+    ({"testbed.physics_hz": 20, "testbed.control_hz": 20, "uwb.rate_hz": 25}, "uwb.rate_hz",
+     ["testbed.physics_hz (20)"]),
+    ({"testbed.stall_s": 0.1}, "testbed.stall_s", ["testbed.control_hz", "0.1 s"]),
+    # probabilities that leave nothing of a round
+    ({"network.drop_probability": 1}, "network.drop_probability", ["[0, 1)"]),
+    ({"uwb.dropout_probability": 1.0}, "uwb.dropout_probability", ["[0, 1)"]),
+    ({"uwb.outlier_probability": 1}, "uwb.outlier_probability", ["[0, 1)"]),
+    ({"clocks.drift_ppm_max": 1e6}, "clocks.drift_ppm_max", ["[0, 1000000)"]),
+]
+
+
+@pytest.mark.parametrize(("changes", "key", "named"), CONFLICTS, ids=[key for _, key, _ in CONFLICTS])
+def test_impossible_combinations_are_one_line_naming_the_keys(tmp_path: Path, changes: dict, key: str,
+                                                               named: list[str]) -> None:
+    path = write(tmp_path, to_toml(changed(changes)), name="together.toml")
+    with pytest.raises(ScenarioError) as info:
+        load(path)
+    message = str(info.value)
+    assert info.value.key == key and message.startswith(f"{path}: {key}: expected ")
+    assert all(word in message for word in named), message
+    assert "\n" not in message and len(message) < 400
+
+
+def test_conflict_messages() -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"harvesters.positions": [[1, 1], [2, 2], [1.05, 1.02]]}), file="s.toml")
+    assert str(info.value) == ("s.toml: harvesters.positions[2]: expected a point at least 0.1 m from "
+                               "harvesters.positions[0] [1.0, 1.0] (two harvesters' 0.05 m radii), got [1.05, 1.02]")
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"testbed.control_hz": 500}), file="s.toml")
+    assert str(info.value) == ("s.toml: testbed.control_hz: expected a divisor of testbed.physics_hz (240), so "
+                               "that every control tick is a whole number of physics steps, got 500")
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"harvesters.positions": [[0.6, 0.6]]}), file="s.toml")
+    assert str(info.value) == ("s.toml: harvesters.positions[0]: expected a point at least 0.23 m from "
+                               "wet_robot.start [0.5, 0.5] (the WET robot's 0.18 m radius plus the harvester's "
+                               "0.05 m), got [0.6, 0.6]")
+
+
+def test_the_radii_are_the_bodies() -> None:
+    from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
+
+    r, h = ROBOT_RADIUS_M, HARVESTER_RADIUS_M
+    apart = scenario_from_dict(changed({"wet_robot.start": [r, r], "harvesters.positions": [
+        [2 * r + h + 0.001, r], [9.0, 2.0], [9.0, 2.0 + 2 * h + 0.001], [10 - h, 8 - h]]}))
+    assert len(apart.harvesters.positions) == 4
+    for point in ([r - 0.001, 1.0], [1.0, 8 - r + 0.001]):
+        with pytest.raises(ScenarioError, match="wet_robot.start"):
+            scenario_from_dict(changed({"wet_robot.start": point}))
+
+
+def test_what_fits_on_the_floor_is_what_the_roster_places() -> None:
+    from testbed.config.roster import robot_starts
+
+    crowded = changed({"noncooperative.count": 60})
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(crowded)
+    most = int(str(info.value).split("expected at most ")[1].split(":")[0])
+    crowded["noncooperative"]["count"] = most
+    s = scenario_from_dict(crowded)
+    assert len(robot_starts(s, s.seed)) == most + 1
+
+
+def test_many_robots_on_a_big_floor_and_a_short_round_are_fine() -> None:
+    s = scenario_from_dict(changed({"area.size_m": [45, 45], "noncooperative.count": 100,
+                                    "testbed.max_round_s": 1.0, "testbed.stall_s": 0.5}))
+    assert s.noncooperative.count == 100 and s.testbed.stall_s == 0.5
+    assert scenario_from_dict(BASE).testbed.stall_s == 120.0
+
+
+@pytest.mark.parametrize(("changes", "key"), [
+    ({"seed": 2**64}, "seed"), ({"testbed.max_round_s": 10**30}, "testbed.max_round_s"),
+    ({"name": "\ud800"}, "name"),
+])
+def test_values_toml_cannot_carry(changes: dict, key: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed(changes))
+    assert info.value.key == key
+
+
+def test_an_unknown_key_is_named_as_toml_writes_it() -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed({"testbed.bad key\u2028x": 1}))
+    assert info.value.key == 'testbed."bad key\\u2028x"' and "\u2028" not in str(info.value)
+
+
+def test_every_key_is_documented_in_its_table() -> None:
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
+    tables: dict[str, str] = {}
+    for section in re.split(r"(?m)^#{3,4} ", doc.split("## Keys by table", 1)[1].split("\n## ", 1)[0]):
+        header = section.split("\n", 1)[0]
+        named = re.search(r"`\[([\w.]+)\]`", header)
+        tables[named.group(1) if named else "" if header.startswith("Top level") else header] = section
+    for k in KEYS:
+        if isinstance(k.default, SameAs):  # [world]'s tables, documented as "the keys of [channel]"
+            continue
+        table, _, leaf = k.key.rpartition(".")
+        assert f"| `{leaf}` |" in tables[table], k.key

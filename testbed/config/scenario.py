@@ -7,7 +7,9 @@ time_limit_s, the table [uav] (speed_mps, power_w) for the UAV baseline, and [we
 
 Every key is one dataclass field: its type, and a KeySpec in its metadata (unit, meaning,
 bounds, checks against keys read before it), say what the file may hold. One walker reads a
-TOML table against a dataclass; `scenario_keys()` lists every key for the documentation.
+TOML table against a dataclass; `scenario_keys()` lists every key for the documentation. What a
+check cannot see (two keys of one table, two items of one list) is left to the RULES, run on the
+whole scenario once it is read.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, Motio
 from planner.plan import Plan, plan_from_json
 from planner.plugins import PluginError, split_reference
 from planner.problem import Problem, SearchBudget
+from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
+from testbed.config.starts import START_GAP_M, NoRoom, noncooperative_starts
 
 Point = tuple[float, float]
 
@@ -45,6 +49,7 @@ _MISSING: Any = object()
 _MAX_SHOWN = 120
 # TOML's integers are 64-bit; tomllib reads longer ones, which would overflow a float downstream.
 _INT64 = (-(2**63), 2**63 - 1)
+MAX_NONCOOPERATIVE = 1000  # the floor check places every robot when the scenario is read
 
 
 def free_space_pathloss_1m_db(frequency_hz: float) -> float:
@@ -75,6 +80,7 @@ class ScenarioError(BadInputError):
         got: object = _MISSING,
         *,
         reason: str | None = None,
+        default: bool = False,
     ) -> None:
         self.file = file
         self.key = key
@@ -84,7 +90,7 @@ class ScenarioError(BadInputError):
         if key is None:
             message = f"{file}: {reason}"
         else:
-            message = f"{file}: {key}: expected {expected}, got {_show(got)}"
+            message = f"{file}: {key}: expected {expected}, got {_show(got)}" + (" (the default)" * default)
         super().__init__(" ".join(message.split()))
 
 
@@ -104,6 +110,7 @@ class KeySpec:
     gt: float | None = None  # bounds and check apply to each item of a list of any length
     ge: float | None = None
     le: float | None = None
+    lt: float | None = None
     choices: tuple[str, ...] = ()
     check: Check | None = None
     toml: str | None = None  # the key's name in the file, when not the field's
@@ -137,11 +144,51 @@ _NOT_A_KEY: dict[str, None] = {"spec": None}
 # --- checks across keys -----------------------------------------------------------------------
 
 
-def _inside_area(point: Point, tables: Mapping[str, Any]) -> str | None:
-    w, h = tables["area"].size_m
-    if 0.0 <= point[0] <= w and 0.0 <= point[1] <= h:
+def _inside_walls(radius: float, body: str) -> Check:
+    """A check that a body of `radius` centred on the point stands inside the area, clear of its walls."""
+    def check(point: Point, tables: Mapping[str, Any]) -> str | None:
+        w, h = tables["area"].size_m
+        if radius <= point[0] <= w - radius and radius <= point[1] <= h - radius:
+            return None
+        return (f"a point at least {radius:g} m ({body}'s radius) inside the walls of area.size_m, "
+                f"in [{radius:g}, {w - radius:g}] x [{radius:g}, {h - radius:g}]")
+    return check
+
+
+_robot_inside_walls = _inside_walls(ROBOT_RADIUS_M, "the WET robot")
+_harvester_inside_walls = _inside_walls(HARVESTER_RADIUS_M, "a harvester")
+
+
+def _clear_of_start(point: Point, tables: Mapping[str, Any]) -> str | None:
+    """A harvester not under the WET robot at its start."""
+    start, gap = tables["wet_robot"].start, ROBOT_RADIUS_M + HARVESTER_RADIUS_M
+    if math.dist(point, start) >= gap:
         return None
-    return f"a point inside the area [0, {w:g}] x [0, {h:g}]"
+    return (f"a point at least {gap:g} m from wet_robot.start {_show(list(start))} "
+            f"(the WET robot's {ROBOT_RADIUS_M:g} m radius plus the harvester's {HARVESTER_RADIUS_M:g} m)")
+
+
+def _harvester_place(point: Point, tables: Mapping[str, Any]) -> str | None:
+    """A harvester clear of the walls and of the WET robot's start."""
+    return _harvester_inside_walls(point, tables) or _clear_of_start(point, tables)
+
+
+def _fits_on_floor(count: int, tables: Mapping[str, Any]) -> str | None:
+    """Whether the start placement of the roster finds room for `count` robots with the scenario's seed."""
+    seed, harvesters = tables["seed"], np.array(tables["harvesters"].positions, dtype=float)
+    try:
+        noncooperative_starts(tables["area"].size_m, tables["wet_robot"].start, harvesters, count, seed)
+    except NoRoom as full:
+        return (f"at most {full.placed}: no room on the floor for more with seed {seed} "
+                f"(area.size_m, harvesters.positions, wet_robot.start; each starts {START_GAP_M:g} m from "
+                f"the walls and harvesters and {2 * START_GAP_M:g} m from the other robots)")
+    return None
+
+
+def _below_physics_rate(rate: float, tables: Mapping[str, Any]) -> str | None:
+    """A UWB fix rate the physics steps can serve."""
+    physics = tables["testbed"].physics_hz
+    return None if rate <= physics else f"at most testbed.physics_hz ({physics}): one fix per physics step"
 
 
 def _beam_sector(sector: Point, tables: Mapping[str, Any]) -> str | None:
@@ -159,8 +206,17 @@ def _margin_fits_beams(margin: float, tables: Mapping[str, Any]) -> str | None:
 
 def _clear_of_walls(clearance: float, tables: Mapping[str, Any]) -> str | None:
     shorter = min(tables["area"].size_m)
-    return None if 2.0 * clearance < shorter else \
-        f"a clearance below half the area's shorter side ({shorter / 2.0:g} m)"
+    if ROBOT_RADIUS_M <= clearance and 2.0 * clearance < shorter:
+        return None
+    return (f"a clearance of at least the WET robot's radius ({ROBOT_RADIUS_M:g} m: it stands on its "
+            f"anchors) and below half the area's shorter side ({shorter / 2.0:g} m)")
+
+
+def _clear_of_harvesters(clearance: float, tables: Mapping[str, Any]) -> str | None:
+    gap = ROBOT_RADIUS_M + HARVESTER_RADIUS_M
+    return None if clearance >= gap else (
+        f"a clearance of at least {gap:g} m, the WET robot's {ROBOT_RADIUS_M:g} m radius plus a harvester's "
+        f"{HARVESTER_RADIUS_M:g} m (the robot stands on its anchors)")
 
 
 def _plugin_class(ref: str, tables: Mapping[str, Any]) -> str | None:
@@ -194,7 +250,7 @@ class WetRobot:
     """The charging robot: where it starts (and ends), how fast it moves, what moving costs."""
 
     start: Point = field(metadata=spec(
-        "m", "where the robot starts and ends its round [x, y], inside the area", check=_inside_area))
+        "m", "where the robot starts and ends its round [x, y], inside the area", check=_robot_inside_walls))
     max_speed_mps: float = field(default=0.2, metadata=spec("m/s", "top speed", gt=0.0))
     motion_power_w: float = field(default=9.3, metadata=spec("W", "power drawn while moving", gt=0.0))
     agent: str | None = field(default=None, metadata=spec(UNITLESS, _AGENT_DOC, check=_plugin_class))
@@ -217,7 +273,7 @@ class Harvesters:
     """Where the harvesters are, what each must receive and their harvesting curve."""
 
     positions: tuple[Point, ...] = field(metadata=spec(
-        "m", "harvester positions [[x, y], ...], inside the area", check=_inside_area))
+        "m", "harvester positions [[x, y], ...], inside the area", check=_harvester_place))
     requirement_j: float = field(default=0.02, metadata=spec(
         "J", "energy each harvester must harvest", gt=0.0))
     model: HarvesterCurve = field(default_factory=HarvesterCurve)
@@ -227,7 +283,8 @@ class Harvesters:
 class Noncooperative:
     """The robots that share the floor without cooperating."""
 
-    count: int = field(default=5, metadata=spec(UNITLESS, "how many", ge=0))
+    count: int = field(default=5, metadata=spec(
+        UNITLESS, "how many", ge=0, le=MAX_NONCOOPERATIVE, check=_fits_on_floor))
     max_speed_mps: float = field(default=0.2, metadata=spec("m/s", "top speed", gt=0.0))
     behaviour: str = field(default="reciprocal", metadata=spec(
         UNITLESS, "reciprocal: they avoid everything; oblivious: only static obstacles",
@@ -243,7 +300,7 @@ class PlannerConfig:
         "deg", "margin taken off both sides of every beam sector when planning", ge=0.0,
         check=_margin_fits_beams))
     min_anchor_clearance_m: float = field(default=Problem.min_anchor_clearance_m, metadata=spec(
-        "m", "least distance from a charging anchor to any harvester", ge=0.0))
+        "m", "least distance from a charging anchor to any harvester", ge=0.0, check=_clear_of_harvesters))
     wall_clearance_m: float = field(default=Problem.wall_clearance_m, metadata=spec(
         "m", "least distance from a charging anchor to the walls", ge=0.0, check=_clear_of_walls))
     dbscan_eps_m: tuple[float, ...] = field(default=Problem.dbscan_eps_m, metadata=spec(
@@ -270,20 +327,23 @@ class TestbedConfig:
         "m", "distance at which a robot has reached its waypoint", gt=0.0))
     max_round_s: float = field(default=1800.0, metadata=spec(
         "s", "simulated time after which a round is given up", gt=0.0))
+    stall_s: float = field(default=120.0, metadata=spec(
+        "s", "a round without progress this long ends with a fault naming the stuck robot", gt=0.0))
 
 
 @dataclass(frozen=True)
 class UwbConfig:
     """UWB ranging (distributed mode)."""
 
-    rate_hz: float = field(default=10.0, metadata=spec("Hz", "position fix rate", gt=0.0))
+    rate_hz: float = field(default=10.0, metadata=spec(
+        "Hz", "position fix rate", gt=0.0, check=_below_physics_rate))
     sigma_m: float = field(default=0.10, metadata=spec("m", "noise std of each coordinate", ge=0.0))
     outlier_probability: float = field(default=0.02, metadata=spec(
-        UNITLESS, "probability that a fix is an outlier", ge=0.0, le=1.0))
+        UNITLESS, "probability that a fix is an outlier", ge=0.0, lt=1.0))
     outlier_bias_m: float = field(default=0.5, metadata=spec(
         "m", "how far off an outlier is, in a random direction", ge=0.0))
     dropout_probability: float = field(default=0.02, metadata=spec(
-        UNITLESS, "probability that a fix is lost", ge=0.0, le=1.0))
+        UNITLESS, "probability that a fix is lost", ge=0.0, lt=1.0))
 
 
 @dataclass(frozen=True)
@@ -293,7 +353,7 @@ class ClockConfig:
     offset_ms_max: float = field(default=50.0, metadata=spec(
         "ms", "largest clock offset (drawn uniformly in +-)", ge=0.0))
     drift_ppm_max: float = field(default=100.0, metadata=spec(
-        "ppm", "largest clock drift (drawn uniformly in +-)", ge=0.0))
+        "ppm", "largest clock drift (drawn uniformly in +-); 1e6 would stop a clock", ge=0.0, lt=1e6))
     jitter_ms: float = field(default=2.0, metadata=spec("ms", "std of the tick jitter", ge=0.0))
 
 
@@ -303,7 +363,7 @@ class NetworkConfig:
 
     latency_ms: float = field(default=10.0, metadata=spec("ms", "one-way message latency", ge=0.0))
     drop_probability: float = field(default=0.01, metadata=spec(
-        UNITLESS, "probability that a message is lost", ge=0.0, le=1.0))
+        UNITLESS, "probability that a message is lost", ge=0.0, lt=1.0))
 
 
 @dataclass(frozen=True)
@@ -430,15 +490,20 @@ def _fits_toml(value: object) -> bool:
 
 def _within(value: float, rules: KeySpec) -> bool:
     return ((rules.gt is None or value > rules.gt) and (rules.ge is None or value >= rules.ge)
-            and (rules.le is None or value <= rules.le))
+            and (rules.le is None or value <= rules.le) and (rules.lt is None or value < rules.lt))
+
+
+def _number(x: float) -> str:
+    """A bound as written in messages: 1000000, not 1e+06."""
+    return str(int(x)) if x == int(x) and abs(x) < 1e15 else f"{x:g}"
 
 
 def _describe(what: str, rules: KeySpec) -> str:
-    gt, ge, le = rules.gt, rules.ge, rules.le
-    if ge is not None and le is not None:
-        return f"{what} in [{ge:g}, {le:g}]"
-    parts = [f"> {gt:g}" if gt is not None else "", f">= {ge:g}" if ge is not None else ""]
-    parts.append(f"<= {le:g}" if le is not None else "")
+    gt, ge, le, lt = (None if b is None else _number(b) for b in (rules.gt, rules.ge, rules.le, rules.lt))
+    if ge is not None and (le is not None or lt is not None):
+        return f"{what} in [{ge}, {le}]" if le is not None else f"{what} in [{ge}, {lt})"
+    parts = [f"> {gt}" if gt is not None else "", f">= {ge}" if ge is not None else ""]
+    parts += [f"<= {le}" if le is not None else "", f"< {lt}" if lt is not None else ""]
     bounds = " and ".join(p for p in parts if p)
     return f"{what} {bounds}" if bounds else what
 
@@ -470,7 +535,7 @@ def _expected(hint: Any, rules: KeySpec) -> str:
     if _is_list(hint):
         return f"a non-empty list of {_plural(get_args(hint)[0])}"
     if get_origin(hint) is tuple:
-        positive = (rules.gt, rules.ge, rules.le) == (0.0, None, None)
+        positive = (rules.gt, rules.ge, rules.le, rules.lt) == (0.0, None, None, None)
         return f"a list of {len(get_args(hint))} " + ("positive numbers" if positive
                                                        else _describe("numbers", rules))
     if hint is bool:
@@ -614,7 +679,10 @@ def _read_key(f: Field, hint: Any, rules: KeySpec, raw: Any, at: _At, base: Any)
         raise at.fail(name, f"{_expected(hint, rules)} (the key is required)")
     value = getattr(base, f.name) if base is not None else _default(f)
     if rules.check and value is not None:  # a default, too, must fit the keys given before it
-        _read_value(hint, rules, rules.unbuild(value) if rules.unbuild else value, at, name)
+        try:
+            _read_value(hint, rules, rules.unbuild(value) if rules.unbuild else value, at, name)
+        except ScenarioError as err:
+            raise ScenarioError(err.file, err.key, err.expected, err.got, default=True) from None
     return value
 
 
@@ -636,9 +704,76 @@ def _read_value(hint: Any, rules: KeySpec, raw: Any, at: _At, name: str) -> Any:
     return value
 
 
+# --- rules: what the checks cannot see, on the whole scenario ---------------------------------
+
+
+class Conflict(NamedTuple):
+    """A key that fits alone but not with others: the key, what was expected (naming them), its value."""
+
+    key: str
+    expected: str
+    got: object
+
+
+def _first_overlap(points: tuple[Point, ...], gap: float) -> tuple[int, int] | None:
+    """(i, j), i < j, of the first point j closer than `gap` to an earlier point i (a grid of cells of `gap`)."""
+    cells: dict[tuple[int, int], list[int]] = {}
+    for j, (x, y) in enumerate(points):
+        cell = (math.floor(min(x / gap, 1e300)), math.floor(min(y / gap, 1e300)))  # x / gap may overflow
+        near = [i for dx in (-1, 0, 1) for dy in (-1, 0, 1) for i in cells.get((cell[0] + dx, cell[1] + dy), ())]
+        close = [i for i in near if math.dist(points[i], (x, y)) < gap]
+        if close:
+            return min(close), j
+        cells.setdefault(cell, []).append(j)
+    return None
+
+
+def _harvesters_apart(s: Scenario) -> Conflict | None:
+    """No two harvesters on one spot or overlapping."""
+    gap = 2 * HARVESTER_RADIUS_M
+    pair = _first_overlap(s.harvesters.positions, gap)
+    if pair is None:
+        return None
+    i, j = pair
+    return Conflict(f"harvesters.positions[{j}]", f"a point at least {gap:g} m from harvesters.positions[{i}] "
+                    f"{_show(list(s.harvesters.positions[i]))} (two harvesters' {HARVESTER_RADIUS_M:g} m radii)",
+                    list(s.harvesters.positions[j]))
+
+
+def _control_in_physics_steps(s: Scenario) -> Conflict | None:
+    """Every control tick a whole number of physics steps."""
+    physics, control = s.testbed.physics_hz, s.testbed.control_hz
+    if physics % control == 0:
+        return None
+    return Conflict("testbed.control_hz", f"a divisor of testbed.physics_hz ({physics}), so that every control "
+                    "tick is a whole number of physics steps", control)
+
+
+def _stall_beyond_a_tick(s: Scenario) -> Conflict | None:
+    """A stall longer than one control tick, in which no robot can make progress."""
+    tick = 1.0 / s.testbed.control_hz
+    if s.testbed.stall_s > tick:
+        return None
+    return Conflict("testbed.stall_s", f"more than one control tick (1 / testbed.control_hz = {tick:g} s)",
+                    s.testbed.stall_s)
+
+
+RULES: tuple[Callable[[Scenario], Conflict | None], ...] = (
+    _harvesters_apart, _control_in_physics_steps, _stall_beyond_a_tick)
+
+
+def _check_rules(scenario: Scenario, file: str) -> None:
+    """The first conflict any rule finds, as a ScenarioError."""
+    for rule in RULES:
+        conflict = rule(scenario)
+        if conflict is not None:
+            raise ScenarioError(file, conflict.key, conflict.expected, conflict.got)
+
+
 def _build(data: Mapping[str, Any], file: str, path: str | None, text: str) -> Scenario:
     tables: dict[str, Any] = {}
     scenario = _read_table(Scenario, data, _At(file, "", tables), into=tables)
+    _check_rules(scenario, file)
     return replace(scenario, path=path, text=text)
 
 
