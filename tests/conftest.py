@@ -56,6 +56,7 @@ FILE_TIERS = {
     "test_regions.py": "process", "test_recorder.py": "process",
     "test_centralized.py": "e2e", "test_cli.py": "e2e", "test_compat.py": "e2e", "test_examples.py": "e2e",
     "test_hil_compare.py": "e2e", "test_replay.py": "e2e",
+    "test_scenario_fuzz.py": "unit",  # its few `wetbed plan` runs are marked e2e
 }
 
 
