@@ -12,8 +12,13 @@ nearest point of every body within range, in its own frame (`Observation.proximi
   that the goal becomes unreachable;
 - brakes: cuts the forward speed of the final command (after the differential drive's own rounding of
   ORCA's velocity) so that the base, driving straight on, keeps a gap from every sensed point;
-- finds robots on course to hit this one when it stands still: one that never yields (responsibility
-  1.0) within a few seconds, a reciprocal one only at the last moment.
+- finds robots on course to hit this one: one that never yields (responsibility 1.0) within a few
+  seconds, a reciprocal one only at the last moment;
+- and evades them the way a differential drive can (ORCA assumes a base that moves in any direction
+  at once, and with a robot bearing down beside a harvester its half-planes often leave nothing):
+  a dynamic window of (forward speed, turn rate) pairs, each rolled out as an arc for a few seconds
+  against the robots moving on and the static obstacles, the one that stays clear longest and
+  widest chosen, ties going to the one that ends nearest the goal.
 """
 
 from __future__ import annotations
@@ -22,7 +27,10 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from agents.interface import Command, Disc, Floor, Neighbour
+import numpy as np
+
+from agents.drive import DriveLimits
+from agents.interface import Command, Disc, Floor, Neighbour, Observation
 
 Vec = tuple[float, float]
 
@@ -43,6 +51,14 @@ class SafetyConfig:
     threat_horizon_s: float = 4.0
     reciprocal_threat_horizon_s: float = 1.5
     threat_margin_m: float = 0.05
+    # Evasion samples this many forward speeds and turn rates of the base and rolls each out for
+    # evade_horizon_s against the robots moving on at their velocities and the static obstacles.
+    evade_speeds: int = 9
+    evade_turns: int = 11
+    evade_horizon_s: float = 3.0
+    evade_step_s: float = 0.1
+    # Beyond this least clearance over the roll-out an evasion counts as safe, and progress decides.
+    evade_clear_m: float = 0.1
     # An evasion ends once no robot has been a threat for this long.
     clear_s: float = 1.0
 
@@ -70,17 +86,20 @@ def static_margin(position_sigma_m: float, goal: Vec, floor: Floor, radius_m: fl
 
 
 def brake(command: Command, proximity: Sequence[Vec], config: SafetyConfig) -> Command:
-    """The command with its forward speed cut so the base, straight on, keeps brake_gap_m from every point."""
-    if command.v_mps <= 0.0 or not proximity:
+    """The command with its speed cut so the base, straight on (ahead or back), keeps brake_gap_m from
+    every sensed point."""
+    if command.v_mps == 0.0 or not proximity:
         return command
+    sign = 1.0 if command.v_mps > 0.0 else -1.0
     reach = config.body_radius_m + config.brake_gap_m
     room = math.inf
     for x, y in proximity:
-        if x > 0.0 and abs(y) < reach:
+        along = sign * x
+        if along > 0.0 and abs(y) < reach:
             # Driving along x, the base's disc first touches the point after this far.
-            room = min(room, x - math.sqrt(reach * reach - y * y))
+            room = min(room, along - math.sqrt(reach * reach - y * y))
     limit = max(room, 0.0) / config.brake_horizon_s
-    return command if command.v_mps <= limit else Command(limit, command.omega_rps)
+    return command if abs(command.v_mps) <= limit else Command(sign * limit, command.omega_rps)
 
 
 def time_to_contact(rel_pos: Vec, rel_vel: Vec, radius_m: float) -> float:
@@ -111,3 +130,48 @@ def threat(position: Vec, velocity: Vec, neighbours: Iterable[Neighbour], radius
         if t < horizon and t < soonest:
             soonest, first = t, n
     return first
+
+
+
+def rollouts(position: Vec, yaw_rad: float, limits: DriveLimits, config: SafetyConfig) -> tuple[np.ndarray, ...]:
+    """Candidate (v, omega) pairs and the (candidate, step, 2) positions each drives through."""
+    grid = np.meshgrid(np.linspace(-limits.max_speed_mps, limits.max_speed_mps, config.evade_speeds),
+                       np.linspace(-limits.max_omega_rps, limits.max_omega_rps, config.evade_turns))
+    v, w = grid[0].ravel(), grid[1].ravel()
+    steps = int(round(config.evade_horizon_s / config.evade_step_s))
+    t = config.evade_step_s * np.arange(1, steps + 1)
+    heading = yaw_rad + w[:, None] * (t - config.evade_step_s / 2.0)[None, :]
+    dx = np.cumsum(v[:, None] * np.cos(heading) * config.evade_step_s, axis=1)
+    dy = np.cumsum(v[:, None] * np.sin(heading) * config.evade_step_s, axis=1)
+    return v, w, t, np.stack([position[0] + dx, position[1] + dy], axis=-1)
+
+
+def _static_gaps(paths: np.ndarray, floor: Floor, sensed: Sequence[Disc], radius_m: float, margin_m: float) -> np.ndarray:
+    """(candidate, step) surface gap to the nearest wall, map disc (grown by margin_m) or sensed point."""
+    w, h = floor.size_m
+    x, y = paths[..., 0], paths[..., 1]
+    gap = np.minimum(np.minimum(x, w - x), np.minimum(y, h - y)) - radius_m - margin_m
+    for margin, discs in ((margin_m, floor.obstacles), (0.0, sensed)):
+        for d in discs:
+            distance = np.hypot(x - d.position[0], y - d.position[1])
+            gap = np.minimum(gap, distance - d.radius_m - radius_m - margin)
+    return gap
+
+
+def evasion(observation: Observation, goal: Vec, floor: Floor, radius_m: float, margin_m: float,
+            limits: DriveLimits, config: SafetyConfig) -> Command:
+    """The (v, omega) that keeps clear of robots and obstacles longest and widest over its roll-out."""
+    v, w, t, paths = rollouts(observation.position, observation.yaw_rad, limits, config)
+    sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity)
+    gap = _static_gaps(paths, floor, sensed, radius_m, margin_m)
+    for n in observation.neighbours:
+        ox = n.position[0] + n.velocity[0] * t
+        oy = n.position[1] + n.velocity[1] * t
+        gap = np.minimum(gap, np.hypot(paths[..., 0] - ox, paths[..., 1] - oy) - radius_m - n.radius_m)
+    touching = gap < 0.0
+    first_touch = np.where(touching.any(axis=1), t[np.argmax(touching, axis=1)], np.inf)
+    clear = np.minimum(gap.min(axis=1), config.evade_clear_m)
+    to_goal = np.hypot(paths[:, -1, 0] - goal[0], paths[:, -1, 1] - goal[1])
+    # Lexicographic: latest first touch, then widest clearance (up to evade_clear_m), then nearest the goal.
+    best = np.lexsort((to_goal, -clear, -first_touch))[0]
+    return Command(float(v[best]), float(w[best]))

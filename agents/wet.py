@@ -9,10 +9,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
-from agents.interface import AgentEvent, Command, Floor, Observation
+from agents.interface import AgentEvent, Command, Floor, Neighbour, Observation
 from agents.orca import OrcaParams, orca_velocity
 from agents.paths import FloorPaths, Pursuit
-from agents.safety import SafetyConfig, brake, sensed_obstacles, static_margin, threat
+from agents.safety import SafetyConfig, brake, evasion, sensed_obstacles, static_margin, threat
 from planner.plan import Plan
 
 Vec = tuple[float, float]
@@ -125,18 +125,24 @@ class WetAgent:
         noise = self.rng.normal(0.0, c.noise_mps, 2) * speed / c.orca.max_speed_mps
         preferred = offset / max(distance, 1e-9) * speed + noise
         margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
+        if self._threat(observation) is not None:
+            return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety)
         sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity)
         velocity = orca_velocity(observation.position, observation.velocity, preferred,
                                  observation.neighbours, self.floor, c.orca, self.responsibility,
                                  time_step_s=c.control_period_s, static_margin_m=margin, sensed=sensed)
         return brake(velocity_command(velocity, observation.yaw_rad, c.drive), observation.proximity, c.safety)
 
+    def _threat(self, observation: Observation) -> Neighbour | None:
+        """The robot soonest on course to hit this one, if any (see agents/safety.py)."""
+        return threat(observation.position, observation.velocity, observation.neighbours,
+                      self.config.orca.radius_m, self.responsibility, self.config.safety)
+
     def _serve(self, observation: Observation, local_time_s: float) -> Command:
         """At a stop: evade a robot on course to hit, drive back if away, else turn and dwell."""
         anchor = self.stops[self._stop].anchor
         c = self.config
-        if threat(observation.position, observation.velocity, observation.neighbours, c.orca.radius_m,
-                  self.responsibility, c.safety) is not None:
+        if self._threat(observation) is not None:
             self._interrupt(local_time_s)
             self._evade_until = local_time_s + c.safety.clear_s
         if self._evade_until is not None:

@@ -55,7 +55,7 @@ def test_every_agent_conforms_to_the_interface(robot_id):
         cmd = agent.step(obs, k * 0.1)
         assert isinstance(cmd, Command)
         assert math.isfinite(cmd.v_mps) and math.isfinite(cmd.omega_rps)
-        assert -1e-9 <= cmd.v_mps <= LIMITS.max_speed_mps + 1e-9
+        assert abs(cmd.v_mps) <= LIMITS.max_speed_mps + 1e-9  # the WET robot backs away from a threat
         assert abs(cmd.omega_rps) <= LIMITS.max_omega_rps + 1e-9
         events = agent.drain_events()
         assert isinstance(events, list) and all(isinstance(e, AgentEvent) for e in events)
