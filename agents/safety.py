@@ -47,9 +47,11 @@ class SafetyConfig:
     # The map's harvesters and walls grow by this many standard deviations of the own position estimate.
     static_sigmas: float = 2.0
     # A robot that never yields is evaded when it would touch this one within threat_horizon_s; a
-    # reciprocal one, which should yield by itself, only within reciprocal_threat_horizon_s.
+    # reciprocal one, which yields by itself, within reciprocal_threat_horizon_s: by default never,
+    # as through noisy estimates passing reciprocal robots look like threats all the time (a 0.7 s
+    # horizon interrupted 3 to 7 dwells a round on paper20 and cost 20 to 40 s of mission).
     threat_horizon_s: float = 4.0
-    reciprocal_threat_horizon_s: float = 1.5
+    reciprocal_threat_horizon_s: float = 0.0
     threat_margin_m: float = 0.05
     # Evasion samples this many forward speeds and turn rates of the base and rolls each out for
     # evade_horizon_s against the robots moving on at their velocities and the static obstacles.
@@ -63,11 +65,15 @@ class SafetyConfig:
     clear_s: float = 1.0
 
 
-def sensed_obstacles(position: Vec, yaw_rad: float, proximity: Iterable[Vec]) -> tuple[Disc, ...]:
-    """The sensed points (robot frame) as zero-radius discs placed around the estimated position."""
+def sensed_obstacles(position: Vec, yaw_rad: float, proximity: Iterable[Vec],
+                     neighbours: Sequence[Neighbour] = ()) -> tuple[Disc, ...]:
+    """The sensed points (robot frame) as zero-radius discs placed around the estimated position, but
+    for those on a known robot's disc: ORCA's line for that robot already covers them."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     px, py = position
-    return tuple(Disc((px + c * x - s * y, py + s * x + c * y), 0.0) for x, y in proximity)
+    points = ((px + c * x - s * y, py + s * x + c * y) for x, y in proximity)
+    return tuple(Disc(p, 0.0) for p in points
+                 if not any(math.dist(p, n.position) <= n.radius_m for n in neighbours))
 
 
 def static_margin(position_sigma_m: float, goal: Vec, floor: Floor, radius_m: float,
@@ -117,16 +123,16 @@ def time_to_contact(rel_pos: Vec, rel_vel: Vec, radius_m: float) -> float:
     return (-b - math.sqrt(discriminant)) / (2.0 * a)
 
 
-def threat(position: Vec, velocity: Vec, neighbours: Iterable[Neighbour], radius_m: float,
+def threat(position: Vec, neighbours: Iterable[Neighbour], radius_m: float,
            responsibility: Mapping[str, float], config: SafetyConfig) -> Neighbour | None:
-    """The robot soonest on course to touch this one within its threat horizon, if any."""
+    """The robot soonest on course to touch this one, were this one to stand still, within its
+    threat horizon, if any. (Not running into robots is ORCA's job; this is about being run into.)"""
     soonest, first = math.inf, None
     for n in neighbours:
         horizon = (config.threat_horizon_s if responsibility.get(n.id, 0.5) >= 1.0
                    else config.reciprocal_threat_horizon_s)
         rel_pos = (n.position[0] - position[0], n.position[1] - position[1])
-        rel_vel = (n.velocity[0] - velocity[0], n.velocity[1] - velocity[1])
-        t = time_to_contact(rel_pos, rel_vel, radius_m + n.radius_m + config.threat_margin_m)
+        t = time_to_contact(rel_pos, n.velocity, radius_m + n.radius_m + config.threat_margin_m)
         if t < horizon and t < soonest:
             soonest, first = t, n
     return first

@@ -127,7 +127,8 @@ class WetAgent:
         margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
         if self._threat(observation) is not None:
             return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety)
-        sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity)
+        sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity,
+                                  observation.neighbours)
         velocity = orca_velocity(observation.position, observation.velocity, preferred,
                                  observation.neighbours, self.floor, c.orca, self.responsibility,
                                  time_step_s=c.control_period_s, static_margin_m=margin, sensed=sensed)
@@ -135,8 +136,8 @@ class WetAgent:
 
     def _threat(self, observation: Observation) -> Neighbour | None:
         """The robot soonest on course to hit this one, if any (see agents/safety.py)."""
-        return threat(observation.position, observation.velocity, observation.neighbours,
-                      self.config.orca.radius_m, self.responsibility, self.config.safety)
+        return threat(observation.position, observation.neighbours, self.config.orca.radius_m,
+                      self.responsibility, self.config.safety)
 
     def _serve(self, observation: Observation, local_time_s: float) -> Command:
         """At a stop: evade a robot on course to hit, drive back if away, else turn and dwell."""

@@ -41,6 +41,8 @@ def run_centralized(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
                 if t >= limit:
                     return physics.finish(False, f"the WET robot was not back at the start after "
                                                  f"testbed.max_round_s = {limit:g} s")
+                if (stall := physics.stalled()) is not None:
+                    return physics.finish(False, stall)
             physics.step()
     finally:
         physics.close()

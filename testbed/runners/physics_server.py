@@ -109,6 +109,8 @@ class PhysicsServer:
         if t >= self.limit_s:
             return self.physics.finish(False, f"the WET robot was not back at the start after "
                                               f"testbed.max_round_s = {self.limit_s:g} s")
+        if self.world.steps % self.proximity_every == 0 and (stall := self.physics.stalled()) is not None:
+            return self.physics.finish(False, stall)
         self._publish_clock(t)
         self._publish_uwb(t)
         self._publish_proximity(t)

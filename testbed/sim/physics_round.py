@@ -16,6 +16,7 @@ from testbed.log.recorder import Recorder
 from testbed.log.recorder_process import PipedRecorder
 from testbed.log.report import Event, RoundRecord
 from testbed.sim.sensors import PROXIMITY_RANGE_M
+from testbed.sim.stall import StallWatch
 from testbed.sim.world import World
 
 POSE_HZ = 30
@@ -59,6 +60,8 @@ class PhysicsRound:
         self._power_every = self._pose_every * max(1, _every(hz, POWER_HZ) // self._pose_every)
         self._energy_every = self._pose_every * max(1, _every(hz, ENERGY_HZ) // self._pose_every)
         self._collisions_logged = 0
+        self.stall = StallWatch([s["anchor"] for s in self.plan["stops"]], self.plan["start"],
+                                scenario.testbed.stall_s)
         self.processes: tuple[tuple[str, int], ...] = ()
         self._wall0 = time.monotonic()
         self._closed = False
@@ -117,6 +120,7 @@ class PhysicsRound:
         t = self.world.time_s if t_s is None else t_s
         for e in events:
             self.events.append(Event(t, e.kind, e.stop, e.detail))
+            self.stall.event(e.kind, e.stop, e.detail, t)
             if self.recorder is not None:
                 self.recorder.round_event(t, self.round_no, e.kind, e.stop, e.detail)
                 where = "the start" if e.stop is None else f"stop {e.stop + 1}"
@@ -159,6 +163,19 @@ class PhysicsRound:
     def proximity(self, robot_id: str) -> tuple[tuple[float, float], ...]:
         """What a robot's proximity ring sees (only the WET robot carries one), exact."""
         return tuple(self.world.proximity(robot_id, PROXIMITY_RANGE_M)) if robot_id == WET_ID else ()
+
+    def stalled(self) -> str | None:
+        """The fault to end the round with if the WET robot has made no progress for stall_s."""
+        w = self.world
+        x, y, _ = w.pose(WET_ID)
+        if not self.stall.stalled((x, y), w.time_s):
+            return None
+        gx, gy = self.stall.goal
+        goal = "the start" if self.stall.goal_stop >= len(self.plan["stops"]) else f"stop {self.stall.goal_stop + 1}"
+        others = [(math.dist((x, y), w.pose(i)[:2]), i) for i in self.ids if i != WET_ID]
+        near = f"; nearest robot {min(others)[1]} at {min(others)[0]:.2f} m" if others else ""
+        return (f"the round stalled: {WET_ID} made no progress for testbed.stall_s = {self.stall.stall_s:g} s, "
+                f"stuck at ({x:.2f}, {y:.2f}) on its way to {goal} ({gx:.2f}, {gy:.2f}){near}")
 
     # --- ending --------------------------------------------------------------------------------
 

@@ -1,0 +1,185 @@
+"""The safety layer: its pieces one by one, a robot driving at a dwelling WET robot evaded in both
+modes (a real round each), and a round that stops making progress ended by testbed.stall_s."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import small_scenario
+
+from agents.drive import DriveLimits
+from agents.interface import Command, Disc, Floor, Neighbour, Observation
+from agents.safety import (
+    SafetyConfig,
+    brake,
+    evasion,
+    sensed_obstacles,
+    static_margin,
+    threat,
+    time_to_contact,
+)
+from agents.wet import Dwell, Stop, WetAgent, WetConfig
+from planner.schemes import plan_scheme
+from testbed.api import load_scenario
+from testbed.config.scenario import scenario_from_dict, to_toml
+from testbed.experiments.round import execute_round
+from testbed.log.reader import read_log
+from testbed.sim.stall import StallWatch
+
+RAMMER = Path(__file__).parent / "helpers" / "rammer.py"
+SAFETY = SafetyConfig()
+LIMITS = DriveLimits()
+
+
+def test_time_to_contact_of_closing_passing_and_touching_bodies():
+    assert time_to_contact((1.0, 0.0), (-0.2, 0.0), 0.4) == pytest.approx(3.0)
+    assert time_to_contact((1.0, 0.0), (0.2, 0.0), 0.4) == math.inf  # moving apart
+    assert time_to_contact((1.0, 1.0), (-0.2, 0.0), 0.4) == math.inf  # passing wide
+    assert time_to_contact((0.3, 0.0), (0.0, 0.0), 0.4) == 0.0
+
+
+def test_the_brake_stops_short_of_a_point_ahead_and_ignores_one_behind_or_beside():
+    ahead = brake(Command(0.2, 0.3), [(0.25, 0.0)], SAFETY)
+    assert ahead.omega_rps == 0.3 and ahead.v_mps == pytest.approx((0.25 - 0.21) / 0.5)
+    assert brake(Command(0.2, 0.0), [(-0.25, 0.0), (0.0, 0.3)], SAFETY) == Command(0.2, 0.0)
+    assert brake(Command(-0.2, 0.0), [(-0.22, 0.0)], SAFETY).v_mps == pytest.approx(-0.02)
+    assert brake(Command(0.2, 0.0), [(0.1, 0.0)], SAFETY).v_mps == 0.0  # already too close
+
+
+def test_sensed_points_are_placed_around_the_robot_and_those_on_a_known_robot_dropped():
+    robot = Neighbour("nc0", (1.0, 1.3), (0.0, 0.0), 0.2)
+    discs = sensed_obstacles((1.0, 1.0), math.pi / 2, [(0.1, 0.0), (0.0, -0.2)], [robot])
+    assert [d.position for d in discs] == [pytest.approx((1.2, 1.0))]  # (0.1, 0) ahead, on the robot: dropped
+    assert discs[0].radius_m == 0.0
+
+
+def test_the_static_margin_grows_with_the_estimate_but_leaves_the_goal_reachable():
+    floor = Floor((5.0, 5.0), (Disc((2.0, 2.0), 0.05),))
+    assert static_margin(0.0, (2.35, 2.0), floor, 0.2, SAFETY) == 0.0
+    assert static_margin(0.02, (4.0, 4.0), floor, 0.2, SAFETY) == pytest.approx(0.04)
+    # 0.35 m from the disc's centre leaves 0.10 m of room beside the radius: the margin stays below it.
+    assert static_margin(0.2, (2.35, 2.0), floor, 0.2, SAFETY) == pytest.approx(0.09)
+
+
+def test_a_robot_that_never_yields_is_a_threat_earlier_than_a_reciprocal_one():
+    coming = Neighbour("nc0", (1.2, 0.0), (-0.2, 0.0), 0.2)  # within 0.45 m (radii and margin) in 3.75 s
+    assert threat((0.0, 0.0), [coming], 0.2, {"nc0": 1.0}, SAFETY) == coming
+    assert threat((0.0, 0.0), [coming], 0.2, {"nc0": 0.5}, SAFETY) is None
+    assert threat((0.0, 0.0), [Neighbour("nc0", (0.5, 0.0), (-0.2, 0.0), 0.2)], 0.2, {}, SafetyConfig(reciprocal_threat_horizon_s=0.7))
+    assert threat((0.0, 0.0), [Neighbour("nc0", (0.5, 0.0), (0.0, 0.0), 0.2)], 0.2, {"nc0": 1.0}, SAFETY) is None
+
+
+def test_evasion_leaves_the_path_of_a_robot_bearing_down_beside_a_harvester():
+    floor = Floor((5.0, 5.0), (Disc((2.0, 2.26), 0.05),))
+    here = Observation((2.0, 2.0), math.pi / 2, (0.0, 0.0), (Neighbour("nc0", (1.1, 2.0), (0.2, 0.0), 0.2),),
+                       ((0.0, 0.21),))
+    command = evasion(here, (2.0, 2.0), floor, 0.2, 0.0, LIMITS, SAFETY)
+    # Facing the harvester with the robot coming from the left: back off (down, away from both).
+    assert command.v_mps < 0.0
+
+
+def kinematic(agent, start, ram, until_s, dt=0.1):
+    """Step an agent on a perfect unicycle, against a robot driving on at constant velocity."""
+    x, y, yaw = start
+    (rx, ry), (rvx, rvy) = ram
+    closest, events, velocity = math.inf, [], (0.0, 0.0)
+    for k in range(int(until_s / dt)):
+        t = k * dt
+        robot = Neighbour("nc0", (rx + rvx * t, ry + rvy * t), (rvx, rvy), 0.2)
+        command = agent.step(Observation((x, y), yaw, velocity, (robot,)), t)
+        events += [(t, e) for e in agent.drain_events()]
+        yaw += command.omega_rps * dt
+        velocity = (command.v_mps * math.cos(yaw), command.v_mps * math.sin(yaw))
+        x, y = x + velocity[0] * dt, y + velocity[1] * dt
+        closest = min(closest, math.dist((x, y), robot.position))
+    return closest, events
+
+
+def test_a_dwelling_wet_agent_evades_a_robot_driving_at_it_and_then_finishes_the_dwell():
+    stop = Stop((2.5, 2.5), (Dwell(0, 0.0, 20.0),))
+    agent = WetAgent([stop], (2.5, 2.5), Floor((5.0, 5.0)), WetConfig(), {"nc0": 1.0})
+    closest, events = kinematic(agent, (2.5, 2.5, 0.0), ((2.5, 0.3), (0.0, 0.2)), 60.0)
+    kinds = [(e.kind, e.detail) for _, e in events]
+    assert closest > 0.36  # the two bodies' radii: never touched
+    assert ("dwell_end", "interrupted") in kinds
+    assert kinds[-2:] == [("dwell_end", "beam 0"), ("arrive", "")] or ("dwell_end", "beam 0") in kinds
+    held = 0.0
+    start = None
+    for t, e in events:
+        if e.kind == "dwell_start":
+            start = t
+        elif e.kind == "dwell_end" and start is not None:
+            held, start = held + t - start, None
+    assert held == pytest.approx(20.0, abs=0.25)  # the dwell's seconds, in two parts
+
+
+def test_stall_watch_counts_events_dwells_and_getting_closer_as_progress():
+    watch = StallWatch([(3.0, 0.0)], (0.0, 0.0), stall_s=10.0)
+    assert not watch.stalled((0.0, 0.0), 5.0)
+    assert not watch.stalled((1.0, 0.0), 12.0)  # 1 m closer: progress at 12 s
+    assert not watch.stalled((1.05, 0.0), 21.0)
+    assert watch.stalled((1.05, 0.0), 22.5)  # dithering is not progress
+    watch.event("dwell_start", 0, "beam 0", 23.0)
+    assert not watch.stalled((3.0, 0.0), 100.0)  # a long dwell is not a stall
+    watch.event("dwell_end", 0, "beam 0", 101.0)
+    assert watch.goal == (0.0, 0.0)  # the last dwell done: home next
+    assert not watch.stalled((3.0, 0.0), 101.5)
+    assert watch.stalled((3.0, 0.0), 112.0)
+
+
+def rammed(tmp_path, mode, wet_agent=None):
+    """A round of the small scenario with one robot that rams the WET robot once it stands still."""
+    data = small_scenario("rammed", seed=1, noncooperative=1)
+    data["noncooperative"].update({"behaviour": "oblivious", "agent": f"{RAMMER}:Rammer"})
+    if wet_agent:
+        data["wet_robot"]["agent"] = f"{RAMMER}:{wet_agent}"
+    path = tmp_path / "rammed.toml"
+    path.write_text(to_toml(data))
+    scenario = load_scenario(path)
+    plan = plan_scheme("joint", scenario.problem())
+    log = tmp_path / f"{mode}.mcap"
+    record = execute_round(scenario, plan, mode=mode, seed=1, log_path=str(log), show_progress=False)
+    poses = read_log(log)
+    wet, ram = poses.poses("wet0"), poses.poses("nc0")
+    n = min(len(wet), len(ram))
+    closest = float(np.min(np.hypot(*(wet[:n, 1:3] - ram[:n, 1:3]).T)))
+    return record, closest
+
+
+@pytest.mark.e2e
+def test_a_robot_driving_at_the_dwelling_wet_robot_is_evaded_centralized(tmp_path):
+    record, closest = rammed(tmp_path, "centralized")
+    assert record.completed and all(record.satisfied)
+    assert closest < 0.8  # the rammer did come for it
+    assert record.collisions["wet_robot"] == 0
+    assert any(e.kind == "dwell_end" and e.detail == "interrupted" for e in record.events)
+
+
+@pytest.mark.e2e
+def test_without_its_evasion_the_wet_robot_is_hit_by_the_rammer(tmp_path):
+    record, _ = rammed(tmp_path, "centralized", wet_agent="UnguardedWetAgent")
+    assert record.collisions["wet_robot"] >= 1  # so the test above tests something
+
+
+@pytest.mark.process
+def test_a_robot_driving_at_the_dwelling_wet_robot_is_evaded_distributed(tmp_path):
+    record, closest = rammed(tmp_path, "distributed")
+    assert record.completed and all(record.satisfied)
+    assert closest < 0.8
+    assert record.collisions["wet_robot"] == 0
+
+
+@pytest.mark.e2e
+def test_a_round_that_makes_no_progress_ends_after_stall_s_naming_the_stuck_robot():
+    # The WET robot starts inside a closed ring of harvesters: its anchors lie outside.
+    ring = [[0.8 + 0.32 * math.cos(a), 0.8 + 0.32 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 21)[:-1]]
+    data = small_scenario("ringed", seed=1, noncooperative=0, testbed={"stall_s": 5.0, "max_round_s": 300.0})
+    data["wet_robot"] = {"start": [0.8, 0.8]}
+    data["harvesters"] = {"positions": ring}
+    scenario = scenario_from_dict(data)
+    plan = plan_scheme("joint", scenario.problem())
+    record = execute_round(scenario, plan, mode="centralized", seed=1, log_path=None, show_progress=False)
+    assert not record.completed
+    assert record.sim_s < 60.0
+    assert "stalled" in record.fault and "wet0" in record.fault and "testbed.stall_s = 5" in record.fault
