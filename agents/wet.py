@@ -47,7 +47,9 @@ class WetConfig:
     # Symmetric ORCA scenes deadlock without a little noise on the preferred velocity.
     noise_mps: float = 0.01
     # Farther than this from its anchor (pushed, or after an evasion) the robot drives back first.
-    return_m: float = 0.2
+    # Well beyond the arrival tolerance plus the estimate's noise: at 0.2 m, UWB noise alone cut
+    # 7 dwells of one distributed round on paper20 short (true distances 0.12 to 0.19 m).
+    return_m: float = 0.4
     orca: OrcaParams = field(default_factory=OrcaParams)
     drive: DriveLimits = field(default_factory=DriveLimits)
     safety: SafetyConfig = field(default_factory=SafetyConfig)

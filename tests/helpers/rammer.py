@@ -14,7 +14,8 @@ from agents.drive import velocity_command
 from agents.orca import orca_velocity
 
 COMMIT_M = 1.2
-STILL_MPS = 0.1  # distributed mode sees velocities through noisy estimates
+STILL_S = 1.0
+STILL_M = 0.1
 
 
 class Rammer(NoncooperativeAgent):
@@ -23,18 +24,18 @@ class Rammer(NoncooperativeAgent):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.heading: float | None = None  # committed once close
-        self.still_since: float | None = None
+        self.seen: list[tuple[float, tuple[float, float]]] = []  # (time, where the WET robot was)
 
     def step(self, observation: Observation, local_time_s: float) -> Command:
         """One control tick."""
         c = self.config
         wet = next((n for n in observation.neighbours if n.id == "wet0"), None)
         if self.heading is None:
-            if wet is None or math.hypot(*wet.velocity) > STILL_MPS:
-                self.still_since = None
+            if wet is None:
                 return Command()
-            self.still_since = local_time_s if self.still_since is None else self.still_since
-            if local_time_s - self.still_since < 1.0:
+            # Still: within STILL_M of where it was STILL_S ago (distributed mode sees it through noise).
+            self.seen = [(t, p) for t, p in self.seen if local_time_s - t <= STILL_S] + [(local_time_s, wet.position)]
+            if local_time_s - self.seen[0][0] < STILL_S - 0.15 or math.dist(self.seen[0][1], wet.position) > STILL_M:
                 return Command()
             dx, dy = wet.position[0] - observation.position[0], wet.position[1] - observation.position[1]
             if math.hypot(dx, dy) < COMMIT_M:
