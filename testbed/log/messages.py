@@ -147,11 +147,14 @@ class CmdVel:
         return cls(data["stamp_local_s"], data["v_mps"], data["omega_rps"])
 
 
+def wire_schema(name: str) -> Json:
+    """The schema of a message that travels only on the wire: it ships beside the log's (testbed/schemas/)."""
+    return json.loads((resources.files("testbed") / "schemas" / f"{name}.json").read_text(encoding="utf-8"))
+
+
 # The robot's agent event travels only on the wire (the physics server logs it as a RoundEvent),
-# so its schema is not among the log's files.
-# On the wire only, never logged; the schema ships beside the log's (testbed/schemas/).
-AGENT_EVENT_SCHEMA: Json = json.loads(
-    (resources.files("testbed") / "schemas" / "wetbed.AgentEvent.json").read_text(encoding="utf-8"))
+# so its schema is not among the log's files; nor is the proximity reading's, never logged.
+AGENT_EVENT_SCHEMA: Json = wire_schema("wetbed.AgentEvent")
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,8 +183,7 @@ class AgentEventMessage:
         return cls(data["kind"], data["stop"], data.get("detail", ""), data["stamp_local_s"])
 
 
-PROXIMITY_SCHEMA: Json = json.loads(
-    (resources.files("testbed") / "schemas" / "wetbed.Proximity.json").read_text(encoding="utf-8"))
+PROXIMITY_SCHEMA: Json = wire_schema("wetbed.Proximity")
 
 
 @dataclass(frozen=True, slots=True)
