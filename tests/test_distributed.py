@@ -103,19 +103,14 @@ def test_a_killed_robot_stops_the_round_and_leaves_nothing_behind(small, plan, t
         while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20000):
             time.sleep(0.1)
         while time.monotonic() < deadline:
-            for pid in os.listdir("/proc"):
-                if not pid.isdigit():
-                    continue
-                try:
-                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                except OSError:
-                    continue
-                if b"agent" in cmd and b"nc0" in cmd and b"--role" in cmd:
-                    physics = find_process("physics", "--run")
-                    sessions.update(nc0=os.getsid(int(pid)), physics=(os.getsid(physics), physics))
-                    os.kill(int(pid), signal.SIGKILL)
-                    victims.append(int(pid))
-                    return
+            # This test's own nc0, never another run's on the same machine.
+            pid = find_process("agent", "nc0", "--role")
+            if pid is not None:
+                physics = find_process("physics", "--run")
+                sessions.update(nc0=os.getsid(pid), physics=(os.getsid(physics), physics))
+                os.kill(pid, signal.SIGKILL)
+                victims.append(pid)
+                return
             time.sleep(0.1)
 
     killer = threading.Thread(target=kill_nc0_when_running)
