@@ -3,7 +3,6 @@
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -295,17 +294,21 @@ def test_client_started_before_its_router_connects_once_the_router_listens():
             assert publish_until(lambda: bus.publish("/ping", {"n": 1}), got, 5.0)
 
 
-def test_router_takes_another_port_when_its_free_port_was_taken(monkeypatch):
-    taken = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    taken.bind(("127.0.0.1", 0))
-    taken.listen()
-    busy = taken.getsockname()[1]
-    ports = iter([busy])
-    real = busmod.free_port
-    # The race it guards against: another process takes the port between free_port() and the bind.
-    monkeypatch.setattr(busmod, "free_port", lambda: next(ports, None) or real())
-    try:
-        with Bus.router("t") as bus:
-            assert bus.listen and bus.listen[0] != endpoint(busy)
-    finally:
-        taken.close()
+def test_router_listens_on_the_port_the_system_gives_it_at_the_bind():
+    # Port 0 at the bind and the real port read back: no moment in which another process could take
+    # the port between choosing it and listening on it.
+    with Bus.router("t") as a, Bus.router("t") as b:
+        addresses = [busmod.tcp_address(bus.listen[0]) for bus in (a, b)]
+        assert all(address is not None and address[0] == "127.0.0.1" and address[1] > 0 for address in addresses)
+        assert addresses[0] != addresses[1] and a.local_endpoint() == a.listen[0]
+        with Bus.client("t", a.local_endpoint(), timeout_s=5.0) as client:
+            assert client.has_router()
+
+
+def test_a_router_on_every_address_is_reached_on_127_0_0_1():
+    with Bus.router("t", ["tcp/0.0.0.0:0"]) as bus:
+        local = bus.local_endpoint()
+        assert local.startswith("tcp/127.0.0.1:") and not local.endswith(":0")
+        with Bus.client("t", local, timeout_s=5.0) as client:
+            assert client.has_router()
+

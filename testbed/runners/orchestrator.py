@@ -20,7 +20,7 @@ from testbed.config.roster import WET_ID, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord, record_from_json
 from testbed.runners.distributed import PHYSICS, process_config
-from testbed.transport.bus import ORCHESTRATOR, AliveSet, Bus, endpoint, free_port
+from testbed.transport.bus import ORCHESTRATOR, AliveSet, Bus
 from testbed.transport.processes import Supervisor
 
 # For processes this orchestrator spawns: each imports numpy, scipy and Zenoh (about a CPU second),
@@ -62,8 +62,6 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         raise BadInputError(f"--external names robots this scenario does not have: {', '.join(unknown)} "
                          f"(robots: {', '.join(ids)})")
     run = run_name(scenario, seed, round_no)
-    listen = listen or endpoint(free_port())
-    connect = listen.replace("0.0.0.0", "127.0.0.1")
     config = process_config(scenario, plan_to_json(plan, scenario.name), seed=seed, round_no=round_no, speed=speed, log_path=log_path,
                             run_meta=dict(run_meta or {}, run=run))
     result: dict[str, dict] = {}
@@ -75,7 +73,8 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         got_result.set()
         return {"ok": True}
 
-    with Supervisor() as supervisor, Bus.router(run, [listen]) as bus:
+    with Supervisor() as supervisor, Bus.router(run, [listen] if listen else None) as bus:
+        connect = bus.local_endpoint()
         bus.queryable("config/*", lambda path, request: config if path.split("/", 1)[1] in (PHYSICS, *ids)
                       else None)
         bus.queryable("result", on_result)

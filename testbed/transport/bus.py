@@ -33,7 +33,7 @@ LEASE_MS = 1000
 KEEP_ALIVE = 4  # keep-alive messages per lease: one every 250 ms
 OPEN_TIMEOUT_MS = 1000
 CONNECT_TIMEOUT_S = 15.0
-ROUTER_PORT_TRIES = 3
+LOCATORS_TIMEOUT_S = 10.0
 MAILBOX_CAPACITY = 10_000
 
 _FORBIDDEN = set("*$#?/ ")
@@ -49,7 +49,7 @@ class BusError(FaultError):
 # -- configs -------------------------------------------------------------------------------------
 
 def _config(mode: str, listen: list[str], connect: list[str], connect_timeout_ms: int = 0) -> zenoh.Config:
-    conf = {
+    conf: dict[str, Any] = {
         "mode": mode,
         "listen": {"endpoints": listen},
         # A client's first connect is tried once by default: dozens of processes starting at once on
@@ -66,12 +66,16 @@ def _config(mode: str, listen: list[str], connect: list[str], connect_timeout_ms
             "unicast": {"open_timeout": OPEN_TIMEOUT_MS, "accept_timeout": OPEN_TIMEOUT_MS},
         },
     }
+    if mode == "router":
+        # Read-only, for the router to learn the port the system gave it (`Bus.listen`).
+        conf["adminspace"] = {"enabled": True, "permissions": {"read": True, "write": False}}
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
 def router_config(listen: list[str] | None = None) -> zenoh.Config:
-    """A router session's config: listens on `listen` (default a free port on 127.0.0.1), no scouting."""
-    return _config("router", list(listen) if listen else [endpoint(free_port())], [])
+    """A router session's config: listens on `listen` (default port 0 on 127.0.0.1: a port the system
+    picks at the bind, so no other process can take it first), no scouting."""
+    return _config("router", list(listen) if listen else [endpoint(0)], [])
 
 
 def client_config(connect: list[str], timeout_s: float = CONNECT_TIMEOUT_S) -> zenoh.Config:
@@ -83,7 +87,8 @@ def client_config(connect: list[str], timeout_s: float = CONNECT_TIMEOUT_S) -> z
 
 
 def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    """A TCP port on 127.0.0.1 that was free a moment ago (for tests of unreachable endpoints: another
+    process may take it before it is used, so a router never listens on one; it binds port 0)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -92,6 +97,15 @@ def free_port() -> int:
 def endpoint(port: int, host: str = "127.0.0.1") -> str:
     """The Zenoh TCP endpoint `tcp/HOST:PORT`."""
     return f"tcp/{host}:{port}"
+
+
+def tcp_address(locator: str) -> tuple[str, int] | None:
+    """The (host, port) of a `tcp/HOST:PORT` locator (IPv6 hosts in brackets), None for other protocols."""
+    proto, _, rest = locator.partition("/")
+    host, _, port = rest.split("?", 1)[0].split("#", 1)[0].rpartition(":")
+    if proto != "tcp" or not host or not port.isdigit():
+        return None
+    return host.strip("[]"), int(port)
 
 
 # -- keys ----------------------------------------------------------------------------------------
@@ -172,30 +186,55 @@ class Bus:
         self._lock = threading.Lock()
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._entities: list[Any] = []
-        endpoints = json.loads(config.get_json("listen/endpoints"))
-        # What clients connect to (a router's config lists plain endpoints, not per-mode defaults).
-        self.listen: list[str] = endpoints if isinstance(endpoints, list) else []
+        mode = json.loads(config.get_json("mode"))
+        # The configs list plain endpoints, not per-mode defaults.
+        asked = json.loads(config.get_json("listen/endpoints"))
+        self._asked: list[str] = asked if isinstance(asked, list) else []
+        connect = json.loads(config.get_json("connect/endpoints"))
+        self.connect: list[str] = connect if isinstance(connect, list) else []  # a client's router
         try:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:
-            mode = json.loads(config.get_json("mode"))
-            where = self.listen if mode == "router" else json.loads(config.get_json("connect/endpoints"))
+            where = self._asked if mode == "router" else self.connect
             verb = "listen on" if mode == "router" else "connect to"
             raise BusError(f"Zenoh {mode} session of run {run!r} could not {verb} {', '.join(where)}: "
                            f"{str(exc).split(' at /')[0].strip()}") from exc
         _open_buses.add(self)
+        try:
+            # What clients connect to: where the router really listens (its port, if it asked for 0).
+            self.listen: list[str] = self._locators() if mode == "router" else []
+        except BaseException:
+            self.close()
+            raise
+
+    def _locators(self) -> list[str]:
+        """The locators this router listens on, from its admin space."""
+        zid = self.session.info.zid()
+        for reply in self.session.get(f"@/{zid}/router", timeout=LOCATORS_TIMEOUT_S):
+            if reply.ok is not None:
+                return list(json.loads(reply.ok.payload.to_string())["locators"])
+        raise BusError(f"the Zenoh router of run {self.run!r} did not tell its addresses within "
+                       f"{LOCATORS_TIMEOUT_S:g} s")
+
+    def local_endpoint(self) -> str:
+        """Where a process on this host reaches this router: on 127.0.0.1 where the router listens there or
+        on every address (`tcp/0.0.0.0:...`), else its first address."""
+        for locator in self.listen:
+            address = tcp_address(locator)
+            if address is not None and address[0] == "127.0.0.1":
+                return locator
+        wildcard = any((a := tcp_address(e)) is not None and a[0] == "0.0.0.0" for e in self._asked)
+        first = tcp_address(self.listen[0]) if self.listen else None
+        if wildcard and first is not None:
+            return endpoint(first[1])
+        if not self.listen:
+            raise BusError(f"the session of run {self.run!r} is not a router listening anywhere")
+        return self.listen[0]
 
     @classmethod
     def router(cls, run: str, listen: list[str] | None = None) -> Bus:
-        """The orchestrator's router session (see `router_config`)."""
-        if listen:
-            return cls(router_config(listen), run)
-        for _ in range(ROUTER_PORT_TRIES - 1):
-            try:
-                return cls(router_config(), run)
-            except BusError:
-                pass  # the port free a moment ago was taken since (a parallel round, an ephemeral port)
-        return cls(router_config(), run)
+        """The orchestrator's router session (see `router_config`); `listen` holds where it really listens."""
+        return cls(router_config(listen), run)
 
     @classmethod
     def client(cls, run: str, connect: list[str] | str, timeout_s: float = CONNECT_TIMEOUT_S) -> Bus:
@@ -231,6 +270,10 @@ class Bus:
             self.session.close()
         except zenoh.ZError as exc:  # never mask the exception that is unwinding through __exit__
             _log.warning("closing the Zenoh session of run %s: %s", self.run, exc)
+
+    def has_router(self) -> bool:
+        """Whether this session is connected to a router now (a client's link may be lost for a while)."""
+        return bool(self.session.info.routers_zid())
 
     def _keep(self, entity: Any) -> Any:
         with self._lock:
