@@ -53,7 +53,7 @@ TIERS = ("unit", "process", "e2e")
 # a file not named here is `unit`, the tier `make test-fast` runs.
 FILE_TIERS = {
     "test_bus.py": "process", "test_distributed.py": "process", "test_processes.py": "process",
-    "test_regions.py": "process", "test_recorder.py": "process",
+    "test_regions.py": "process", "test_recorder.py": "process", "test_liveness.py": "process",
     "test_centralized.py": "e2e", "test_cli.py": "e2e", "test_compat.py": "e2e", "test_examples.py": "e2e",
     "test_hil_compare.py": "e2e", "test_replay.py": "e2e",
     "test_scenario_fuzz.py": "unit",  # its few `wetbed plan` runs are marked e2e

@@ -312,3 +312,8 @@ def test_a_router_on_every_address_is_reached_on_127_0_0_1():
         with Bus.client("t", local, timeout_s=5.0) as client:
             assert client.has_router()
 
+
+def test_refuses_tells_a_dead_router_from_a_live_one(router):
+    assert not busmod.refuses(router.listen)
+    assert busmod.refuses([endpoint(free_port())])
+    assert not busmod.refuses(["udp/127.0.0.1:7447"])  # not TCP: nothing can be concluded

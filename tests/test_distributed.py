@@ -18,7 +18,6 @@ from testbed.config.scenario import scenario_from_dict, to_toml
 from testbed.experiments.round import execute_round
 from testbed.log.reader import read_log
 from testbed.log.report import report
-from testbed.runners.distributed import MAX_ROBOT_LAG_S
 from testbed.runners.orchestrator import agent_command, run_distributed
 
 SMALL = small_scenario("small-distributed", seed=4)
@@ -171,14 +170,11 @@ def signal_mid_round(log, sig, *words):
     return thread, sent
 
 
-@pytest.mark.parametrize("sig, words, name", [
-    (signal.SIGSTOP, ("agent", "--id", "nc1"), "nc1"),
-    (signal.SIGKILL, ("physics", "--run"), "physics"),
-])
-def test_a_hung_robot_or_a_dead_physics_server_stops_the_round_within_two_seconds(small, plan, tmp_path,
-                                                                                   sig, words, name):
+def test_a_dead_physics_server_stops_the_round_within_two_seconds(small, plan, tmp_path):
+    # A stopped robot is given a grace period instead (tests/test_liveness.py).
     log = tmp_path / "fault.mcap"
-    thread, sent = signal_mid_round(log, sig, *words)
+    name = "physics"
+    thread, sent = signal_mid_round(log, signal.SIGKILL, "physics", "--run")
     record = run_distributed(small, plan, seed=small.seed, log_path=str(log), speed=SPEED)
     ended = time.monotonic()
     thread.join()
@@ -190,13 +186,6 @@ def test_a_hung_robot_or_a_dead_physics_server_stops_the_round_within_two_second
     assert not any(alive(p) for _, p in record.processes[1:])
     readable = read_log(log)
     assert readable.topic("/truth/wet0/pose")
-    if name == "nc1":
-        # The world waited for the stopped robot: it ran on no further than MAX_ROBOT_LAG_S (and a
-        # latency) past nc1's last command, where free-running at 20 times real time it would have
-        # gone on for 20 simulated seconds a wall second until the lease ran out.
-        last_command = readable.topic("/robots/nc1/cmd_vel")[-1][0]
-        last_truth = readable.poses("wet0")[-1, 0]
-        assert last_truth - last_command < MAX_ROBOT_LAG_S + 0.25
 
 
 def test_a_robot_that_never_appears_is_a_clear_timeout(small, plan, tmp_path):

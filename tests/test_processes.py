@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import HELPERS, ROOT, SLEEPER, alive, read_line, reap, start_child, wait_gone, wait_until
 
-from testbed.transport.bus import ORCHESTRATOR, AliveSet, Bus
+from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, AliveSet, Bus
 from testbed.transport.processes import PARENT_GONE_STATUS, Supervisor, spawn
 
 # Every test here must leave no process behind, the ones it means to end least of all.
@@ -184,9 +184,15 @@ def test_hand_started_agent_exits_when_the_orchestrator_dies_or_hangs(sig):
         assert read_line(agent.stdout) == "up"  # it has seen the orchestrator's token
         t0 = time.monotonic()
         os.kill(orchestrator.pid, sig)
-        assert agent.wait(timeout=5) == PARENT_GONE_STATUS
-        # SIGKILL closes the socket at once; a hung router is noticed when its 1 s lease runs out.
-        assert time.monotonic() - t0 < (1.0 if sig == signal.SIGKILL else 2.5)
+        assert agent.wait(timeout=5 + RECONNECT_GRACE_S) == PARENT_GONE_STATUS
+        took = time.monotonic() - t0
+        # SIGKILL closes the socket at once and the router then refuses connections; a hung router is
+        # noticed when its 1 s lease runs out and it has not come back within the grace period (a
+        # starved one would have).
+        if sig == signal.SIGKILL:
+            assert took < 1.0
+        else:
+            assert RECONNECT_GRACE_S < took < 2.5 + RECONNECT_GRACE_S
     finally:
         reap(*(p for p in (orchestrator, agent) if p is not None))
 

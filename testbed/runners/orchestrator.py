@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import re
 import signal
@@ -11,6 +12,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -20,8 +22,8 @@ from testbed.config.roster import WET_ID, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord, record_from_json
 from testbed.runners.distributed import PHYSICS, process_config
-from testbed.transport.bus import ORCHESTRATOR, AliveSet, Bus
-from testbed.transport.processes import Supervisor
+from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, AliveSet, Bus
+from testbed.transport.processes import Child, Supervisor
 
 # For processes this orchestrator spawns: each imports numpy, scipy and Zenoh (about a CPU second),
 # all at once on however few cores there are.
@@ -30,6 +32,8 @@ START_TIMEOUT_PER_PROCESS_S = 2.0
 EXTERNAL_TIMEOUT_S = 120.0  # for robots started by hand
 RESULT_TIMEOUT_S = 10.0
 STOP_GRACE_S = 2.0
+
+_log = logging.getLogger(__name__)
 
 
 class RoundSetupError(FaultError):
@@ -99,6 +103,7 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         _wait_up(alive, supervisor, spawned, START_TIMEOUT_S + START_TIMEOUT_PER_PROCESS_S * len(spawned))
         if external:
             _wait_up(alive, supervisor, external, external_timeout_s)
+        noted = _note_returns(alive, 0)
         pids = {c.name: c.pid for c in supervisor.running()}
         processes = tuple([(ORCHESTRATOR, os.getpid())] + [(n, pids[n]) for n in (PHYSICS, *ids) if n in pids])
         bus.publish("/ctl/start", {"processes": [{"name": n, "pid": p} for n, p in processes]})
@@ -110,6 +115,7 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
             if progress is not None:
                 progress(sim["s"])
             fault = _fault(alive, supervisor, pids)
+            noted = _note_returns(alive, noted)
             if fault is not None:
                 break
         if fault is not None:
@@ -168,13 +174,55 @@ def _wait_up(alive: AliveSet, supervisor: Supervisor, names: Sequence[str], time
         raise RoundSetupError(f"{', '.join(sorted(missing))} did not come up within {timeout_s:g} s")
 
 
-def _fault(alive: AliveSet, supervisor: Supervisor, pids: Mapping[str, int]) -> str | None:
-    """A clear message naming a process that died or hung, or None while all is well."""
+def _fault(alive: AliveSet, supervisor: Supervisor, pids: Mapping[str, int],
+           grace_s: float = RECONNECT_GRACE_S) -> str | None:
+    """A clear message naming a process that died or hung, or None while all is well.
+
+    A process whose token went but which still runs is given `grace_s` to come back: its lease may have
+    run out only because it (or this process) was starved of CPU, and its session then reconnects."""
     for name, code in supervisor.poll():
-        return f"{name} (pid {pids.get(name, '?')}) exited with status {code} during the round"
-    lost = [n for n in alive.lost if n != ORCHESTRATOR]
-    if lost:
-        name = lost[0]
-        return (f"{name} (pid {pids.get(name, 'external')}) stopped answering (its Zenoh liveliness token "
-                f"is gone: it died or hung)")
+        return f"{name} (pid {pids.get(name, '?')}) died ({exit_status(code)}) during the round"
+    children = {c.name: c for c in supervisor.children}
+    now = time.monotonic()
+    for name, since in alive.gone().items():
+        if name == ORCHESTRATOR or now - since < grace_s:
+            continue
+        if name not in children:
+            return (f"{name} (external) stopped answering: its Zenoh liveliness token has been gone for "
+                    f"{now - since:.1f} s (it died or hung)")
+        return f"{name} (pid {pids.get(name, '?')}) {_unresponsive(children[name], now - since)}"
     return None
+
+
+def _note_returns(alive: AliveSet, noted: int) -> int:
+    """Log each process that came back after its token went, from the `noted`-th on; how many there are."""
+    returned = list(alive.returned)
+    for name, away_s in returned[noted:]:
+        _log.info("%s was unresponsive for %.1f s and came back (its Zenoh lease ran out, its session "
+                  "reconnected)", name, away_s)
+    return len(returned)
+
+
+def exit_status(code: int) -> str:
+    """An exit status as a fault tells it: `exit status 1`, `exit status -9: SIGKILL`."""
+    if code >= 0:
+        return f"exit status {code}"
+    try:
+        return f"exit status {code}: {signal.Signals(-code).name}"
+    except ValueError:
+        return f"exit status {code}"
+
+
+def _unresponsive(child: Child, gone_s: float) -> str:
+    """What a child that runs but whose token stays gone is: stopped, or starved of CPU."""
+    how = "stopped" if _process_state(child.pid) in ("T", "t") else "starved"
+    return f"was unresponsive for {gone_s:.1f} s ({how}: process alive, lease lost)"
+
+
+def _process_state(pid: int) -> str:
+    """The state letter of a process in /proc (R, S, T, ...), or "" if it cannot be read."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    return stat[stat.rindex(")") + 2:][:1]

@@ -10,6 +10,10 @@ it stops as a whole (SIGSTOP, a frozen host), when the router's lease of it runs
 router's tokens go the same way. Keep-alives come from Zenoh's own threads, so a process whose Python
 code hangs (a busy loop holding the GIL, a deadlock) keeps its tokens: detect that with a deadline on
 the messages it should be sending.
+
+A lease also runs out for a process that is alive but starved of CPU (dozens of processes starting at
+once on two cores), and its session then reconnects by itself once it runs again, declaring its tokens
+anew: a token that goes is not yet a process that is gone (RECONNECT_GRACE_S).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import json
 import logging
 import socket
 import threading
+import time
 import weakref
 from collections.abc import Callable, Iterable
 from typing import Any, Protocol, Self
@@ -33,6 +38,10 @@ LEASE_MS = 1000
 KEEP_ALIVE = 4  # keep-alive messages per lease: one every 250 ms
 OPEN_TIMEOUT_MS = 1000
 CONNECT_TIMEOUT_S = 15.0
+# How long a process whose token went with its lease has to come back (its session reconnects by itself
+# once it runs again) before it is taken for hung. On two cores with 41 processes starting, a process
+# went 2.6 s without running (BENCHMARKS.md, seventh session).
+RECONNECT_GRACE_S = 5.0
 LOCATORS_TIMEOUT_S = 10.0
 MAILBOX_CAPACITY = 10_000
 
@@ -106,6 +115,23 @@ def tcp_address(locator: str) -> tuple[str, int] | None:
     if proto != "tcp" or not host or not port.isdigit():
         return None
     return host.strip("[]"), int(port)
+
+
+def refuses(locators: Iterable[str], timeout_s: float = 0.2) -> bool:
+    """Whether nothing listens at any of these TCP locators any more (each refuses a connection).
+
+    A router that is alive, even stopped or starved, still has its listening socket: the kernel accepts
+    for it. A dead one's is closed."""
+    addresses = [a for a in map(tcp_address, locators) if a is not None]
+    for host, port in addresses:
+        try:
+            socket.create_connection((host, port), timeout=timeout_s).close()
+        except ConnectionRefusedError:
+            continue
+        except OSError:
+            return False  # a timeout or no route: nothing can be concluded
+        return False
+    return bool(addresses)
 
 
 # -- keys ----------------------------------------------------------------------------------------
@@ -331,6 +357,21 @@ class Bus:
         return self._keep(self.session.liveliness().declare_subscriber(
             alive_key(self.run, "*"), on_sample, history=True))
 
+    def router_holds(self, token_key: str, timeout_s: float = 1.0) -> bool | None:
+        """Whether this client's router has the liveliness token `token_key` now, as the router itself says;
+        None if no router answers (the link is down, or the router too slow)."""
+        for zid in self.session.info.routers_zid():
+            # The router's admin space answers only over a working link (the orchestrator's router has one):
+            # asked before and after, so that a link lost meanwhile is not taken for a missing token.
+            def answers(router: zenoh.ZenohId = zid) -> bool:
+                return any(r.ok is not None for r in self.session.get(f"@/{router}/router", timeout=timeout_s))
+
+            if answers():
+                held = any(r.ok is not None for r in self.session.liveliness().get(token_key, timeout=timeout_s))
+                if held or answers():
+                    return held
+        return None
+
     def alive_names(self, timeout_s: float = 1.0) -> set[str]:
         """The names whose liveliness tokens exist now (a liveliness query)."""
         prefix = f"{self.prefix}/alive/"
@@ -401,16 +442,32 @@ class AliveSet:
         self._cond = threading.Condition()
         self.alive: set[str] = set()
         self.lost: list[str] = []  # names that appeared and then disappeared, in order
+        self.returned: list[tuple[str, float]] = []  # (name, seconds away) of each return after a loss
+        self._gone: dict[str, float] = {}  # name -> when (monotonic) it disappeared, while it stays away
         self.subscriber = bus.watch_alive(self._on_change)
 
     def _on_change(self, name: str, alive: bool) -> None:
         with self._cond:
             if alive:
                 self.alive.add(name)
+                went = self._gone.pop(name, None)
+                if went is not None:
+                    self.returned.append((name, time.monotonic() - went))
             elif name in self.alive:
                 self.alive.discard(name)
                 self.lost.append(name)
+                self._gone[name] = time.monotonic()
             self._cond.notify_all()
+
+    def gone(self) -> dict[str, float]:
+        """The names that appeared and are away now, each with the monotonic time it went."""
+        with self._cond:
+            return dict(self._gone)
+
+    def wait_returned(self, name: str, timeout_s: float) -> bool:
+        """Wait until `name` has come back after going away; whether it has."""
+        with self._cond:
+            return self._cond.wait_for(lambda: any(n == name for n, _ in self.returned), timeout_s)
 
     def wait_for(self, names: Iterable[str], timeout_s: float) -> set[str]:
         """Wait until every name is alive; the names still missing at the timeout (empty if none)."""

@@ -9,7 +9,8 @@ Three layers make sure no child outlives the orchestrator:
   dies without cleaning up (SIGKILL, a crash). The signal fires when the *thread* that spawned the child
   exits, so spawn from the main thread (or another thread that lives as long as the children).
 - A child started by hand on another host has no such parent: `exit_with_parent` ends it when the
-  orchestrator's liveliness token disappears.
+  orchestrator's liveliness token is gone for good (undeclared, its router dead, or not back within a
+  grace period after a lost link).
 
 Ctrl-C: every child runs in its own process group (most in their own session too), so the terminal's
 SIGINT, sent to its foreground group, reaches only the orchestrator; its KeyboardInterrupt unwinds
@@ -32,10 +33,16 @@ from pathlib import Path
 from types import FrameType
 from typing import Any, Self
 
-from testbed.transport.bus import ORCHESTRATOR, Bus
+import zenoh
+
+from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, Bus, alive_key, refuses
 
 PR_SET_PDEATHSIG = 1
 PARENT_GONE_STATUS = 3  # exit status of a child that ended because its orchestrator went away
+# While the parent's token is away, this process asks the router this often whether it still has the
+# token. (Under load a client may reconnect at once and yet hear the token again only a second later.)
+ASK_EVERY_S = 0.25
+ASK_TIMEOUT_S = 0.5
 
 _libc = ctypes.CDLL(None, use_errno=True)
 _prctl = _libc.prctl
@@ -263,37 +270,84 @@ def _shielded():
 
 
 def exit_with_parent(bus: Bus, parent: str = ORCHESTRATOR, *, appear_s: float | None = 10.0,
-                     close_s: float = 1.0, status: int = PARENT_GONE_STATUS,
+                     grace_s: float = RECONNECT_GRACE_S, close_s: float = 1.0, status: int = PARENT_GONE_STATUS,
                      on_exit: Callable[[], None] | None = None) -> None:
-    """Exit this process (os._exit) once `parent`'s liveliness token disappears.
+    """Exit this process (os._exit) once `parent`'s liveliness token is gone for good.
 
     Returns once the token has been seen (exits instead if it is not seen within `appear_s`; with
     `appear_s=None` it returns at once). On exit it calls `on_exit`, closes the bus, and ends the process
-    with `status`, after `close_s` at the latest even if closing hangs. The token goes when the parent
-    closes its session, dies (at once) or hangs (after its lease, about a second); also when this process
-    loses the router, which for the orchestrator's own router session is the same thing.
+    with `status`, after `close_s` at the latest even if closing hangs. The token is gone for good when
+    the parent undeclares it (closing its session), when the router refuses connections (the parent,
+    whose session it is, died: at once), or when a lost link has not brought it back within `grace_s`
+    (the parent hangs). A link is lost when a lease runs out, about a second after either side stopped
+    running; one lost because a side was only starved of CPU comes back once both run again.
     """
-    seen = threading.Event()
-    fired = threading.Lock()
+    watch = _ParentWatch(bus, parent, grace_s, lambda reason: _leave(bus, on_exit, status, close_s, reason))
+    bus.watch_alive(watch.on_change)
+    if appear_s is not None and not watch.seen.wait(appear_s):
+        watch.leave(f"{parent} did not appear within {appear_s:g} s")
 
-    def leave(reason: str) -> None:
-        if not fired.acquire(blocking=False):
-            return
-        threading.Timer(close_s, os._exit, (status,)).start()
-        _close_and_exit(bus, on_exit, status, reason)
 
-    def on_change(name: str, alive: bool) -> None:
-        if name != parent:
+class _ParentWatch:
+    """The parent's token as this process sees it; each loss judged on a thread of its own."""
+
+    def __init__(self, bus: Bus, parent: str, grace_s: float, leave: Callable[[str], None]) -> None:
+        self.bus, self.parent, self.grace_s = bus, parent, grace_s
+        self.seen = threading.Event()
+        self._cond = threading.Condition()
+        self._present = False
+        self._losses = 0
+        self._fired = threading.Lock()
+        self._leave = leave
+
+    def leave(self, reason: str) -> None:
+        """Exit for `reason`, once (later calls return)."""
+        if self._fired.acquire(blocking=False):
+            self._leave(reason)
+
+    def on_change(self, name: str, alive: bool) -> None:
+        """The liveliness callback."""
+        if name != self.parent:
             return
+        with self._cond:
+            self._present = alive
+            self._losses += not alive
+            loss = self._losses
+            self._cond.notify_all()
         if alive:
-            seen.set()
-        elif seen.is_set():
-            # Never close the session from inside one of its callbacks: do it on another thread.
-            threading.Thread(target=leave, args=(f"{parent} is gone",), daemon=True).start()
+            self.seen.set()
+        elif self.seen.is_set():
+            # Never close the session from inside one of its callbacks: judge (and leave) on another thread.
+            threading.Thread(target=self._judge, args=(loss,), daemon=True).start()
 
-    bus.watch_alive(on_change)
-    if appear_s is not None and not seen.wait(appear_s):
-        leave(f"{parent} did not appear within {appear_s:g} s")
+    def _judge(self, loss: int) -> None:
+        try:
+            reason = self._verdict(loss)
+        except zenoh.ZError:
+            return  # the session was closed meanwhile: this process is ending anyway
+        if reason is not None:
+            self.leave(reason)
+
+    def _verdict(self, loss: int) -> str | None:
+        """Why the parent is gone for good after loss number `loss`, or None once its token is back."""
+        if refuses(self.bus.connect):
+            return f"{self.parent} is gone (its router refuses connections)"
+        deadline = time.monotonic() + self.grace_s
+        while time.monotonic() < deadline:
+            with self._cond:
+                if self._cond.wait_for(lambda: self._present or self._losses != loss, ASK_EVERY_S):
+                    return None
+            held = self.bus.router_holds(alive_key(self.bus.run, self.parent), ASK_TIMEOUT_S)
+            if held is not None:
+                # The router answered: it has the token (this process will hear it again), or the parent
+                # undeclared it.
+                return None if held else f"{self.parent} is gone"
+        return f"{self.parent} did not come back within {self.grace_s:g} s"
+
+
+def _leave(bus: Bus, on_exit: Callable[[], None] | None, status: int, close_s: float, reason: str) -> None:
+    threading.Timer(close_s, os._exit, (status,)).start()
+    _close_and_exit(bus, on_exit, status, reason)
 
 
 def _close_and_exit(bus: Bus, on_exit: Callable[[], None] | None, status: int, reason: str) -> None:
