@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import HELPERS, alive, read_line, reap, small_scenario, start_child, wait_until
+from conftest import HELPERS, alive, read_line, reap, small_scenario, start_child, wait_gone, wait_until
 
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict, to_toml
@@ -231,3 +231,26 @@ def physics_of(pid: int) -> tuple[str, str] | None:
             if "physics" in argv and "--run" in argv:
                 return argv[argv.index("--connect") + 1], argv[argv.index("--run") + 1]
     return None
+
+
+ARMED_CHILD = ("from testbed.transport.processes import die_with_parent; import time; die_with_parent(); "
+               "print('armed', flush=True); time.sleep(60)")
+ARMING_PARENT = f"""
+import sys, time
+from testbed.transport.processes import spawn
+child = spawn([sys.executable, "-c", {ARMED_CHILD!r}], "armed", arms_deathsig=True, own_session=False)
+print(child.pid, flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_child_that_arms_its_own_death_signal_dies_with_its_parent():
+    # Spawned without code of ours between fork and exec (so with vfork), it arms PR_SET_PDEATHSIG itself.
+    parent = start_child([sys.executable, "-c", ARMING_PARENT])
+    try:
+        child = int(read_line(parent.stdout))
+        assert read_line(parent.stdout) == "armed"
+        os.kill(parent.pid, signal.SIGKILL)
+        assert wait_gone([child], 2.0)
+    finally:
+        reap(parent)

@@ -39,7 +39,7 @@ from testbed.config.scenario import Scenario, loads
 from testbed.log.report import record_to_json
 from testbed.sim.clocks import LocalClock, clock_seed
 from testbed.transport.bus import Bus
-from testbed.transport.processes import exit_with_parent
+from testbed.transport.processes import die_with_parent, exit_with_parent
 
 if TYPE_CHECKING:  # imported for its type only: at run time only the physics server imports it (PyBullet)
     from testbed.sim.physics_round import PhysicsRound
@@ -135,6 +135,7 @@ class Inbox(Generic[T]):
 
 def physics_main(connect: str, run: str) -> int:
     """The physics server of one distributed round; returns the exit status."""
+    die_with_parent()
     with Bus.client(run, connect) as bus:
         holder: dict[str, PhysicsRound] = {}
         exit_with_parent(bus, on_exit=lambda: holder["physics"].close() if "physics" in holder else None)
@@ -159,6 +160,7 @@ def physics_main(connect: str, run: str) -> int:
 
 def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
     """One robot's process; returns the exit status."""
+    die_with_parent()
     with Bus.client(run, connect) as bus:
         exit_with_parent(bus)
         from testbed.runners.robot_process import RobotProcess  # it imports this module

@@ -86,14 +86,15 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         alive = AliveSet(bus)
         bus.declare_alive(ORCHESTRATOR)
         supervisor.spawn([sys.executable, "-m", "testbed", "physics", "--connect", connect, "--run", run],
-                         PHYSICS)
+                         PHYSICS, arms_deathsig=True)
         # The robots stay in this session and the physics server has its own: where Linux shares
         # the CPU between sessions first (autogroup), the server then gets a fair share against all
         # robots together, not one share in 42. At 40 robots on 2 cores that took the round from
         # 0.86 to about 1.0 times real time (BENCHMARKS.md).
         for robot_id in ids:
             if robot_id not in external:
-                supervisor.spawn(agent_command(robot_id, connect, run), robot_id, own_session=False)
+                supervisor.spawn(agent_command(robot_id, connect, run), robot_id, own_session=False,
+                                 arms_deathsig=True)
         for robot_id in external:
             if announce is not None:
                 announce(f"waiting for {robot_id}: start it with\n  wetbed agent --role "

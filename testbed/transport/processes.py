@@ -7,7 +7,9 @@ Three layers make sure no child outlives the orchestrator:
   waits a grace period, SIGKILLs what is left and reaps every child.
 - Each child is spawned with PR_SET_PDEATHSIG = SIGKILL, so the kernel kills it when the orchestrator
   dies without cleaning up (SIGKILL, a crash). The signal fires when the *thread* that spawned the child
-  exits, so spawn from the main thread (or another thread that lives as long as the children).
+  exits, so spawn from the main thread (or another thread that lives as long as the children). A child
+  that arms the signal itself (`die_with_parent`, first thing) is spawned without a fork of this
+  process (`spawn(arms_deathsig=True)`).
 - A child started by hand on another host has no such parent: `exit_with_parent` ends it when the
   orchestrator's liveliness token is gone for good (undeclared, its router dead, or not back within a
   grace period after a lost link).
@@ -39,6 +41,8 @@ from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, Bus, alive_ke
 
 PR_SET_PDEATHSIG = 1
 PARENT_GONE_STATUS = 3  # exit status of a child that ended because its orchestrator went away
+# "<parent pid>:<signal>:<1 if in a background group>" for a child that arms its death signal itself.
+DIE_WITH_VARIABLE = "WETBED_DIE_WITH"
 # While the parent's token is away, this process asks the router this often whether it still has the
 # token. (Under load a client may reconnect at once and yet hear the token again only a second later.)
 ASK_EVERY_S = 0.25
@@ -113,14 +117,26 @@ class Child:
 def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
           log_path: str | Path | None = None, cwd: str | Path | None = None,
           deathsig: int = signal.SIGKILL, stdin: int = subprocess.DEVNULL,
-          block_deathsig: bool = False, own_session: bool = True) -> Child:
+          block_deathsig: bool = False, own_session: bool = True, arms_deathsig: bool = False) -> Child:
     """Start `argv` in its own session and process group, killed by `deathsig` when this process dies.
 
     `stdin=subprocess.PIPE` gives the parent a pipe to the child in `child.popen.stdin`. With
     `block_deathsig` the child starts with `deathsig` blocked, to unblock once it handles it.
     `own_session=False` keeps the child in this process's session, in its own process group (still
     out of the terminal's reach for Ctrl-C): Linux's autogroup scheduler shares the CPU between
-    sessions first, so children that stay in one session compete for it as one."""
+    sessions first, so children that stay in one session compete for it as one.
+
+    `arms_deathsig=True` is for a child that calls `die_with_parent` first thing (wetbed's own
+    processes): it is told what to arm in its environment, and spawned without code of ours between
+    fork and exec, which lets Python spawn it with vfork. A fork copies this process's page tables with
+    its memory locked and, with preexec_fn, its GIL held: with forty robots starting in this session on
+    two cores a fork took up to 7.5 s, and the Zenoh router in this process went silent for longer than
+    a lease."""
+    if arms_deathsig:
+        if block_deathsig:
+            raise ValueError("a child that arms its own death signal cannot start with it blocked")
+        env = {**(os.environ if env is None else env),
+               DIE_WITH_VARIABLE: f"{os.getpid()}:{int(deathsig)}:{int(not own_session)}"}
     log = None
     if log_path is not None:
         log_path = Path(log_path)
@@ -130,15 +146,34 @@ def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = Non
         # preexec_fn is unsafe with threads when it takes locks (imports, logging); ours only makes
         # syscalls (the signal mask, a prctl call bound before the fork, getppid), which is why it is
         # fine with Zenoh's threads.
+        preexec = None if arms_deathsig else _die_with(os.getpid(), deathsig, block_deathsig,
+                                                       background=not own_session)
         popen = subprocess.Popen(
             list(argv), env=None if env is None else dict(env), cwd=cwd,
             stdin=stdin, stdout=log, stderr=subprocess.STDOUT if log else None,
             **({"start_new_session": True} if own_session else {"process_group": 0}),
-            preexec_fn=_die_with(os.getpid(), deathsig, block_deathsig, background=not own_session))  # noqa: PLW1509
+            preexec_fn=preexec)  # noqa: PLW1509
     finally:
         if log is not None:
             log.close()
     return Child(name, popen, log_path, list(argv))
+
+
+def die_with_parent() -> None:
+    """Arm the death signal `spawn(arms_deathsig=True)` asked for (a no-op in a process started otherwise).
+
+    Exits at once with PARENT_GONE_STATUS if the parent died before this call."""
+    armed = os.environ.pop(DIE_WITH_VARIABLE, None)  # not for this process's own children
+    if armed is None:
+        return
+    parent, sig, background = (int(field) for field in armed.split(":"))
+    if background:
+        # As spawn's preexec_fn would: a child in a background group of the terminal's session writes to
+        # the terminal even under `stty tostop`, instead of being stopped.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTTOU})
+    _prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(PARENT_GONE_STATUS)
 
 
 def _group_alive(pgid: int) -> bool:
@@ -199,11 +234,12 @@ class Supervisor:
 
     def spawn(self, argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
               log_path: str | Path | None = None, cwd: str | Path | None = None,
-              own_session: bool = True) -> Child:
+              own_session: bool = True, arms_deathsig: bool = False) -> Child:
         """Spawn a child (see `spawn`) and supervise it."""
         if self._stopping:
             raise RuntimeError("the supervisor is stopping")
-        child = spawn(argv, name, env=env, log_path=log_path, cwd=cwd, own_session=own_session)
+        child = spawn(argv, name, env=env, log_path=log_path, cwd=cwd, own_session=own_session,
+                      arms_deathsig=arms_deathsig)
         self.children.append(child)
         return child
 
