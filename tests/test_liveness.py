@@ -22,7 +22,7 @@ from conftest import HELPERS, alive, read_line, reap, small_scenario, start_chil
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict, to_toml
 from testbed.log.reader import read_log
-from testbed.runners.distributed import MAX_ROBOT_LAG_S, PHYSICS
+from testbed.runners.distributed import MAX_ROBOT_LAG_S, MIN_SLEEP_S, PHYSICS
 from testbed.runners.orchestrator import run_distributed
 from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, AliveSet, Bus
 
@@ -233,6 +233,26 @@ def physics_of(pid: int) -> tuple[str, str] | None:
     return None
 
 
+def test_the_start_goes_again_until_the_world_clock_shows_it_was_heard(monkeypatch):
+    from testbed.runners import orchestrator
+
+    class Publisher:
+        def __init__(self):
+            self.sent = []
+
+        def publish(self, topic, msg):
+            self.sent.append(topic)
+
+    monkeypatch.setattr(orchestrator, "START_REPEAT_S", 0.0)
+    bus = Publisher()
+    starter = orchestrator._Starter(bus, {"processes": []})
+    starter.poll(False)  # no /clock yet: lost, perhaps, with a link that went down
+    assert bus.sent == ["/ctl/start", "/ctl/start"]
+    starter.poll(True)
+    starter.poll(False)
+    assert bus.sent == ["/ctl/start", "/ctl/start"]
+
+
 ARMED_CHILD = ("from testbed.transport.processes import die_with_parent; import time; die_with_parent(); "
                "print('armed', flush=True); time.sleep(60)")
 ARMING_PARENT = f"""
@@ -254,3 +274,37 @@ def test_a_child_that_arms_its_own_death_signal_dies_with_its_parent():
         assert wait_gone([child], 2.0)
     finally:
         reap(parent)
+
+
+def test_a_world_held_for_a_robot_tells_its_clock_again_while_it_waits(tmp_path):
+    # A robot whose link was lost and re-opened lost the last /clock messages; it ticks only on a fresh
+    # one, and the world waits for its command: without the repeats, both would wait for good.
+    from test_loops import SMALL as LOOPS
+    from test_loops import Served
+
+    from planner.plan import plan_to_json
+    from testbed.runners.physics_server import CLOCK_REPEAT_S
+
+    small = scenario_from_dict(LOOPS, file="small-loops.toml")
+    served = Served(small, plan_to_json(plan_scheme("visit-each", small.problem()), small.name),
+                    tmp_path / "held.mcap")
+    try:
+        served.run_until(0.1)
+        served.command("nc0", sent=0.1, latency=0.0)
+        held = []
+
+        def nc0_silent_for_a_wall_second():
+            if served.wall.sleeps[-1] == MIN_SLEEP_S:  # the gate's wait
+                held.append(served.t)
+                if len(held) * MIN_SLEEP_S >= 1.0:
+                    served.command("nc0", sent=served.t, latency=0.0)
+
+        before = len(served.bus.sent("/clock"))
+        served.wall.on_sleep = nc0_silent_for_a_wall_second
+        served.run_until(0.1 + MAX_ROBOT_LAG_S + 0.05)
+        told = [m["sim_s"] for _, m in served.bus.sent("/clock")[before:] if m["sim_s"] == held[0]]
+        assert len(set(held)) == 1
+        # The held time once as it was reached, then again every CLOCK_REPEAT_S of the wall second.
+        assert round(1.0 / CLOCK_REPEAT_S) <= len(told) <= round(1.0 / CLOCK_REPEAT_S) + 2
+    finally:
+        served.close()

@@ -57,6 +57,10 @@ SPEED_SMOOTHING = 10
 # router forwards each to every robot within reach (testbed/runners/regions.py) 50 times a wall second.
 ESTIMATE_EVERY_TICKS = 2
 CONFIG_TIMEOUT_S = 30.0
+# The physics server sends the round's record once per try: a link lost and reconnected meanwhile (a
+# starved process's lease) loses the query, not the record.
+RESULT_TRIES = 3
+RESULT_TRY_S = 5.0
 # A robot extrapolates simulated time from the last /clock it heard for at most this long (wall),
 CLOCK_STALE_S = 0.5
 # and at most this far (simulated seconds, five /clock periods): further, a robot of a world slower
@@ -101,6 +105,11 @@ def fetch_config(bus: Bus, name: str, timeout_s: float = CONFIG_TIMEOUT_S) -> di
             return config
         time.sleep(0.1)
     raise TimeoutError(f"no configuration for {name} from the orchestrator within {timeout_s:g} s")
+
+
+def send_result(bus: Bus, record: dict) -> bool:
+    """Give the orchestrator the round's record, trying again if nobody answers; whether it answered."""
+    return any(bus.get("result", timeout_s=RESULT_TRY_S, request=record) is not None for _ in range(RESULT_TRIES))
 
 
 T = TypeVar("T")
@@ -154,8 +163,7 @@ def physics_main(connect: str, run: str) -> int:
             return 1  # the orchestrator is gone; the log is closed by exit_with_parent
         finally:
             physics.close()
-        reply = bus.get("result", timeout_s=5.0, request=record_to_json(record))
-        return 0 if reply is not None else 1
+        return 0 if send_result(bus, record_to_json(record)) else 1
 
 
 def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:

@@ -32,6 +32,12 @@ START_TIMEOUT_PER_PROCESS_S = 2.0
 EXTERNAL_TIMEOUT_S = 120.0  # for robots started by hand
 RESULT_TIMEOUT_S = 10.0
 STOP_GRACE_S = 2.0
+# ctl/start goes again this often until the first /clock: a start published while the physics server's
+# link was down (a starved process's lease, reconnecting) never reached it.
+START_REPEAT_S = 1.0
+# The world's clock standing still this long (wall) with every process alive is a fault: a process hangs
+# in its own code (its Zenoh runtime keeping its token), or the messages the world waits for are lost.
+STALL_S = 60.0
 
 _log = logging.getLogger(__name__)
 
@@ -107,15 +113,17 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         noted = _note_returns(alive, 0)
         pids = {c.name: c.pid for c in supervisor.running()}
         processes = tuple([(ORCHESTRATOR, os.getpid())] + [(n, pids[n]) for n in (PHYSICS, *ids) if n in pids])
-        bus.publish("/ctl/start", {"processes": [{"name": n, "pid": p} for n, p in processes]})
+        starter = _Starter(bus, {"processes": [{"name": n, "pid": p} for n, p in processes]})
         fault = None
+        moved = time.monotonic()
         while not got_result.wait(0.1):
             ticks = clock.drain()
-            if ticks:
-                sim["s"] = ticks[-1][1]["sim_s"]
+            starter.poll(bool(ticks))
+            if ticks and ticks[-1][1]["sim_s"] != sim["s"]:
+                sim["s"], moved = ticks[-1][1]["sim_s"], time.monotonic()
             if progress is not None:
                 progress(sim["s"])
-            fault = _fault(alive, supervisor, pids)
+            fault = _fault(alive, supervisor, pids) or _stalled(sim["s"], moved)
             noted = _note_returns(alive, noted)
             if fault is not None:
                 break
@@ -142,6 +150,23 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         return record
     return _record_from_log(scenario, plan, round_no, log_path, fault or "the physics server sent no result",
                             processes)
+
+
+class _Starter:
+    """Publishes ctl/start, again every START_REPEAT_S until the world's first /clock shows it was heard."""
+
+    def __init__(self, bus: Bus, message: dict) -> None:
+        self.bus, self.message = bus, message
+        self.heard = False
+        self._last = time.monotonic()
+        bus.publish("/ctl/start", message)
+
+    def poll(self, ticked: bool) -> None:
+        """Note whether a /clock came, and publish again if none has yet and it is time."""
+        self.heard = self.heard or ticked
+        if not self.heard and time.monotonic() - self._last >= START_REPEAT_S:
+            self._last = time.monotonic()
+            self.bus.publish("/ctl/start", self.message)
 
 
 def _record_from_log(scenario: Scenario, plan: Plan, round_no: int, log_path: str | None, fault: str,
@@ -193,6 +218,14 @@ def _fault(alive: AliveSet, supervisor: Supervisor, pids: Mapping[str, int],
                     f"{now - since:.1f} s (it died or hung)")
         return f"{name} (pid {pids.get(name, '?')}) {_unresponsive(children[name], now - since)}"
     return None
+
+
+def _stalled(sim_s: float, moved: float) -> str | None:
+    """A fault if the world's clock has not moved for STALL_S (wall) since `moved`."""
+    if time.monotonic() - moved < STALL_S:
+        return None
+    return (f"the world's clock stood at {sim_s:.2f} s for {STALL_S:g} s with every process alive (one hangs "
+            f"in its own code, or the messages the world waits for were lost)")
 
 
 def _note_returns(alive: AliveSet, noted: int) -> int:

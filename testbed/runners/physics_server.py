@@ -33,6 +33,9 @@ from testbed.transport.bus import BusLike, MailboxLike
 
 # Pacing sleeps only when the world is at least this far (wall seconds) ahead of its schedule.
 PACE_SLACK_S = 0.002
+# While the world waits for a robot, /clock goes again this often (wall): a robot whose link was lost
+# and re-opened (a starved process's lease) lost the last ones, and ticks only on a fresh /clock.
+CLOCK_REPEAT_S = 0.25
 
 
 def open_round(scenario: Scenario, config: Mapping) -> PhysicsRound:
@@ -163,9 +166,13 @@ class PhysicsServer:
     def _wait_for_robots(self, t: float) -> None:
         """Hold the world while a robot's latest command is more than MAX_ROBOT_LAG_S old."""
         # Only robots that have commanded at all gate the world: each starts once it hears /clock.
+        repeated = self._monotonic()
         while self.last_sent and t - min(self.last_sent.values()) > MAX_ROBOT_LAG_S and self.stop is None:
             self._sleep(MIN_SLEEP_S)
             self._collect()
+            if self._monotonic() - repeated >= CLOCK_REPEAT_S:
+                repeated = self._monotonic()
+                self.bus.publish("/clock", {"sim_s": t, "speed": self._achieved})
 
     def _apply_commands(self, t: float) -> None:
         """Apply (and log) every command that has arrived by `t`."""
