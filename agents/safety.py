@@ -59,8 +59,12 @@ class SafetyConfig:
     evade_turns: int = 11
     evade_horizon_s: float = 3.0
     evade_step_s: float = 0.1
+    # After its roll-out a candidate stands still for this long while the robots move on: a path
+    # that only outruns a threat along its line (backing away at its speed) is caught once it stops,
+    # one that leaves the line is not. As long as the threat horizon, so any threat gets there.
+    evade_hold_s: float = 4.0
     # Beyond this least clearance over the roll-out an evasion counts as safe, and progress decides.
-    evade_clear_m: float = 0.1
+    evade_clear_m: float = 0.2
     # An evasion ends once no robot has been a threat for this long.
     clear_s: float = 1.0
 
@@ -144,11 +148,13 @@ def rollouts(position: Vec, yaw_rad: float, limits: DriveLimits, config: SafetyC
     grid = np.meshgrid(np.linspace(-limits.max_speed_mps, limits.max_speed_mps, config.evade_speeds),
                        np.linspace(-limits.max_omega_rps, limits.max_omega_rps, config.evade_turns))
     v, w = grid[0].ravel(), grid[1].ravel()
-    steps = int(round(config.evade_horizon_s / config.evade_step_s))
-    t = config.evade_step_s * np.arange(1, steps + 1)
-    heading = yaw_rad + w[:, None] * (t - config.evade_step_s / 2.0)[None, :]
-    dx = np.cumsum(v[:, None] * np.cos(heading) * config.evade_step_s, axis=1)
-    dy = np.cumsum(v[:, None] * np.sin(heading) * config.evade_step_s, axis=1)
+    step = config.evade_step_s
+    t = step * np.arange(1, int(round((config.evade_horizon_s + config.evade_hold_s) / step)) + 1)
+    # Driving up to the horizon, standing still after it.
+    driven = np.minimum(t, config.evade_horizon_s) - np.minimum(t - step, config.evade_horizon_s)
+    heading = yaw_rad + w[:, None] * (t - step / 2.0)[None, :]
+    dx = np.cumsum(v[:, None] * np.cos(heading) * driven, axis=1)
+    dy = np.cumsum(v[:, None] * np.sin(heading) * driven, axis=1)
     return v, w, t, np.stack([position[0] + dx, position[1] + dy], axis=-1)
 
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
-from agents.interface import AgentEvent, Command, Floor, Neighbour, Observation
+from agents.interface import AgentEvent, Command, Floor, Observation
 from agents.orca import OrcaParams, orca_velocity
 from agents.paths import FloorPaths, Pursuit
 from agents.safety import SafetyConfig, brake, evasion, sensed_obstacles, static_margin, threat
@@ -68,8 +68,8 @@ def stops_from_plan(plan: Plan, beams_deg: Sequence[Sequence[float]]) -> tuple[S
 class WetAgent:
     """Follows the plan: drive (ORCA) to the next anchor, turn to each beam, dwell, next; then home.
 
-    A robot on course to hit it at a stop interrupts the dwell: it evades (ORCA, holding on to the
-    anchor as its goal), drives back, turns to the beam again and dwells for the seconds left."""
+    A robot on course to hit it, driving or at a stop, is evaded (agents/safety.py) until it has passed
+    wide; an interrupted dwell drives back, turns to the beam again and dwells for the seconds left."""
 
     def __init__(self, stops: Sequence[Stop], start: Vec, floor: Floor, config: WetConfig = WetConfig(),
                  responsibility: Mapping[str, float] | None = None, robot_id: str = "wet0", seed: int = 0,
@@ -115,9 +115,9 @@ class WetAgent:
                 return Command()
             self._dwell = 0
             return self._serve(observation, local_time_s)
-        return self._move(observation, goal)
+        return self._move(observation, goal, local_time_s)
 
-    def _move(self, observation: Observation, goal: Vec) -> Command:
+    def _move(self, observation: Observation, goal: Vec, local_time_s: float) -> Command:
         """Toward the goal along the floor's paths, ORCA among robots, the safety layer below."""
         c = self.config
         target, final = self.pursuit.target(observation.position, goal)
@@ -127,7 +127,7 @@ class WetAgent:
         noise = self.rng.normal(0.0, c.noise_mps, 2) * speed / c.orca.max_speed_mps
         preferred = offset / max(distance, 1e-9) * speed + noise
         margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
-        if self._threat(observation) is not None:
+        if self._evading(observation, local_time_s):
             return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety)
         sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity,
                                   observation.neighbours)
@@ -136,25 +136,26 @@ class WetAgent:
                                  time_step_s=c.control_period_s, static_margin_m=margin, sensed=sensed)
         return brake(velocity_command(velocity, observation.yaw_rad, c.drive), observation.proximity, c.safety)
 
-    def _threat(self, observation: Observation) -> Neighbour | None:
-        """The robot soonest on course to hit this one, if any (see agents/safety.py)."""
-        return threat(observation.position, observation.neighbours, self.config.orca.radius_m,
-                      self.responsibility, self.config.safety)
+    def _evading(self, observation: Observation, local_time_s: float) -> bool:
+        """Whether to evade: a robot is on course to hit this one, or was within the last clear_s."""
+        safety = self.config.safety
+        # While evading, a robot stays a threat until it would pass evade_clear_m wider: without
+        # this, ORCA takes over at the threat's edge and holds the robot there, just clear.
+        extra = safety.evade_clear_m if self._evade_until is not None else 0.0
+        if threat(observation.position, observation.neighbours, self.config.orca.radius_m + extra,
+                  self.responsibility, safety) is not None:
+            self._evade_until = local_time_s + safety.clear_s
+        elif self._evade_until is not None and local_time_s >= self._evade_until:
+            self._evade_until = None
+        return self._evade_until is not None
 
     def _serve(self, observation: Observation, local_time_s: float) -> Command:
         """At a stop: evade a robot on course to hit, drive back if away, else turn and dwell."""
         anchor = self.stops[self._stop].anchor
         c = self.config
-        if self._threat(observation) is not None:
+        if self._evading(observation, local_time_s) or math.dist(observation.position, anchor) > c.return_m:
             self._interrupt(local_time_s)
-            self._evade_until = local_time_s + c.safety.clear_s
-        if self._evade_until is not None:
-            if local_time_s < self._evade_until:
-                return self._move(observation, anchor)
-            self._evade_until = None
-        if math.dist(observation.position, anchor) > c.return_m:
-            self._interrupt(local_time_s)
-            return self._move(observation, anchor)
+            return self._move(observation, anchor, local_time_s)
         return self._dwell_step(observation, local_time_s)
 
     def _interrupt(self, local_time_s: float) -> None:

@@ -114,6 +114,17 @@ def test_a_dwelling_wet_agent_evades_a_robot_driving_at_it_and_then_finishes_the
     assert held == pytest.approx(20.0, abs=0.25)  # the dwell's seconds, in two parts
 
 
+@pytest.mark.parametrize("heading", [0.0, math.pi / 2, math.pi])
+def test_a_robot_coming_along_the_line_is_escaped_sideways_by_a_margin_not_outrun(heading):
+    # From behind (heading 0), the side or head on (pi): outrunning it at its own speed keeps the gap
+    # only until the robot stops; leaving its line does, and by evade_clear_m, not just at the edge
+    # where ORCA would hold it (the two bodies touch at 0.36 m, evasion aims for 0.6).
+    stop = Stop((2.5, 2.5), (Dwell(0, heading, 30.0),))
+    agent = WetAgent([stop], (2.5, 2.5), Floor((5.0, 5.0)), WetConfig(), {"nc0": 1.0})
+    closest, _ = kinematic(agent, (2.5, 2.5, heading), ((0.9, 2.5), (0.2, 0.0)), 40.0)
+    assert closest > 0.55
+
+
 def test_stall_watch_counts_events_dwells_and_getting_closer_as_progress():
     watch = StallWatch([(3.0, 0.0)], (0.0, 0.0), stall_s=10.0)
     assert not watch.stalled((0.0, 0.0), 5.0)
