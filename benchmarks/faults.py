@@ -5,10 +5,11 @@ round (no UWB noise, synchronised clocks, a perfect network) and add one thing: 
 latency, clock drift with offsets, UWB noise and outliers, or the physics server paused
 (SIGSTOP, then SIGCONT) mid-round. Then the scenario as it is, and the worst cells together. Per cell:
 rounds completed, rounds with every harvester satisfied, WET-robot collisions, mission time
-against the ideal cell's, and the faults of rounds that failed.
+against the ideal cell's, robot or physics processes left running after the round (none should),
+and the faults of rounds that failed.
 
 Run from the repository root:
-    .venv/bin/python -m benchmarks.faults [--seeds 5] [--cells ideal loss30 ...] [--list]
+    .venv/bin/python -m benchmarks.faults [--seeds 5] [--cells ideal "loss 30%" ...] [--list]
 """
 
 from __future__ import annotations
@@ -85,6 +86,19 @@ def physics_pid() -> int | None:
     return None
 
 
+def leftovers() -> int:
+    """How many wetbed robot or physics processes run now (after a round: none should)."""
+    count = 0
+    for name in os.listdir("/proc"):
+        if name.isdigit() and int(name) != os.getpid():
+            try:
+                cmd = Path(f"/proc/{name}/cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            count += cmd[1:4] in ([b"-m", b"testbed", b"agent"], [b"-m", b"testbed", b"physics"])
+    return count
+
+
 def pause_later(after_s: float, pause_s: float, done: threading.Event) -> threading.Thread:
     """A thread that, `after_s` wall seconds into the round, stops the physics server for pause_s."""
     def run() -> None:
@@ -110,8 +124,8 @@ def run_cell(base: dict, name: str, seeds: range, tmp: Path) -> list[dict]:
         plan = plan_scheme("joint", scenario.problem())
         done = threading.Event()
         if pause:
-            # About a third into the round at 10x real time (the processes take ~2 s to start).
-            pause_later(8.0, pause, done)
+            # About a third into the round at the 3 to 4 times real time two cores give paper20.
+            pause_later(20.0, pause, done)
         log = tmp / f"{name.replace(' ', '_').replace(',', '').replace('%', '')}-{seed}.mcap"
         t0 = time.monotonic()
         try:
@@ -121,10 +135,10 @@ def run_cell(base: dict, name: str, seeds: range, tmp: Path) -> list[dict]:
             done.set()
         row = {"cell": name, "seed": seed, "completed": record.completed, "satisfied": all(record.satisfied),
                "wet": int(record.collisions["wet_robot"]), "mission_s": record.mission_s, "fault": record.fault,
-               "wall_s": time.monotonic() - t0}
+               "wall_s": time.monotonic() - t0, "left": leftovers()}
         print(f"{name:>26} seed {seed}: {'completed' if row['completed'] else 'FAILED':>9}, mission "
               f"{row['mission_s']:6.1f} s, satisfied {sum(record.satisfied)}/{len(record.satisfied)}, "
-              f"WET collisions {row['wet']}, {row['wall_s']:.0f} s wall"
+              f"WET collisions {row['wet']}, {row['wall_s']:.0f} s wall, {row['left']} processes left"
               + (f", fault: {row['fault']}" if row["fault"] else ""), flush=True)
         rows.append(row)
     return rows
@@ -134,14 +148,15 @@ def table(rows: list[dict]) -> None:
     """One line per cell."""
     ideal = [r["mission_s"] for r in rows if r["cell"] == "ideal" and r["completed"]]
     reference = statistics.mean(ideal) if ideal else float("nan")
-    print(f"\n{'cell':>26} {'completed':>9} {'satisfied':>9} {'WET coll':>8} {'mission s':>9} {'vs ideal':>8}")
+    print(f"\n{'cell':>26} {'completed':>9} {'satisfied':>9} {'WET coll':>8} {'mission s':>9} {'vs ideal':>8} "
+          f"{'left':>4}")
     for name in dict.fromkeys(r["cell"] for r in rows):
         cell = [r for r in rows if r["cell"] == name]
         done = [r["mission_s"] for r in cell if r["completed"]]
         mean = statistics.mean(done) if done else float("nan")
         print(f"{name:>26} {sum(r['completed'] for r in cell):>4}/{len(cell):<4} "
               f"{sum(r['satisfied'] for r in cell):>4}/{len(cell):<4} {sum(r['wet'] for r in cell):8d} "
-              f"{mean:9.1f} {mean / reference - 1.0:+8.1%}")
+              f"{mean:9.1f} {mean / reference - 1.0:+8.1%} {sum(r['left'] for r in cell):4d}")
 
 
 def main() -> None:
