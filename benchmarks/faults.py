@@ -10,11 +10,13 @@ and the faults of rounds that failed.
 
 Run from the repository root:
     .venv/bin/python -m benchmarks.faults [--seeds 5] [--cells ideal "loss 30%" ...] [--list]
+        [--rows faults.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import signal
@@ -23,6 +25,7 @@ import tempfile
 import threading
 import time
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 
 from planner.schemes import plan_scheme
@@ -115,7 +118,7 @@ def pause_later(after_s: float, pause_s: float, done: threading.Event) -> thread
     return thread
 
 
-def run_cell(base: dict, name: str, seeds: range, tmp: Path) -> list[dict]:
+def run_cell(base: dict, name: str, seeds: Sequence[int], tmp: Path) -> list[dict]:
     """Every seed of one cell; a row per round."""
     tables, pause = CELLS[name]
     rows = []
@@ -167,6 +170,9 @@ def main() -> None:
     parser.add_argument("--cells", nargs="+", default=list(CELLS), metavar="CELL",
                         help="cells to run, by name (default: all; see --list)")
     parser.add_argument("--list", action="store_true", help="list the cells and exit")
+    parser.add_argument("--rows", type=Path, default=None,
+                        help="a JSON file of rounds: those already in it are not run again, new ones are added "
+                             "as they finish, and the matrix covers all of them (to resume)")
     args = parser.parse_args()
     if args.list:
         print("\n".join(CELLS))
@@ -177,10 +183,16 @@ def main() -> None:
     base = tomllib.loads(Path(args.scenario).read_text())
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
     tmp = Path(tempfile.mkdtemp(prefix="wetbed-faults-"))
-    rows: list[dict] = []
+    rows: list[dict] = json.loads(args.rows.read_text()) if args.rows and args.rows.exists() else []
     for name in args.cells:
-        rows += run_cell(base, name, range(1, args.seeds + 1), tmp)
-    table(rows)
+        done = {r["seed"] for r in rows if r["cell"] == name}
+        for seed in range(1, args.seeds + 1):
+            if seed not in done:
+                rows += run_cell(base, name, [seed], tmp)
+                if args.rows:
+                    args.rows.write_text(json.dumps(rows, indent=1))
+    order = list(CELLS)
+    table(sorted(rows, key=lambda r: (order.index(r["cell"]), r["seed"])))
     print(f"\nlogs in {tmp}")
 
 

@@ -7,12 +7,13 @@ spread), WET-robot collisions beside it. Prints a table and writes a figure.
 
 Run from the repository root:
     .venv/bin/python -m benchmarks.traffic [--seeds 5] [--counts 0 1 2 3 4 5 10 20]
-        [--modes centralized distributed] [--figure docs/traffic.png]
+        [--modes centralized distributed] [--figure docs/traffic.png] [--rows traffic.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import statistics
 import tempfile
@@ -93,12 +94,24 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", default=["centralized", "distributed"],
                         choices=["centralized", "distributed"])
     parser.add_argument("--figure", default=str(ROOT / "docs" / "traffic.png"))
+    parser.add_argument("--rows", type=Path, default=None,
+                        help="a JSON file of rounds: those already in it are not run again, new ones are added "
+                             "as they finish, and the table and figure cover all of them (to run the modes "
+                             "at different times, or resume)")
     args = parser.parse_args()
     base = tomllib.loads(Path(args.scenario).read_text())
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
     tmp = Path(tempfile.mkdtemp(prefix="wetbed-traffic-"))
-    rows = [run(base, mode, count, seed, tmp) for mode in args.modes for count in args.counts
-            for seed in range(1, args.seeds + 1)]
+    rows = json.loads(args.rows.read_text()) if args.rows and args.rows.exists() else []
+    done = {(r["mode"], r["count"], r["seed"]) for r in rows}
+    for mode in args.modes:
+        for count in args.counts:
+            for seed in range(1, args.seeds + 1):
+                if (mode, count, seed) not in done:
+                    rows.append(run(base, mode, count, seed, tmp))
+                    if args.rows:
+                        args.rows.write_text(json.dumps(rows, indent=1))
+    rows.sort(key=lambda r: (r["mode"], r["count"], r["seed"]))
     table(rows)
     figure(rows, Path(args.figure))
 
