@@ -89,16 +89,17 @@ def physics_pid() -> int | None:
     return None
 
 
-def leftovers() -> int:
-    """How many wetbed robot or physics processes run now (after a round: none should)."""
+def leftovers(processes: Sequence[tuple[str, int]]) -> int:
+    """How many of a finished round's processes (name, pid) still run, zombies aside: none should."""
     count = 0
-    for name in os.listdir("/proc"):
-        if name.isdigit() and int(name) != os.getpid():
-            try:
-                cmd = Path(f"/proc/{name}/cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            count += cmd[1:4] in ([b"-m", b"testbed", b"agent"], [b"-m", b"testbed", b"physics"])
+    for _, pid in processes:
+        if pid == os.getpid():
+            continue  # the orchestrator is this process
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        count += state != "Z"
     return count
 
 
@@ -138,7 +139,7 @@ def run_cell(base: dict, name: str, seeds: Sequence[int], tmp: Path) -> list[dic
             done.set()
         row = {"cell": name, "seed": seed, "completed": record.completed, "satisfied": all(record.satisfied),
                "wet": int(record.collisions["wet_robot"]), "mission_s": record.mission_s, "fault": record.fault,
-               "wall_s": time.monotonic() - t0, "left": leftovers()}
+               "wall_s": time.monotonic() - t0, "left": leftovers(record.processes)}
         print(f"{name:>26} seed {seed}: {'completed' if row['completed'] else 'FAILED':>9}, mission "
               f"{row['mission_s']:6.1f} s, satisfied {sum(record.satisfied)}/{len(record.satisfied)}, "
               f"WET collisions {row['wet']}, {row['wall_s']:.0f} s wall, {row['left']} processes left"
