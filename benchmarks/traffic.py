@@ -58,7 +58,7 @@ def table(rows: list[dict]) -> None:
 
 
 def figure(rows: list[dict], path: Path) -> None:
-    """Mission time against robots, one line per mode with its spread, the plan's time beside."""
+    """Mission time against robots: each mode's mean and every round, the plan's time beside."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -70,10 +70,13 @@ def figure(rows: list[dict], path: Path) -> None:
             continue
         cells = [[r["mission_s"] for r in rows if r["mode"] == mode and r["count"] == c and r["completed"]]
                  for c in counts]
-        ax.errorbar(counts, [statistics.mean(c) for c in cells], yerr=[statistics.pstdev(c) for c in cells],
-                    marker=marker, capsize=3, label=f"{mode} (mean, sd)")
+        line = ax.plot(counts, [statistics.mean(c) for c in cells], marker=marker, label=f"{mode} (mean)")[0]
+        # Every round as a dot: a few long rounds make the spread, not a wide band of them.
+        ax.scatter([c for c, cell in zip(counts, cells, strict=True) for _ in cell], [m for cell in cells for m in cell],
+                   s=14, alpha=0.4, color=line.get_color(), label=f"{mode} (each round)")
     planned = statistics.mean(r["planned_s"] for r in rows)
     ax.axhline(planned, color="grey", linestyle="--", label=f"planned ({planned:.0f} s)")
+    ax.set_xticks(sorted({r["count"] for r in rows}))
     ax.set_xlabel("noncooperative robots on the floor")
     ax.set_ylabel("mission time, s")
     ax.set_title("paper20: the WET robot's mission against traffic")
