@@ -115,9 +115,9 @@ class WetAgent:
                 return Command()
             self._dwell = 0
             return self._serve(observation, local_time_s)
-        return self._move(observation, goal, local_time_s)
+        return self._move(observation, goal, self._evading(observation, local_time_s))
 
-    def _move(self, observation: Observation, goal: Vec, local_time_s: float) -> Command:
+    def _move(self, observation: Observation, goal: Vec, evading: bool) -> Command:
         """Toward the goal along the floor's paths, ORCA among robots, the safety layer below."""
         c = self.config
         target, final = self.pursuit.target(observation.position, goal)
@@ -127,7 +127,7 @@ class WetAgent:
         noise = self.rng.normal(0.0, c.noise_mps, 2) * speed / c.orca.max_speed_mps
         preferred = offset / max(distance, 1e-9) * speed + noise
         margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
-        if self._evading(observation, local_time_s):
+        if evading:
             return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety)
         sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity,
                                   observation.neighbours)
@@ -153,9 +153,10 @@ class WetAgent:
         """At a stop: evade a robot on course to hit, drive back if away, else turn and dwell."""
         anchor = self.stops[self._stop].anchor
         c = self.config
-        if self._evading(observation, local_time_s) or math.dist(observation.position, anchor) > c.return_m:
+        evading = self._evading(observation, local_time_s)
+        if evading or math.dist(observation.position, anchor) > c.return_m:
             self._interrupt(local_time_s)
-            return self._move(observation, anchor, local_time_s)
+            return self._move(observation, anchor, evading)
         return self._dwell_step(observation, local_time_s)
 
     def _interrupt(self, local_time_s: float) -> None:
