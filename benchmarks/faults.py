@@ -16,7 +16,6 @@ Run from the repository root:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import signal
@@ -28,6 +27,7 @@ import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
+from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict
 from testbed.experiments.round import execute_round
@@ -171,9 +171,7 @@ def main() -> None:
     parser.add_argument("--cells", nargs="+", default=list(CELLS), metavar="CELL",
                         help="cells to run, by name (default: all; see --list)")
     parser.add_argument("--list", action="store_true", help="list the cells and exit")
-    parser.add_argument("--rows", type=Path, default=None,
-                        help="a JSON file of rounds: those already in it are not run again, new ones are added "
-                             "as they finish, and the matrix covers all of them (to resume)")
+    add_rows_option(parser)
     args = parser.parse_args()
     if args.list:
         print("\n".join(CELLS))
@@ -184,14 +182,13 @@ def main() -> None:
     base = tomllib.loads(Path(args.scenario).read_text())
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
     tmp = Path(tempfile.mkdtemp(prefix="wetbed-faults-"))
-    rows: list[dict] = json.loads(args.rows.read_text()) if args.rows and args.rows.exists() else []
+    rows = load_rows(args.rows)
     for name in args.cells:
         done = {r["seed"] for r in rows if r["cell"] == name}
         for seed in range(1, args.seeds + 1):
             if seed not in done:
                 rows += run_cell(base, name, [seed], tmp)
-                if args.rows:
-                    args.rows.write_text(json.dumps(rows, indent=1))
+                save_rows(args.rows, rows)
     order = list(CELLS)
     table(sorted(rows, key=lambda r: (order.index(r["cell"]), r["seed"])))
     print(f"\nlogs in {tmp}")

@@ -10,7 +10,7 @@ its own position estimate was off.
 
 Run from the repository root:
     .venv/bin/python -m benchmarks.safety --seeds 20 [--modes centralized distributed]
-        [--behaviours reciprocal oblivious] [--jobs 2]
+        [--behaviours reciprocal oblivious] [--jobs 2] [--rows safety.json]
 --jobs runs that many centralized rounds at once (distributed rounds always run one at a time:
 each already uses both cores).
 """
@@ -24,11 +24,13 @@ import platform
 import statistics
 import tempfile
 import tomllib
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict
 from testbed.experiments.round import execute_round
@@ -116,6 +118,15 @@ def show(row: dict) -> None:
         print(f"{'':>24}{line}", flush=True)
 
 
+def run_jobs(jobs: list[tuple], workers: int) -> Iterator[dict]:
+    """Each job's row as it finishes, `workers` at a time (in their order)."""
+    if workers <= 1 or len(jobs) <= 1:
+        yield from (run_one(*job) for job in jobs)
+        return
+    with ProcessPoolExecutor(workers) as pool:
+        yield from pool.map(run_one, *zip(*jobs, strict=True))
+
+
 def main() -> None:
     """Run the rounds, print each, then the table."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -127,25 +138,23 @@ def main() -> None:
     parser.add_argument("--behaviours", nargs="+", default=["reciprocal", "oblivious"],
                         choices=["reciprocal", "oblivious"])
     parser.add_argument("--jobs", type=int, default=2, help="centralized rounds at once (default 2)")
+    add_rows_option(parser)
     args = parser.parse_args()
     base = tomllib.loads(Path(args.scenario).read_text())
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
     tmp = Path(tempfile.mkdtemp(prefix="wetbed-safety-"))
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    rows: list[dict] = []
+    rows = load_rows(args.rows)
+    done = {(r["mode"], r["behaviour"], r["seed"]) for r in rows}
     for mode in args.modes:
-        jobs = [(base, mode, b, s, str(tmp / f"{mode}-{b}-{s}.mcap")) for b in args.behaviours for s in seeds]
-        if mode == "centralized" and args.jobs > 1:
-            with ProcessPoolExecutor(args.jobs) as pool:
-                for row in pool.map(run_one, *zip(*jobs, strict=True)):
-                    show(row)
-                    rows.append(row)
-        else:
-            for job in jobs:
-                row = run_one(*job)
-                show(row)
-                rows.append(row)
-    table(rows)
+        jobs = [(base, mode, b, s, str(tmp / f"{mode}-{b}-{s}.mcap")) for b in args.behaviours for s in seeds
+                if (mode, b, s) not in done]
+        for row in run_jobs(jobs, args.jobs if mode == "centralized" else 1):
+            show(row)
+            rows.append(row)
+            save_rows(args.rows, rows)
+    order = {(m, b): k for k, (m, b) in enumerate((m, b) for m in args.modes for b in args.behaviours)}
+    table(sorted(rows, key=lambda r: (order.get((r["mode"], r["behaviour"]), len(order)), r["seed"])))
     print(f"\nlogs in {tmp}")
 
 

@@ -13,13 +13,13 @@ Run from the repository root:
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import tempfile
 import tomllib
 from pathlib import Path
 
+from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict
 from testbed.experiments.round import execute_round
@@ -97,23 +97,19 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", default=["centralized", "distributed"],
                         choices=["centralized", "distributed"])
     parser.add_argument("--figure", default=str(ROOT / "docs" / "traffic.png"))
-    parser.add_argument("--rows", type=Path, default=None,
-                        help="a JSON file of rounds: those already in it are not run again, new ones are added "
-                             "as they finish, and the table and figure cover all of them (to run the modes "
-                             "at different times, or resume)")
+    add_rows_option(parser)
     args = parser.parse_args()
     base = tomllib.loads(Path(args.scenario).read_text())
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
     tmp = Path(tempfile.mkdtemp(prefix="wetbed-traffic-"))
-    rows = json.loads(args.rows.read_text()) if args.rows and args.rows.exists() else []
+    rows = load_rows(args.rows)
     done = {(r["mode"], r["count"], r["seed"]) for r in rows}
     for mode in args.modes:
         for count in args.counts:
             for seed in range(1, args.seeds + 1):
                 if (mode, count, seed) not in done:
                     rows.append(run(base, mode, count, seed, tmp))
-                    if args.rows:
-                        args.rows.write_text(json.dumps(rows, indent=1))
+                    save_rows(args.rows, rows)
     rows.sort(key=lambda r: (r["mode"], r["count"], r["seed"]))
     table(rows)
     figure(rows, Path(args.figure))
