@@ -6,12 +6,15 @@ decimetre (UWB through a Kalman filter), belief is not enough for the last decim
 bumpers and a ring of short-range sensors for exactly this; here the physics gives each such robot the
 nearest point of every body within range, in its own frame (`Observation.proximity`). This module:
 
-- turns those points into zero-radius obstacles for ORCA, at their sensed place relative to the robot,
-  so the static constraints near the robot are exact whatever its position estimate says;
+- places each robot the ring sees where the ring sees it: two UWB estimates a decimetre off each can
+  put a neighbour a quarter metre from where it is, while the nearest point of its round base, sensed,
+  fixes its centre relative to this robot to a centimetre;
+- turns the other points into zero-radius obstacles for ORCA, at their sensed place relative to the
+  robot, so the static constraints near the robot are exact whatever its position estimate says;
 - grows the map's obstacles by a few standard deviations of the robot's own estimate, but never so far
   that the goal becomes unreachable;
 - brakes: cuts the forward speed of the final command (after the differential drive's own rounding of
-  ORCA's velocity) so that the base, driving straight on, keeps a gap from every sensed point;
+  ORCA's velocity) so that the base, driving the command's arc, keeps a gap from every sensed point;
 - finds robots on course to hit this one: one that never yields (responsibility 1.0) within a few
   seconds, a reciprocal one only at the last moment;
 - and evades them the way a differential drive can (ORCA assumes a base that moves in any direction
@@ -25,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -33,6 +36,11 @@ from agents.drive import DriveLimits
 from agents.interface import Command, Disc, Floor, Neighbour, Observation
 
 Vec = tuple[float, float]
+
+# The brake tries the commanded speed scaled down in this many steps, each rolled out at this many
+# instants of its horizon (a fine enough grid: 0.2 m/s in steps of 5 mm/s, 5 cm of arc per sample).
+BRAKE_SCALES = 41
+BRAKE_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,9 @@ class SafetyConfig:
     # The brake keeps this much surface gap ahead, reached no sooner than brake_horizon_s at the command.
     brake_gap_m: float = 0.03
     brake_horizon_s: float = 0.5
+    # A sensed point is taken for a robot's nearest point when it lies within this of the robot's
+    # believed outline (and nearer it than to any map obstacle): both estimates' errors together.
+    locate_gate_m: float = 0.3
     # The map's harvesters and walls grow by this many standard deviations of the own position estimate.
     static_sigmas: float = 2.0
     # A robot that never yields is evaded when it would touch this one within threat_horizon_s; a
@@ -95,21 +106,66 @@ def static_margin(position_sigma_m: float, goal: Vec, floor: Floor, radius_m: fl
     return max(0.0, min(wanted, room - 0.01))
 
 
+def located_neighbours(observation: Observation, floor: Floor, config: SafetyConfig) -> tuple[Neighbour, ...]:
+    """The neighbours, each one the ring sees moved to where it sees it (its centre behind the sensed
+    nearest point of its base, relative to this robot), the others as they were."""
+    neighbours = observation.neighbours
+    if not neighbours or not observation.proximity:
+        return neighbours
+    c, s = math.cos(observation.yaw_rad), math.sin(observation.yaw_rad)
+    px, py = observation.position
+    body = config.body_radius_m
+    pairs = []
+    for k, (x, y) in enumerate(observation.proximity):
+        point = (px + c * x - s * y, py + s * x + c * y)
+        background = _static_residual(point, floor)
+        for j, n in enumerate(neighbours):
+            residual = abs(math.dist(point, n.position) - body)
+            if residual < min(background, config.locate_gate_m) and math.hypot(x, y) > 1e-6:
+                pairs.append((residual, k, j))
+    located = list(neighbours)
+    points_used: set[int] = set()
+    for _, k, j in sorted(pairs):  # nearest matches first, one point per robot and one robot per point
+        if k in points_used or located[j] is not neighbours[j]:
+            continue
+        points_used.add(k)
+        x, y = observation.proximity[k]
+        scale = (math.hypot(x, y) + body) / math.hypot(x, y)
+        cx, cy = x * scale, y * scale
+        located[j] = replace(neighbours[j], position=(px + c * cx - s * cy, py + s * cx + c * cy))
+    return tuple(located)
+
+
+def _static_residual(point: Vec, floor: Floor) -> float:
+    """How far a point is from the outline of the nearest wall or map disc."""
+    w, h = floor.size_m
+    x, y = point
+    residual = abs(min(x, w - x, y, h - y))
+    for d in floor.obstacles:
+        residual = min(residual, abs(math.dist(point, d.position) - d.radius_m))
+    return residual
+
+
 def brake(command: Command, proximity: Sequence[Vec], config: SafetyConfig) -> Command:
-    """The command with its speed cut so the base, straight on (ahead or back), keeps brake_gap_m from
-    every sensed point."""
+    """The command with its speed cut so the base, driving the command's arc (ahead or back) for
+    brake_horizon_s, comes no nearer than brake_gap_m to any sensed point (nor nearer than it is)."""
     if command.v_mps == 0.0 or not proximity:
         return command
-    sign = 1.0 if command.v_mps > 0.0 else -1.0
-    reach = config.body_radius_m + config.brake_gap_m
-    room = math.inf
-    for x, y in proximity:
-        along = sign * x
-        if along > 0.0 and abs(y) < reach:
-            # Driving along x, the base's disc first touches the point after this far.
-            room = min(room, along - math.sqrt(reach * reach - y * y))
-    limit = max(room, 0.0) / config.brake_horizon_s
-    return command if abs(command.v_mps) <= limit else Command(sign * limit, command.omega_rps)
+    points = np.asarray(proximity, dtype=float)
+    keep = np.minimum(np.hypot(points[:, 0], points[:, 1]), config.body_radius_m + config.brake_gap_m)
+    scales = np.linspace(1.0, 0.0, BRAKE_SCALES)
+    t = np.linspace(0.0, config.brake_horizon_s, BRAKE_SAMPLES + 1)[1:]
+    x, y = arc(command.v_mps * scales[:, None], command.omega_rps, t[None, :])
+    distance = np.hypot(x[..., None] - points[:, 0], y[..., None] - points[:, 1])  # (scale, time, point)
+    safe = (distance >= keep - 1e-9).all(axis=(1, 2))
+    return command if safe[0] else Command(float(command.v_mps * scales[np.argmax(safe)]), command.omega_rps)
+
+
+def arc(v: np.ndarray, omega: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where a base starting at the origin heading along x is after t seconds at (v, omega)."""
+    if abs(omega) < 1e-9:
+        return v * t, np.zeros_like(v * t)
+    return v / omega * np.sin(omega * t), v / omega * (1.0 - np.cos(omega * t))
 
 
 def time_to_contact(rel_pos: Vec, rel_vel: Vec, radius_m: float) -> float:

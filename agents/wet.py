@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -12,7 +12,15 @@ from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
 from agents.interface import AgentEvent, Command, Floor, Observation
 from agents.orca import OrcaParams, orca_velocity
 from agents.paths import FloorPaths, Pursuit
-from agents.safety import SafetyConfig, brake, evasion, sensed_obstacles, static_margin, threat
+from agents.safety import (
+    SafetyConfig,
+    brake,
+    evasion,
+    located_neighbours,
+    sensed_obstacles,
+    static_margin,
+    threat,
+)
 from planner.plan import Plan
 
 Vec = tuple[float, float]
@@ -104,6 +112,8 @@ class WetAgent:
         """One control tick."""
         if self._done:
             return Command()
+        # Every decision below sees the robots the ring senses where it senses them.
+        observation = replace(observation, neighbours=located_neighbours(observation, self.floor, self.config.safety))
         if self._dwell >= 0:
             return self._serve(observation, local_time_s)
         goal = self.stops[self._stop].anchor if self._stop < len(self.stops) else self.start

@@ -14,6 +14,7 @@ from agents.safety import (
     SafetyConfig,
     brake,
     evasion,
+    located_neighbours,
     sensed_obstacles,
     static_margin,
     threat,
@@ -45,6 +46,29 @@ def test_the_brake_stops_short_of_a_point_ahead_and_ignores_one_behind_or_beside
     assert brake(Command(0.2, 0.0), [(-0.25, 0.0), (0.0, 0.3)], SAFETY) == Command(0.2, 0.0)
     assert brake(Command(-0.2, 0.0), [(-0.22, 0.0)], SAFETY).v_mps == pytest.approx(-0.02)
     assert brake(Command(0.2, 0.0), [(0.1, 0.0)], SAFETY).v_mps == 0.0  # already too close
+
+
+def test_the_brake_follows_the_commanded_arc_into_a_point_beside_the_straight_line():
+    beside = [(0.107, -0.211)]  # a robot's nearest point ahead on the right, just off the straight path
+    assert brake(Command(0.18, 0.0), beside, SAFETY) == Command(0.18, 0.0)
+    turning = brake(Command(0.18, -1.2), beside, SAFETY)
+    assert turning.omega_rps == -1.2 and 0.0 < turning.v_mps < 0.1
+    assert brake(Command(0.18, 1.2), beside, SAFETY) == Command(0.18, 1.2)  # turning away
+
+
+def test_a_robot_the_ring_sees_is_placed_behind_its_sensed_nearest_point_and_others_left_alone():
+    floor = Floor((5.0, 5.0), (Disc((1.0, 2.6), 0.05),))
+    believed = Neighbour("nc0", (1.55, 2.1), (0.1, 0.0), 0.2)  # truly at (1.4, 2.0): 0.18 m off
+    far = Neighbour("nc1", (4.0, 4.0), (0.0, 0.0), 0.2)
+    # The robot at (1.0, 2.0) facing +y sees nc0's nearest point 0.22 m to its right, and the harvester.
+    seen = Observation((1.0, 2.0), math.pi / 2, (0.0, 0.0), (believed, far), ((0.0, -0.22), (0.55, 0.0)))
+    located = located_neighbours(seen, floor, SAFETY)
+    assert located[0].position == pytest.approx((1.4, 2.0)) and located[0].velocity == (0.1, 0.0)
+    assert located[1] == far
+    # A point on the harvester is not taken for a robot believed near it.
+    near_harvester = Neighbour("nc0", (1.0, 2.9), (0.0, 0.0), 0.2)
+    only_harvester = Observation((1.0, 2.0), math.pi / 2, (0.0, 0.0), (near_harvester,), ((0.55, 0.0),))
+    assert located_neighbours(only_harvester, floor, SAFETY) == (near_harvester,)
 
 
 def test_sensed_points_are_placed_around_the_robot_and_those_on_a_known_robot_dropped():
