@@ -106,9 +106,10 @@ def static_margin(position_sigma_m: float, goal: Vec, floor: Floor, radius_m: fl
     return max(0.0, min(wanted, room - 0.01))
 
 
-def located_neighbours(observation: Observation, floor: Floor, config: SafetyConfig) -> tuple[Neighbour, ...]:
+def located_neighbours(observation: Observation, floor: Floor, radius_m: float,
+                       config: SafetyConfig) -> tuple[Neighbour, ...]:
     """The neighbours, each one the ring sees moved to where it sees it (its centre behind the sensed
-    nearest point of its base, relative to this robot), the others as they were."""
+    nearest point of its base, relative to this robot) with radius `radius_m`, the others as they were."""
     neighbours = observation.neighbours
     if not neighbours or not observation.proximity:
         return neighbours
@@ -132,7 +133,9 @@ def located_neighbours(observation: Observation, floor: Floor, config: SafetyCon
         x, y = observation.proximity[k]
         scale = (math.hypot(x, y) + body) / math.hypot(x, y)
         cx, cy = x * scale, y * scale
-        located[j] = replace(neighbours[j], position=(px + c * cx - s * cy, py + s * cx + c * cy))
+        # Known to the ring's centimetre, it no longer needs the room added for two estimates' errors.
+        located[j] = replace(neighbours[j], position=(px + c * cx - s * cy, py + s * cx + c * cy),
+                             radius_m=min(radius_m, neighbours[j].radius_m))
     return tuple(located)
 
 

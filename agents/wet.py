@@ -113,7 +113,8 @@ class WetAgent:
         if self._done:
             return Command()
         # Every decision below sees the robots the ring senses where it senses them.
-        observation = replace(observation, neighbours=located_neighbours(observation, self.floor, self.config.safety))
+        located = located_neighbours(observation, self.floor, self.config.orca.radius_m, self.config.safety)
+        observation = replace(observation, neighbours=located)
         if self._dwell >= 0:
             return self._serve(observation, local_time_s)
         goal = self.stops[self._stop].anchor if self._stop < len(self.stops) else self.start

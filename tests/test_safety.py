@@ -58,17 +58,18 @@ def test_the_brake_follows_the_commanded_arc_into_a_point_beside_the_straight_li
 
 def test_a_robot_the_ring_sees_is_placed_behind_its_sensed_nearest_point_and_others_left_alone():
     floor = Floor((5.0, 5.0), (Disc((1.0, 2.6), 0.05),))
-    believed = Neighbour("nc0", (1.55, 2.1), (0.1, 0.0), 0.2)  # truly at (1.4, 2.0): 0.18 m off
+    believed = Neighbour("nc0", (1.55, 2.1), (0.1, 0.0), 0.3)  # truly at (1.4, 2.0): 0.18 m off
     far = Neighbour("nc1", (4.0, 4.0), (0.0, 0.0), 0.2)
     # The robot at (1.0, 2.0) facing +y sees nc0's nearest point 0.22 m to its right, and the harvester.
     seen = Observation((1.0, 2.0), math.pi / 2, (0.0, 0.0), (believed, far), ((0.0, -0.22), (0.55, 0.0)))
-    located = located_neighbours(seen, floor, SAFETY)
+    located = located_neighbours(seen, floor, 0.2, SAFETY)
     assert located[0].position == pytest.approx((1.4, 2.0)) and located[0].velocity == (0.1, 0.0)
+    assert located[0].radius_m == 0.2  # no longer grown for the estimates' errors
     assert located[1] == far
     # A point on the harvester is not taken for a robot believed near it.
     near_harvester = Neighbour("nc0", (1.0, 2.9), (0.0, 0.0), 0.2)
     only_harvester = Observation((1.0, 2.0), math.pi / 2, (0.0, 0.0), (near_harvester,), ((0.55, 0.0),))
-    assert located_neighbours(only_harvester, floor, SAFETY) == (near_harvester,)
+    assert located_neighbours(only_harvester, floor, 0.2, SAFETY) == (near_harvester,)
 
 
 def test_sensed_points_are_placed_around_the_robot_and_those_on_a_known_robot_dropped():
