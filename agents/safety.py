@@ -64,6 +64,10 @@ class SafetyConfig:
     threat_horizon_s: float = 4.0
     reciprocal_threat_horizon_s: float = 0.0
     threat_margin_m: float = 0.05
+    # Any robot the ring senses this close (surface to surface) is evaded too, whatever it does: ORCA
+    # holds robots about this far apart, cannot back a differential drive away, and a robot turning
+    # or jittering in place beside this one drifts the last centimetres into it.
+    crowd_gap_m: float = 0.05
     # Evasion samples this many forward speeds and turn rates of the base and rolls each out for
     # evade_horizon_s against the robots moving on at their velocities and the static obstacles.
     evade_speeds: int = 9
@@ -106,13 +110,14 @@ def static_margin(position_sigma_m: float, goal: Vec, floor: Floor, radius_m: fl
     return max(0.0, min(wanted, room - 0.01))
 
 
-def located_neighbours(observation: Observation, floor: Floor, radius_m: float,
-                       config: SafetyConfig) -> tuple[Neighbour, ...]:
+def locate(observation: Observation, floor: Floor, radius_m: float,
+           config: SafetyConfig) -> tuple[tuple[Neighbour, ...], dict[str, float]]:
     """The neighbours, each one the ring sees moved to where it sees it (its centre behind the sensed
-    nearest point of its base, relative to this robot) with radius `radius_m`, the others as they were."""
+    nearest point of its base, relative to this robot) with radius `radius_m`, the others as they
+    were; and the surface gap the ring measures to each robot it sees, by id."""
     neighbours = observation.neighbours
     if not neighbours or not observation.proximity:
-        return neighbours
+        return neighbours, {}
     c, s = math.cos(observation.yaw_rad), math.sin(observation.yaw_rad)
     px, py = observation.position
     body = config.body_radius_m
@@ -125,18 +130,20 @@ def located_neighbours(observation: Observation, floor: Floor, radius_m: float,
             if residual < min(background, config.locate_gate_m) and math.hypot(x, y) > 1e-6:
                 pairs.append((residual, k, j))
     located = list(neighbours)
+    gaps: dict[str, float] = {}
     points_used: set[int] = set()
     for _, k, j in sorted(pairs):  # nearest matches first, one point per robot and one robot per point
         if k in points_used or located[j] is not neighbours[j]:
             continue
         points_used.add(k)
         x, y = observation.proximity[k]
-        scale = (math.hypot(x, y) + body) / math.hypot(x, y)
-        cx, cy = x * scale, y * scale
+        distance = math.hypot(x, y)
+        cx, cy = x * (distance + body) / distance, y * (distance + body) / distance
         # Known to the ring's centimetre, it no longer needs the room added for two estimates' errors.
         located[j] = replace(neighbours[j], position=(px + c * cx - s * cy, py + s * cx + c * cy),
                              radius_m=min(radius_m, neighbours[j].radius_m))
-    return tuple(located)
+        gaps[neighbours[j].id] = distance - body
+    return tuple(located), gaps
 
 
 def _static_residual(point: Vec, floor: Floor) -> float:
@@ -187,15 +194,20 @@ def time_to_contact(rel_pos: Vec, rel_vel: Vec, radius_m: float) -> float:
 
 
 def threat(position: Vec, neighbours: Iterable[Neighbour], radius_m: float,
-           responsibility: Mapping[str, float], config: SafetyConfig) -> Neighbour | None:
+           responsibility: Mapping[str, float], config: SafetyConfig,
+           gaps: Mapping[str, float] | None = None, crowd_m: float = 0.0) -> Neighbour | None:
     """The robot soonest on course to touch this one, were this one to stand still, within its
-    threat horizon, if any. (Not running into robots is ORCA's job; this is about being run into.)"""
+    threat horizon, or one the ring senses closer than `crowd_m` (`gaps`: from `locate`), if any.
+    (Not running into robots is ORCA's job; this is about being run into.)"""
     soonest, first = math.inf, None
+    gaps = gaps or {}
     for n in neighbours:
         horizon = (config.threat_horizon_s if responsibility.get(n.id, 0.5) >= 1.0
                    else config.reciprocal_threat_horizon_s)
         rel_pos = (n.position[0] - position[0], n.position[1] - position[1])
         t = time_to_contact(rel_pos, n.velocity, radius_m + n.radius_m + config.threat_margin_m)
+        if gaps.get(n.id, math.inf) < crowd_m:
+            t, horizon = 0.0, math.inf
         if t < horizon and t < soonest:
             soonest, first = t, n
     return first
@@ -229,16 +241,27 @@ def _static_gaps(paths: np.ndarray, floor: Floor, sensed: Sequence[Disc], radius
     return gap
 
 
+def _beyond(gap: np.ndarray, now: float) -> np.ndarray:
+    """Gaps counted from the current one where that is already negative."""
+    return gap - min(now, 0.0)
+
+
 def evasion(observation: Observation, goal: Vec, floor: Floor, radius_m: float, margin_m: float,
             limits: DriveLimits, config: SafetyConfig) -> Command:
     """The (v, omega) that keeps clear of robots and obstacles longest and widest over its roll-out."""
     v, w, t, paths = rollouts(observation.position, observation.yaw_rad, limits, config)
     sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity)
-    gap = _static_gaps(paths, floor, sensed, radius_m, margin_m)
+    here = np.asarray(observation.position, dtype=float).reshape(1, 1, 2)
+    # Already inside a margin, a candidate "touches" only once it gets closer than it is now: else
+    # every candidate touches at once, and the goal, not the way out, would decide.
+    gap = _beyond(_static_gaps(paths, floor, sensed, radius_m, margin_m),
+                  float(_static_gaps(here, floor, sensed, radius_m, margin_m)[0, 0]))
     for n in observation.neighbours:
         ox = n.position[0] + n.velocity[0] * t
         oy = n.position[1] + n.velocity[1] * t
-        gap = np.minimum(gap, np.hypot(paths[..., 0] - ox, paths[..., 1] - oy) - radius_m - n.radius_m)
+        apart = radius_m + n.radius_m
+        now = math.dist(observation.position, n.position) - apart
+        gap = np.minimum(gap, _beyond(np.hypot(paths[..., 0] - ox, paths[..., 1] - oy) - apart, now))
     touching = gap < 0.0
     first_touch = np.where(touching.any(axis=1), t[np.argmax(touching, axis=1)], np.inf)
     clear = np.minimum(gap.min(axis=1), config.evade_clear_m)

@@ -16,7 +16,7 @@ from agents.safety import (
     SafetyConfig,
     brake,
     evasion,
-    located_neighbours,
+    locate,
     sensed_obstacles,
     static_margin,
     threat,
@@ -113,10 +113,10 @@ class WetAgent:
         if self._done:
             return Command()
         # Every decision below sees the robots the ring senses where it senses them.
-        located = located_neighbours(observation, self.floor, self.config.orca.radius_m, self.config.safety)
+        located, gaps = locate(observation, self.floor, self.config.orca.radius_m, self.config.safety)
         observation = replace(observation, neighbours=located)
         if self._dwell >= 0:
-            return self._serve(observation, local_time_s)
+            return self._serve(observation, gaps, local_time_s)
         goal = self.stops[self._stop].anchor if self._stop < len(self.stops) else self.start
         if math.dist(observation.position, goal) <= self.config.arrival_tolerance_m:
             home = self._stop >= len(self.stops)
@@ -125,8 +125,8 @@ class WetAgent:
                 self._done = True
                 return Command()
             self._dwell = 0
-            return self._serve(observation, local_time_s)
-        return self._move(observation, goal, self._evading(observation, local_time_s))
+            return self._serve(observation, gaps, local_time_s)
+        return self._move(observation, goal, self._evading(observation, gaps, local_time_s))
 
     def _move(self, observation: Observation, goal: Vec, evading: bool) -> Command:
         """Toward the goal along the floor's paths, ORCA among robots, the safety layer below."""
@@ -147,24 +147,25 @@ class WetAgent:
                                  time_step_s=c.control_period_s, static_margin_m=margin, sensed=sensed)
         return brake(velocity_command(velocity, observation.yaw_rad, c.drive), observation.proximity, c.safety)
 
-    def _evading(self, observation: Observation, local_time_s: float) -> bool:
-        """Whether to evade: a robot is on course to hit this one, or was within the last clear_s."""
+    def _evading(self, observation: Observation, gaps: Mapping[str, float], local_time_s: float) -> bool:
+        """Whether to evade: a robot is on course to hit this one or crowds it (`gaps`: what the ring
+        measures to each robot it sees), or was within the last clear_s."""
         safety = self.config.safety
         # While evading, a robot stays a threat until it would pass evade_clear_m wider: without
         # this, ORCA takes over at the threat's edge and holds the robot there, just clear.
         extra = safety.evade_clear_m if self._evade_until is not None else 0.0
         if threat(observation.position, observation.neighbours, self.config.orca.radius_m + extra,
-                  self.responsibility, safety) is not None:
+                  self.responsibility, safety, gaps, safety.crowd_gap_m + extra) is not None:
             self._evade_until = local_time_s + safety.clear_s
         elif self._evade_until is not None and local_time_s >= self._evade_until:
             self._evade_until = None
         return self._evade_until is not None
 
-    def _serve(self, observation: Observation, local_time_s: float) -> Command:
+    def _serve(self, observation: Observation, gaps: Mapping[str, float], local_time_s: float) -> Command:
         """At a stop: evade a robot on course to hit, drive back if away, else turn and dwell."""
         anchor = self.stops[self._stop].anchor
         c = self.config
-        evading = self._evading(observation, local_time_s)
+        evading = self._evading(observation, gaps, local_time_s)
         if evading or math.dist(observation.position, anchor) > c.return_m:
             self._interrupt(local_time_s)
             return self._move(observation, anchor, evading)

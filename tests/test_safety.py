@@ -14,7 +14,7 @@ from agents.safety import (
     SafetyConfig,
     brake,
     evasion,
-    located_neighbours,
+    locate,
     sensed_obstacles,
     static_margin,
     threat,
@@ -62,14 +62,15 @@ def test_a_robot_the_ring_sees_is_placed_behind_its_sensed_nearest_point_and_oth
     far = Neighbour("nc1", (4.0, 4.0), (0.0, 0.0), 0.2)
     # The robot at (1.0, 2.0) facing +y sees nc0's nearest point 0.22 m to its right, and the harvester.
     seen = Observation((1.0, 2.0), math.pi / 2, (0.0, 0.0), (believed, far), ((0.0, -0.22), (0.55, 0.0)))
-    located = located_neighbours(seen, floor, 0.2, SAFETY)
+    located, gaps = locate(seen, floor, 0.2, SAFETY)
     assert located[0].position == pytest.approx((1.4, 2.0)) and located[0].velocity == (0.1, 0.0)
+    assert gaps == {"nc0": pytest.approx(0.04)}
     assert located[0].radius_m == 0.2  # no longer grown for the estimates' errors
     assert located[1] == far
     # A point on the harvester is not taken for a robot believed near it.
     near_harvester = Neighbour("nc0", (1.0, 2.9), (0.0, 0.0), 0.2)
     only_harvester = Observation((1.0, 2.0), math.pi / 2, (0.0, 0.0), (near_harvester,), ((0.55, 0.0),))
-    assert located_neighbours(only_harvester, floor, 0.2, SAFETY) == (near_harvester,)
+    assert locate(only_harvester, floor, 0.2, SAFETY) == ((near_harvester,), {})
 
 
 def test_sensed_points_are_placed_around_the_robot_and_those_on_a_known_robot_dropped():
@@ -93,6 +94,38 @@ def test_a_robot_that_never_yields_is_a_threat_earlier_than_a_reciprocal_one():
     assert threat((0.0, 0.0), [coming], 0.2, {"nc0": 0.5}, SAFETY) is None
     assert threat((0.0, 0.0), [Neighbour("nc0", (0.5, 0.0), (-0.2, 0.0), 0.2)], 0.2, {}, SafetyConfig(reciprocal_threat_horizon_s=0.7))
     assert threat((0.0, 0.0), [Neighbour("nc0", (0.5, 0.0), (0.0, 0.0), 0.2)], 0.2, {"nc0": 1.0}, SAFETY) is None
+
+
+def test_a_robot_the_ring_senses_crowding_this_one_is_a_threat_whatever_its_behaviour():
+    beside = Neighbour("nc0", (0.39, 0.0), (0.0, 0.0), 0.2)  # standing, 3 cm from touching
+    assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY) is None
+    assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY, {"nc0": 0.03}, 0.05) == beside
+    assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY, {"nc0": 0.08}, 0.05) is None
+
+
+def test_a_dwelling_wet_agent_backs_away_from_a_reciprocal_robot_the_ring_senses_crowding_it():
+    stop = Stop((2.5, 2.5), (Dwell(0, 0.0, 20.0),))
+    agent = WetAgent([stop], (2.5, 2.5), Floor((5.0, 5.0)), WetConfig(), {"nc0": 0.5})
+    x, y, yaw = 2.5, 2.5, 0.0
+    farthest = 0.0
+    for k in range(90):
+        # Far off until 3 s into the dwell, then standing just off the WET robot's nose, 3 cm clear.
+        robot = (4.5, 4.5) if k < 30 else (2.89, 2.5)
+        dx, dy = robot[0] - x, robot[1] - y
+        d = math.hypot(dx, dy)
+        c, s = math.cos(yaw), math.sin(yaw)
+        near = (dx - 0.18 * dx / d, dy - 0.18 * dy / d)  # its nearest point, in the robot's frame below
+        seen = ((c * near[0] + s * near[1], -s * near[0] + c * near[1]),) if d - 0.36 < 0.3 else ()
+        command = agent.step(Observation((x, y), yaw, (0.0, 0.0), (Neighbour("nc0", robot, (0.0, 0.0), 0.3),),
+                                         seen), k * 0.1)
+        yaw += command.omega_rps * 0.1
+        x, y = x + command.v_mps * math.cos(yaw) * 0.1, y + command.v_mps * math.sin(yaw) * 0.1
+        if k >= 30:
+            farthest = max(farthest, math.dist((x, y), robot))
+    assert farthest > 0.36 + 0.2  # it made room, 20 cm or more
+    kinds = [(e.kind, e.detail) for e in agent.drain_events()]
+    assert kinds[:3] == [("arrive", ""), ("dwell_start", "beam 0"), ("dwell_end", "interrupted")]
+    assert ("dwell_start", "beam 0") in kinds[3:]  # and it dwells again, where it made room
 
 
 def test_evasion_leaves_the_path_of_a_robot_bearing_down_beside_a_harvester():
