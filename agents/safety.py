@@ -65,9 +65,11 @@ class SafetyConfig:
     reciprocal_threat_horizon_s: float = 0.0
     threat_margin_m: float = 0.05
     # Any robot the ring senses this close (surface to surface) is evaded too, whatever it does: ORCA
-    # holds robots about this far apart, cannot back a differential drive away, and a robot turning
-    # or jittering in place beside this one drifts the last centimetres into it.
-    crowd_gap_m: float = 0.05
+    # cannot back a differential drive away, and a robot turning or jittering in place beside this one
+    # drifts the last centimetres into it. Below the 4 cm ORCA keeps between bases (radii of 0.2 m on
+    # 0.18 m bodies), so robots passing as ORCA means them to do not trigger it (at 5 cm, reciprocal
+    # robots interrupted a dwell in one centralized round of three on paper20), above the ring's 1 cm noise.
+    crowd_gap_m: float = 0.025
     # Evasion samples this many forward speeds and turn rates of the base and rolls each out for
     # evade_horizon_s against the robots moving on at their velocities and the static obstacles.
     evade_speeds: int = 9

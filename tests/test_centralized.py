@@ -52,7 +52,10 @@ def test_round_completes_with_every_harvester_charged_and_no_wet_collision(round
     dwells = int((plan.dwell_s > 0).sum())
     assert plan.charging_s <= entry["charging_s"] <= plan.charging_s + 0.11 * dwells
     assert len(entry["legs"]) == len(plan.anchors) + 1
-    assert math.isclose(sum(leg["measured_s"] for leg in entry["legs"]), entry["motion_s"], abs_tol=0.5)
+    # Motion is the legs and, at a stop, the turns between beams and any evasion out of a dwell.
+    at_stops = sum(b.t_s - a.t_s for a, b in zip(record.events, record.events[1:], strict=False)
+                   if a.kind == "dwell_end" and b.kind == "dwell_start")
+    assert math.isclose(sum(leg["measured_s"] for leg in entry["legs"]) + at_stops, entry["motion_s"], abs_tol=0.5)
 
 
 def test_log_has_the_contract_topics_at_their_rates(round_one, plan):
@@ -72,7 +75,9 @@ def test_log_has_the_contract_topics_at_their_rates(round_one, plan):
     assert log.topic("/plan")[0][1] == plan_to_json(plan)
     kinds = [m["event"] for _, m in log.topic("/round")]
     assert kinds[0] == "start" and kinds[-1] == "end"
-    assert kinds.count("dwell_start") == kinds.count("dwell_end") == int((plan.dwell_s > 0).sum())
+    assert kinds.count("dwell_start") == kinds.count("dwell_end")  # each dwell ends, if cut short as "interrupted"
+    finished = [m for _, m in log.topic("/round") if m["event"] == "dwell_end" and m["detail"] != "interrupted"]
+    assert len(finished) == int((plan.dwell_s > 0).sum())
     assert "scenario" in log.metadata and "run" in log.metadata
 
 

@@ -97,10 +97,10 @@ def test_a_robot_that_never_yields_is_a_threat_earlier_than_a_reciprocal_one():
 
 
 def test_a_robot_the_ring_senses_crowding_this_one_is_a_threat_whatever_its_behaviour():
-    beside = Neighbour("nc0", (0.39, 0.0), (0.0, 0.0), 0.2)  # standing, 3 cm from touching
+    beside = Neighbour("nc0", (0.38, 0.0), (0.0, 0.0), 0.2)  # standing, 2 cm from touching
     assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY) is None
-    assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY, {"nc0": 0.03}, 0.05) == beside
-    assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY, {"nc0": 0.08}, 0.05) is None
+    assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY, {"nc0": 0.02}, 0.025) == beside
+    assert threat((0.0, 0.0), [beside], 0.2, {"nc0": 0.5}, SAFETY, {"nc0": 0.04}, 0.025) is None
 
 
 def test_a_dwelling_wet_agent_backs_away_from_a_reciprocal_robot_the_ring_senses_crowding_it():
@@ -109,8 +109,8 @@ def test_a_dwelling_wet_agent_backs_away_from_a_reciprocal_robot_the_ring_senses
     x, y, yaw = 2.5, 2.5, 0.0
     farthest = 0.0
     for k in range(90):
-        # Far off until 3 s into the dwell, then standing just off the WET robot's nose, 3 cm clear.
-        robot = (4.5, 4.5) if k < 30 else (2.89, 2.5)
+        # Far off until 3 s into the dwell, then standing just off the WET robot's nose, 2 cm clear.
+        robot = (4.5, 4.5) if k < 30 else (2.88, 2.5)
         dx, dy = robot[0] - x, robot[1] - y
         d = math.hypot(dx, dy)
         c, s = math.cos(yaw), math.sin(yaw)
