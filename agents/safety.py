@@ -86,13 +86,18 @@ class SafetyConfig:
     clear_s: float = 1.0
 
 
+def to_world(position: Vec, yaw_rad: float, point: Vec) -> Vec:
+    """A point in a robot's frame (x ahead, y left), on the floor."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    x, y = point
+    return position[0] + c * x - s * y, position[1] + s * x + c * y
+
+
 def sensed_obstacles(position: Vec, yaw_rad: float, proximity: Iterable[Vec],
                      neighbours: Sequence[Neighbour] = ()) -> tuple[Disc, ...]:
     """The sensed points (robot frame) as zero-radius discs placed around the estimated position, but
     for those on a known robot's disc: ORCA's line for that robot already covers them."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    px, py = position
-    points = ((px + c * x - s * y, py + s * x + c * y) for x, y in proximity)
+    points = (to_world(position, yaw_rad, point) for point in proximity)
     return tuple(Disc(p, 0.0) for p in points
                  if not any(math.dist(p, n.position) <= n.radius_m for n in neighbours))
 
@@ -120,16 +125,17 @@ def locate(observation: Observation, floor: Floor, radius_m: float,
     neighbours = observation.neighbours
     if not neighbours or not observation.proximity:
         return neighbours, {}
-    c, s = math.cos(observation.yaw_rad), math.sin(observation.yaw_rad)
-    px, py = observation.position
+    here, yaw = observation.position, observation.yaw_rad
     body = config.body_radius_m
     pairs = []
-    for k, (x, y) in enumerate(observation.proximity):
-        point = (px + c * x - s * y, py + s * x + c * y)
+    for k, sensed in enumerate(observation.proximity):
+        if math.hypot(*sensed) <= 1e-6:
+            continue  # touching: no direction to put a centre behind
+        point = to_world(here, yaw, sensed)
         background = _static_residual(point, floor)
         for j, n in enumerate(neighbours):
             residual = abs(math.dist(point, n.position) - body)
-            if residual < min(background, config.locate_gate_m) and math.hypot(x, y) > 1e-6:
+            if residual < min(background, config.locate_gate_m):
                 pairs.append((residual, k, j))
     located = list(neighbours)
     gaps: dict[str, float] = {}
@@ -140,9 +146,9 @@ def locate(observation: Observation, floor: Floor, radius_m: float,
         points_used.add(k)
         x, y = observation.proximity[k]
         distance = math.hypot(x, y)
-        cx, cy = x * (distance + body) / distance, y * (distance + body) / distance
+        centre = (x * (distance + body) / distance, y * (distance + body) / distance)
         # Known to the ring's centimetre, it no longer needs the room added for two estimates' errors.
-        located[j] = replace(neighbours[j], position=(px + c * cx - s * cy, py + s * cx + c * cy),
+        located[j] = replace(neighbours[j], position=to_world(here, yaw, centre),
                              radius_m=min(radius_m, neighbours[j].radius_m))
         gaps[neighbours[j].id] = distance - body
     return tuple(located), gaps
