@@ -70,6 +70,13 @@ class SafetyConfig:
     # 0.18 m bodies), so robots passing as ORCA means them to do not trigger it (at 5 cm, reciprocal
     # robots interrupted a dwell in one centralized round of three on paper20), above the ring's 1 cm noise.
     crowd_gap_m: float = 0.025
+    # A robot that never yields may set off toward this one at any moment, and a fix shows that
+    # only after it has closed a decimetre: ORCA keeps oblivious_room_m more from it than from a
+    # robot that yields, and one the ring senses within oblivious_crowd_gap_m is evaded. Found by
+    # the 50 distributed seeds: an oblivious robot turning in place 0.13 m from the passing WET
+    # robot drove into it 0.6 s later (tried as 0.15 m; see BENCHMARKS.md).
+    oblivious_room_m: float = 0.15
+    oblivious_crowd_gap_m: float = 0.15
     # Evasion samples this many forward speeds and turn rates of the base and rolls each out for
     # evade_horizon_s against the robots moving on at their velocities and the static obstacles.
     evade_speeds: int = 9
@@ -210,11 +217,12 @@ def threat(position: Vec, neighbours: Iterable[Neighbour], radius_m: float,
     soonest, first = math.inf, None
     gaps = gaps or {}
     for n in neighbours:
-        horizon = (config.threat_horizon_s if responsibility.get(n.id, 0.5) >= 1.0
-                   else config.reciprocal_threat_horizon_s)
+        never_yields = responsibility.get(n.id, 0.5) >= 1.0
+        horizon = config.threat_horizon_s if never_yields else config.reciprocal_threat_horizon_s
         rel_pos = (n.position[0] - position[0], n.position[1] - position[1])
         t = time_to_contact(rel_pos, n.velocity, radius_m + n.radius_m + config.threat_margin_m)
-        if gaps.get(n.id, math.inf) < crowd_m:
+        crowd = crowd_m + (config.oblivious_crowd_gap_m - config.crowd_gap_m if never_yields else 0.0)
+        if gaps.get(n.id, math.inf) < crowd:
             t, horizon = 0.0, math.inf
         if t < horizon and t < soonest:
             soonest, first = t, n

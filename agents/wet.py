@@ -142,8 +142,11 @@ class WetAgent:
             return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety)
         sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity,
                                   observation.neighbours)
+        # More room from robots that never yield (SafetyConfig.oblivious_room_m).
+        neighbours = [replace(n, radius_m=n.radius_m + c.safety.oblivious_room_m)
+                      if self.responsibility.get(n.id, 0.5) >= 1.0 else n for n in observation.neighbours]
         velocity = orca_velocity(observation.position, observation.velocity, preferred,
-                                 observation.neighbours, self.floor, c.orca, self.responsibility,
+                                 neighbours, self.floor, c.orca, self.responsibility,
                                  time_step_s=c.control_period_s, static_margin_m=margin, sensed=sensed)
         return brake(velocity_command(velocity, observation.yaw_rad, c.drive), observation.proximity, c.safety)
 

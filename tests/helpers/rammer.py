@@ -54,5 +54,6 @@ class UnguardedWetAgent(WetAgent):
 
     def __init__(self, **kwargs):
         config = kwargs["config"]
-        safety = replace(config.safety, threat_horizon_s=0.0, reciprocal_threat_horizon_s=0.0)
+        safety = replace(config.safety, threat_horizon_s=0.0, reciprocal_threat_horizon_s=0.0,
+                         oblivious_crowd_gap_m=config.safety.crowd_gap_m)
         super().__init__(**{**kwargs, "config": replace(config, safety=safety)})
