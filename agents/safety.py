@@ -27,7 +27,7 @@ nearest point of every body within range, in its own frame (`Observation.proximi
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -77,6 +77,12 @@ class SafetyConfig:
     # robot drove into it 0.6 s later (tried as 0.15 m; see BENCHMARKS.md).
     oblivious_room_m: float = 0.15
     oblivious_crowd_gap_m: float = 0.15
+    # The evasion rolls its candidates out against such a robot, when it seems slower than half
+    # oblivious_speed_mps (standing, turning in place), twice: moving on at its estimated velocity,
+    # and setting off straight at this one at oblivious_speed_mps. A robot that has just turned in
+    # place and set off is seen moving only half a second later (the 50 distributed seeds: two of
+    # three remaining contacts); a robot already on its way is where its estimate says.
+    oblivious_speed_mps: float = 0.2
     # Evasion samples this many forward speeds and turn rates of the base and rolls each out for
     # evade_horizon_s against the robots moving on at their velocities and the static obstacles.
     evade_speeds: int = 9
@@ -257,14 +263,26 @@ def _static_gaps(paths: np.ndarray, floor: Floor, sensed: Sequence[Disc], radius
     return gap
 
 
+def _hypotheses(position: Vec, n: Neighbour, never_yields: bool, speed_mps: float) -> list[Vec]:
+    """The velocities a robot is rolled out with: its estimate, and for a slow one that never yields
+    also straight at `position` at `speed_mps`."""
+    out = [n.velocity]
+    dx, dy = position[0] - n.position[0], position[1] - n.position[1]
+    d = math.hypot(dx, dy)
+    if never_yields and d > 1e-9 and math.hypot(*n.velocity) < 0.5 * speed_mps:
+        out.append((dx / d * speed_mps, dy / d * speed_mps))
+    return out
+
+
 def _beyond(gap: np.ndarray, now: float) -> np.ndarray:
     """Gaps counted from the current one where that is already negative."""
     return gap - min(now, 0.0)
 
 
 def evasion(observation: Observation, goal: Vec, floor: Floor, radius_m: float, margin_m: float,
-            limits: DriveLimits, config: SafetyConfig) -> Command:
-    """The (v, omega) that keeps clear of robots and obstacles longest and widest over its roll-out."""
+            limits: DriveLimits, config: SafetyConfig, never_yield: Collection[str] = ()) -> Command:
+    """The (v, omega) that keeps clear of robots and obstacles longest and widest over its roll-out
+    (robots in `never_yield` also as if setting off straight at this one)."""
     v, w, t, paths = rollouts(observation.position, observation.yaw_rad, limits, config)
     sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity)
     here = np.asarray(observation.position, dtype=float).reshape(1, 1, 2)
@@ -273,11 +291,11 @@ def evasion(observation: Observation, goal: Vec, floor: Floor, radius_m: float, 
     gap = _beyond(_static_gaps(paths, floor, sensed, radius_m, margin_m),
                   float(_static_gaps(here, floor, sensed, radius_m, margin_m)[0, 0]))
     for n in observation.neighbours:
-        ox = n.position[0] + n.velocity[0] * t
-        oy = n.position[1] + n.velocity[1] * t
         apart = radius_m + n.radius_m
         now = math.dist(observation.position, n.position) - apart
-        gap = np.minimum(gap, _beyond(np.hypot(paths[..., 0] - ox, paths[..., 1] - oy) - apart, now))
+        for vx, vy in _hypotheses(observation.position, n, n.id in never_yield, config.oblivious_speed_mps):
+            ox, oy = n.position[0] + vx * t, n.position[1] + vy * t
+            gap = np.minimum(gap, _beyond(np.hypot(paths[..., 0] - ox, paths[..., 1] - oy) - apart, now))
     touching = gap < 0.0
     first_touch = np.where(touching.any(axis=1), t[np.argmax(touching, axis=1)], np.inf)
     clear = np.minimum(gap.min(axis=1), config.evade_clear_m)

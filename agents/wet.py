@@ -139,7 +139,8 @@ class WetAgent:
         preferred = offset / max(distance, 1e-9) * speed + noise
         margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
         if evading:
-            return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety)
+            never_yield = [i for i, share in self.responsibility.items() if share >= 1.0]
+            return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety, never_yield)
         sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity,
                                   observation.neighbours)
         # More room from robots that never yield (SafetyConfig.oblivious_room_m).

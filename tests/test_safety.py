@@ -137,6 +137,26 @@ def test_evasion_leaves_the_path_of_a_robot_bearing_down_beside_a_harvester():
     assert command.v_mps < 0.0
 
 
+def test_evasion_moves_away_from_a_standing_robot_that_never_yields():
+    # nc0 stands (or turns in place) 0.5 m ahead: it may set off straight at the WET robot any moment,
+    # faster than an estimate shows. As a robot that never yields it is escaped; as any other, not.
+    here = Observation((2.5, 2.5), 0.0, (0.0, 0.0), (Neighbour("nc0", (3.0, 2.5), (0.0, 0.0), 0.2),))
+    floor = Floor((5.0, 5.0))
+
+    def after(command, seconds=2.0):
+        x, y, yaw = 2.5, 2.5, 0.0
+        for _ in range(int(seconds / 0.1)):
+            yaw += command.omega_rps * 0.1
+            x, y = x + command.v_mps * math.cos(yaw) * 0.1, y + command.v_mps * math.sin(yaw) * 0.1
+        return math.dist((x, y), (3.0, 2.5)), abs(y - 2.5)
+
+    wary = evasion(here, (4.5, 2.5), floor, 0.2, 0.0, LIMITS, SAFETY, never_yield=["nc0"])
+    trusting = evasion(here, (4.5, 2.5), floor, 0.2, 0.0, LIMITS, SAFETY)
+    # Both make room; the wary one also leaves the line a robot setting off at it would take.
+    assert after(wary)[0] > 0.5 + 0.2 and after(trusting)[0] > 0.5 + 0.2
+    assert after(wary)[1] > 0.1 > after(trusting)[1]
+
+
 def kinematic(agent, start, ram, until_s, dt=0.1):
     """Step an agent on a perfect unicycle, against a robot driving on at constant velocity."""
     x, y, yaw = start
