@@ -46,7 +46,7 @@ class Command:
 
 @dataclass(frozen=True)
 class Disc:
-    """A static round obstacle (a harvester)."""
+    """A static round obstacle (a harvester, a cylinder)."""
 
     position: Vec
     radius_m: float
@@ -54,10 +54,12 @@ class Disc:
 
 @dataclass(frozen=True)
 class Floor:
-    """The static map every agent knows from the scenario: walls on the border and fixed discs."""
+    """The static map every agent knows from the scenario: walls on the border, fixed discs (harvesters,
+    cylinders) and convex polygons (boxes and polygon obstacles, corners counter-clockwise)."""
 
     size_m: Vec
     obstacles: tuple[Disc, ...] = field(default=())
+    polygons: tuple[tuple[Vec, ...], ...] = field(default=())
 
 
 @dataclass(frozen=True)

@@ -81,6 +81,9 @@ def orca_velocity(position, velocity, preferred, neighbours: Sequence[Neighbour]
             combined = r + disc.radius_m + margin
             if math.hypot(*rel) - combined < reach:
                 lines.append(round_line(rel, v, combined, 1.0 / params.obstacle_horizon_s, 1.0, inv_step, v))
+    for polygon in floor.polygons:
+        lines.extend(polygon_lines((px, py), v, polygon, r + static_margin_m, params.obstacle_horizon_s,
+                                   reach + r + static_margin_m, lines))
     num_static = len(lines)
 
     if include_robots:
@@ -93,6 +96,142 @@ def orca_velocity(position, velocity, preferred, neighbours: Sequence[Neighbour]
 
     pref = (float(preferred[0]), float(preferred[1]))
     return np.array(solve(lines, num_static, params.max_speed_mps, pref))
+
+
+def polygon_lines(position: Vec2, velocity: Vec2, polygon: Sequence[Vec2], radius_m: float, horizon_s: float,
+                  range_m: float, earlier: Sequence[Line] = ()) -> list[Line]:
+    """ORCA lines of a convex counter-clockwise polygon, one per edge seen from outside within range_m,
+    nearest edge first, skipping an edge the lines so far (`earlier` and its own) already cover: RVO2's
+    obstacle lines, with every vertex convex."""
+    n = len(polygon)
+    edges = []
+    for i in range(n):
+        a, b = polygon[i], polygon[(i + 1) % n]
+        # RVO2 takes an edge into account only from its outer (right-hand) side.
+        if _det((b[0] - a[0], b[1] - a[1]), (position[0] - a[0], position[1] - a[1])) < 0.0:
+            dist_sq = _point_segment_sq(position, a, b)
+            if dist_sq < range_m * range_m:
+                edges.append((dist_sq, i))
+    lines: list[Line] = []
+    inv = 1.0 / horizon_s
+    for _, i in sorted(edges):
+        line = _edge_line(position, velocity, polygon, i, radius_m, inv, [*earlier, *lines])
+        if line is not None:
+            lines.append(line)
+    return lines
+
+
+def _edge_line(position: Vec2, velocity: Vec2, polygon: Sequence[Vec2], i: int, r: float, inv: float,
+               lines: Sequence[Line]) -> Line | None:
+    """The ORCA line of edge i (from vertex i to i + 1) of a convex polygon, None if none is needed."""
+    n = len(polygon)
+    p1, p2 = polygon[i], polygon[(i + 1) % n]
+    rel1 = (p1[0] - position[0], p1[1] - position[1])
+    rel2 = (p2[0] - position[0], p2[1] - position[1])
+    for qx, qy, dx, dy in lines:
+        if (_det((inv * rel1[0] - qx, inv * rel1[1] - qy), (dx, dy)) - inv * r >= -_EPSILON
+                and _det((inv * rel2[0] - qx, inv * rel2[1] - qy), (dx, dy)) - inv * r >= -_EPSILON):
+            return None  # already covered
+    unit1 = _unit((p2[0] - p1[0], p2[1] - p1[1]))
+    dist_sq1, dist_sq2 = _dot(rel1, rel1), _dot(rel2, rel2)
+    r_sq = r * r
+    edge = (p2[0] - p1[0], p2[1] - p1[1])
+    s = -_dot(rel1, edge) / _dot(edge, edge)
+    dist_sq_line = _dot((-rel1[0] - s * edge[0], -rel1[1] - s * edge[1]), (-rel1[0] - s * edge[0],
+                                                                             -rel1[1] - s * edge[1]))
+    if s < 0.0 and dist_sq1 <= r_sq:  # touching the edge's first vertex
+        return (0.0, 0.0, *_unit((-rel1[1], rel1[0])))
+    if s > 1.0 and dist_sq2 <= r_sq:  # touching its second vertex: the next edge's line, unless it is behind
+        unit2 = _unit((polygon[(i + 2) % n][0] - p2[0], polygon[(i + 2) % n][1] - p2[1]))
+        return (0.0, 0.0, *_unit((-rel2[1], rel2[0]))) if _det(rel2, unit2) >= 0.0 else None
+    if 0.0 <= s <= 1.0 and dist_sq_line <= r_sq:  # touching the edge itself
+        return (0.0, 0.0, -unit1[0], -unit1[1])
+
+    first, second = i, (i + 1) % n
+    if s < 0.0 and dist_sq_line <= r_sq:  # seen obliquely: the first vertex alone makes the obstacle
+        second = first
+        left, right = _legs(rel1, dist_sq1, r)
+    elif s > 1.0 and dist_sq_line <= r_sq:  # the second vertex alone
+        first = second
+        left, right = _legs(rel2, dist_sq2, r)
+    else:
+        left, right = _legs(rel1, dist_sq1, r)[0], _legs(rel2, dist_sq2, r)[1]
+
+    # A leg pointing into the neighbouring edge is replaced by that edge's cut-off line; a velocity
+    # projected on such a "foreign" leg needs no line.
+    before = polygon[first - 1]
+    before_unit = _unit((polygon[first][0] - before[0], polygon[first][1] - before[1]))
+    after_unit = _unit((polygon[(second + 1) % n][0] - polygon[second][0],
+                        polygon[(second + 1) % n][1] - polygon[second][1]))
+    left_foreign = _det(left, (-before_unit[0], -before_unit[1])) >= 0.0
+    if left_foreign:
+        left = (-before_unit[0], -before_unit[1])
+    right_foreign = _det(right, after_unit) <= 0.0
+    if right_foreign:
+        right = after_unit
+
+    left_cut = (inv * (polygon[first][0] - position[0]), inv * (polygon[first][1] - position[1]))
+    right_cut = (inv * (polygon[second][0] - position[0]), inv * (polygon[second][1] - position[1]))
+    cut = (right_cut[0] - left_cut[0], right_cut[1] - left_cut[1])
+    single = first == second
+    from_left = (velocity[0] - left_cut[0], velocity[1] - left_cut[1])
+    from_right = (velocity[0] - right_cut[0], velocity[1] - right_cut[1])
+    t = 0.5 if single else _dot(from_left, cut) / _dot(cut, cut)
+    t_left, t_right = _dot(from_left, left), _dot(from_right, right)
+
+    if (t < 0.0 and t_left < 0.0) or (single and t_left < 0.0 and t_right < 0.0):
+        w = _unit(from_left)  # on the left cut-off circle
+        return (left_cut[0] + r * inv * w[0], left_cut[1] + r * inv * w[1], w[1], -w[0])
+    if t > 1.0 and t_right < 0.0:
+        w = _unit(from_right)  # on the right cut-off circle
+        return (right_cut[0] + r * inv * w[0], right_cut[1] + r * inv * w[1], w[1], -w[0])
+
+    def gap_sq(origin: Vec2, direction: Vec2, along: float) -> float:
+        d = (velocity[0] - origin[0] - along * direction[0], velocity[1] - origin[1] - along * direction[1])
+        return _dot(d, d)
+
+    on_cut = math.inf if t < 0.0 or t > 1.0 or single else gap_sq(left_cut, cut, t)
+    on_left = math.inf if t_left < 0.0 else gap_sq(left_cut, left, t_left)
+    on_right = math.inf if t_right < 0.0 else gap_sq(right_cut, right, t_right)
+    if on_cut <= on_left and on_cut <= on_right:
+        d = (-unit1[0], -unit1[1])
+        return (left_cut[0] - r * inv * d[1], left_cut[1] + r * inv * d[0], d[0], d[1])
+    if on_left <= on_right:
+        if left_foreign:
+            return None
+        return (left_cut[0] - r * inv * left[1], left_cut[1] + r * inv * left[0], left[0], left[1])
+    if right_foreign:
+        return None
+    d = (-right[0], -right[1])
+    return (right_cut[0] - r * inv * d[1], right_cut[1] + r * inv * d[0], d[0], d[1])
+
+
+def _legs(rel: Vec2, dist_sq: float, r: float) -> tuple[Vec2, Vec2]:
+    """The left and right tangent directions from the robot to a disc of radius r at rel."""
+    leg = math.sqrt(max(dist_sq - r * r, 0.0))
+    left = ((rel[0] * leg - rel[1] * r) / dist_sq, (rel[0] * r + rel[1] * leg) / dist_sq)
+    right = ((rel[0] * leg + rel[1] * r) / dist_sq, (-rel[0] * r + rel[1] * leg) / dist_sq)
+    return left, right
+
+
+def _point_segment_sq(p: Vec2, a: Vec2, b: Vec2) -> float:
+    """Squared distance from p to the segment a-b."""
+    d = (b[0] - a[0], b[1] - a[1])
+    t = min(max(_dot((p[0] - a[0], p[1] - a[1]), d) / _dot(d, d), 0.0), 1.0)
+    return (p[0] - a[0] - t * d[0]) ** 2 + (p[1] - a[1] - t * d[1]) ** 2
+
+
+def _det(a: Vec2, b: Vec2) -> float:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _dot(a: Vec2, b: Vec2) -> float:
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def _unit(a: Vec2) -> Vec2:
+    length = math.hypot(*a)
+    return (a[0] / length, a[1] / length) if length > 0.0 else (1.0, 0.0)
 
 
 def nearest_neighbours(position: Vec2, neighbours: Sequence[Neighbour], params: OrcaParams) -> list[Neighbour]:

@@ -10,6 +10,7 @@ import pytest
 
 from agents.interface import Disc, Floor, Neighbour
 from agents.orca import OrcaParams, orca_velocity
+from planner.floor import convex_polygon
 
 PARAMS = OrcaParams()
 R = PARAMS.radius_m
@@ -200,6 +201,29 @@ def test_disc_close_to_rvo2_polygon():
     clearance = np.linalg.norm(ours_p[:, 0] - centre, axis=1) - radius
     assert clearance.min() > R - 1e-6
     assert abs(arrival_times(ours_p, goals)[0] - arrival_times(rvo_p, goals)[0]) < 1.0
+
+
+@pytest.mark.parametrize("name", ["head-on", "oblique", "corner", "two robots"])
+def test_polygon_matches_rvo2(name):
+    """Convex polygons are RVO2's own obstacles: the same trajectories, step by step."""
+    box = [(9.0, 9.5), (11.0, 9.5), (11.0, 10.5), (9.0, 10.5)]  # counter-clockwise
+    triangle = [(12.0, 12.0), (13.5, 12.2), (12.4, 13.6)]
+    starts, goals = {
+        "head-on": ([[10.0, 7.0]], [[10.02, 13.0]]),
+        "oblique": ([[7.0, 8.0]], [[13.0, 11.5]]),
+        "corner": ([[8.0, 11.2]], [[14.0, 14.0]]),
+        "two robots": ([[7.0, 10.9], [13.0, 11.1]], [[13.0, 10.9], [7.0, 11.1]]),
+    }[name]
+    starts, goals = np.array(starts), np.array(goals)
+    noise = _noise(400, len(starts), seed=3, magnitude=0.0)
+    floor = Floor((20.0, 20.0), polygons=(tuple(box), tuple(triangle)))
+    ours_p, _ = simulate_ours(starts, goals, noise, floor=floor)
+    rvo_p, _ = simulate_rvo2(starts, goals, noise, obstacles=[box, triangle])
+    assert np.abs(ours_p - rvo_p).max() < TRAJECTORY_TOL_M
+    for shape in (box, triangle):
+        assert convex_polygon(shape).distance(ours_p.reshape(-1, 2)).min() > R - CLEARANCE_TOL
+    # Head-on, ORCA alone stops in front of the box for good (RVO2 too): that is what paths are for.
+    assert np.all(arrival_times(ours_p, goals) < np.inf) != (name == "head-on")
 
 
 # --- Without the oracle -----------------------------------------------------------------------------------

@@ -1,0 +1,287 @@
+"""The floor's static obstacles and the shortest paths around them (a visibility graph).
+
+An obstacle is a convex core (a polygon, or a cylinder's centre) grown by a round radius (0 for a
+polygon): its body is every point within that radius of the core. A robot keeping `margin` from it keeps
+its centre farther than radius + margin from the core. A segment is clear when it nowhere comes closer
+than that or, starting closer already (a robot pushed in), comes no closer than its nearer end: the
+distance to a convex core along a segment is convex, so one segment-to-core distance decides.
+
+Shortest paths around convex bodies bend only on the bodies' grown outlines. The graph's nodes are the
+vertices of polygons circumscribing each grown body (so an edge between two of them never cuts a corner),
+its edges every clear pair; all pairs by Dijkstra (scipy's csgraph). Between two query points the path
+is the straight line when clear, else the best pair of nodes the two points see.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse.csgraph import shortest_path
+
+Vec = tuple[float, float]
+
+# A grown corner is circumscribed by segments of at most this turn: the outline then lies at most
+# 1 / cos(15 deg) - 1 = 3.5% of the margin outside the true rounded body.
+CORNER_STEP_DEG = 30.0
+# How much farther than the margin the graph's nodes are placed, so that they count as clear.
+_NODE_SLACK = 1e-6
+_TOL = 1e-9
+# Query points are tested against the graph's nodes in blocks of about this many segment-edge pairs.
+_BLOCK = 4_000_000
+KINDS = ("box", "cylinder", "polygon")
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static body: a convex core (counter-clockwise polygon, or one point) grown by `radius_m`."""
+
+    kind: str
+    core: tuple[Vec, ...]
+    radius_m: float = 0.0
+    height_m: float = 1.0
+
+    def core_array(self) -> np.ndarray:
+        """The core's vertices, shape (n, 2)."""
+        return np.asarray(self.core, float).reshape(-1, 2)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point (P, 2) to the body's surface, negative inside: (P,)."""
+        pts = np.asarray(points, float).reshape(-1, 2)
+        core = self.core_array()
+        if len(core) == 1:
+            return np.linalg.norm(pts - core[0], axis=1) - self.radius_m
+        a, b = core, np.roll(core, -1, axis=0)
+        edge = _point_segment(pts[:, None, :], a[None], b[None]).min(axis=1)
+        cross = (b - a)[None, :, 0] * (pts[:, None, 1] - a[None, :, 1]) \
+            - (b - a)[None, :, 1] * (pts[:, None, 0] - a[None, :, 0])
+        inside = np.all(cross >= 0.0, axis=1)
+        return np.where(inside, -edge, edge) - self.radius_m
+
+    def outline(self, margin_m: float = 0.0) -> np.ndarray:
+        """A counter-clockwise polygon circumscribing the body grown by `margin_m`: (n, 2)."""
+        core = self.core_array()
+        grow = self.radius_m + margin_m
+        if len(core) == 1:
+            count = 16
+            angles = (np.arange(count) + 0.5) * 2.0 * math.pi / count
+            reach = grow / math.cos(math.pi / count)
+            return core[0] + reach * np.column_stack([np.cos(angles), np.sin(angles)])
+        if grow <= 0.0:
+            return core.copy()
+        points = []
+        n = len(core)
+        for i in range(n):
+            before, here, after = core[i - 1], core[i], core[(i + 1) % n]
+            # Outward normals of the edges into and out of this corner (counter-clockwise: right of travel).
+            n_in = _unit_normal(here - before)
+            n_out = _unit_normal(after - here)
+            start = math.atan2(n_in[1], n_in[0])
+            turn = (math.atan2(n_out[1], n_out[0]) - start) % (2.0 * math.pi)
+            steps = max(1, math.ceil(math.degrees(turn) / CORNER_STEP_DEG - 1e-9))
+            half = turn / (2.0 * steps)
+            reach = grow / math.cos(half)
+            for k in range(steps):
+                angle = start + (2 * k + 1) * half
+                points.append(here + reach * np.array([math.cos(angle), math.sin(angle)]))
+        return np.array(points)
+
+
+def box(center: Vec, size_m: Vec, yaw_deg: float = 0.0, height_m: float = 1.0) -> Obstacle:
+    """A box: `size_m[0]` along `yaw_deg` (counter-clockwise from +x), `size_m[1]` across it."""
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    hx, hy = size_m[0] / 2.0, size_m[1] / 2.0
+    corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+    core = tuple((center[0] + c * x - s * y, center[1] + s * x + c * y) for x, y in corners)
+    return Obstacle("box", core, 0.0, height_m)
+
+
+def cylinder(center: Vec, radius_m: float, height_m: float = 1.0) -> Obstacle:
+    """An upright cylinder."""
+    return Obstacle("cylinder", ((float(center[0]), float(center[1])),), float(radius_m), height_m)
+
+
+def convex_polygon(points: Sequence[Vec], height_m: float = 1.0) -> Obstacle:
+    """A convex polygon given in either orientation; ValueError if it is not convex or has no area."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    if len(pts) < 3:
+        raise ValueError("a polygon needs at least 3 points")
+    edges = np.roll(pts, -1, axis=0) - pts
+    cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    scale = float(np.abs(edges).max()) ** 2
+    if np.all(cross <= 1e-12 * scale):
+        pts, cross = pts[::-1], -cross[::-1]
+    if not np.all(cross > 1e-12 * scale):
+        raise ValueError("the points are not a convex polygon with every corner a turn the same way")
+    if _turns(pts) > 1:
+        raise ValueError("the points wind round more than once: not a convex polygon")
+    return Obstacle("polygon", tuple((float(x), float(y)) for x, y in pts), 0.0, height_m)
+
+
+def _turns(points: np.ndarray) -> int:
+    """How many times a closed polygon winds round."""
+    edges = np.roll(points, -1, axis=0) - points
+    angles = np.arctan2(edges[:, 1], edges[:, 0])
+    total = np.sum((np.diff(np.append(angles, angles[0])) + math.pi) % (2.0 * math.pi) - math.pi)
+    return round(abs(total) / (2.0 * math.pi))
+
+
+def _unit_normal(edge: np.ndarray) -> np.ndarray:
+    """The outward (right-hand) unit normal of a counter-clockwise polygon's edge."""
+    return np.array([edge[1], -edge[0]]) / float(np.hypot(*edge))
+
+
+def _point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points p to segments a-b, broadcasting over leading axes."""
+    d = b - a
+    length2 = np.sum(d * d, axis=-1)
+    t = np.clip(np.sum((p - a) * d, axis=-1) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * d), axis=-1)
+
+
+def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (b[..., 0] - o[..., 0])
+
+
+def segment_distance(a: np.ndarray, b: np.ndarray, obstacle: Obstacle) -> np.ndarray:
+    """Least distance from each segment a-b ((S, 2) each) to the obstacle's core: (S,), 0 if it touches."""
+    a = np.asarray(a, float).reshape(-1, 2)
+    b = np.asarray(b, float).reshape(-1, 2)
+    core = obstacle.core_array()
+    if len(core) == 1:
+        return _point_segment(core[0][None], a, b)
+    c, e = core[None], np.roll(core, -1, axis=0)[None]
+    sa, sb = a[:, None], b[:, None]
+    d = np.minimum(np.minimum(_point_segment(sa, c, e), _point_segment(sb, c, e)),
+                   np.minimum(_point_segment(c, sa, sb), _point_segment(e, sa, sb)))
+    crosses = ((_cross(sa, sb, c) * _cross(sa, sb, e) < 0.0) & (_cross(c, e, sa) * _cross(c, e, sb) < 0.0))
+    inside = np.all(_cross(c, e, sa) >= 0.0, axis=1)
+    return np.where(inside | np.any(crosses, axis=1), 0.0, d.min(axis=1))
+
+
+class FloorMap:
+    """The floor's obstacles for a robot that keeps `margin_m` from them and `wall_m` from the walls.
+
+    `lengths(A, B)` are shortest-path lengths, `path(a, b)` one such path as a polyline; a point the
+    obstacles enclose completely has no path (inf)."""
+
+    def __init__(self, size_m: Vec, obstacles: Sequence[Obstacle], margin_m: float, wall_m: float):
+        self.size_m = (float(size_m[0]), float(size_m[1]))
+        self.obstacles = tuple(obstacles)
+        self.margin_m = float(margin_m)
+        self.wall_m = float(wall_m)
+        self.nodes = self._nodes()
+        self._node_distance = self.distance(self.nodes)
+        count = len(self.nodes)
+        i, j = np.triu_indices(count, 1)
+        seen = self._clear(self.nodes[i], self.nodes[j], self._node_distance[i], self._node_distance[j])
+        weights = np.zeros((count, count))
+        length = np.linalg.norm(self.nodes[i] - self.nodes[j], axis=1)
+        weights[i[seen], j[seen]] = length[seen]
+        weights[j[seen], i[seen]] = length[seen]
+        if count:
+            self._between, self._previous = shortest_path(weights, method="D", directed=False,
+                                                          return_predecessors=True)
+        else:
+            self._between, self._previous = np.zeros((0, 0)), np.zeros((0, 0), int)
+
+    def _nodes(self) -> np.ndarray:
+        """Corners of every grown outline that lie clear of the walls and of every other obstacle."""
+        outlines = [ob.outline(self.margin_m * (1.0 + _NODE_SLACK) + _NODE_SLACK) for ob in self.obstacles]
+        if not outlines:
+            return np.zeros((0, 2))
+        nodes = np.concatenate(outlines)
+        w, h = self.size_m
+        inside = np.all((nodes >= self.wall_m) & (nodes <= np.array([w, h]) - self.wall_m), axis=1)
+        nodes = nodes[inside]
+        return nodes[self.distance(nodes) >= self.margin_m]
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point (P, 2) to the nearest obstacle's surface (inf without obstacles)."""
+        pts = np.asarray(points, float).reshape(-1, 2)
+        out = np.full(len(pts), np.inf)
+        for ob in self.obstacles:
+            out = np.minimum(out, ob.distance(pts))
+        return out
+
+    def free(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point keeps the margin from every obstacle."""
+        return self.distance(points) >= self.margin_m - _TOL
+
+    def _clear(self, a: np.ndarray, b: np.ndarray, da: np.ndarray, db: np.ndarray) -> np.ndarray:
+        """Whether each segment a-b keeps clear (see the module's docstring); da, db: the ends' distances."""
+        floor = np.minimum(self.margin_m, np.minimum(da, db)) - _TOL
+        ok = np.ones(len(a), bool)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        for ob in self.obstacles:
+            grow = ob.radius_m + self.margin_m
+            core = ob.core_array()
+            # Only segments whose box comes near the obstacle's box can come near the obstacle.
+            near = ok & np.all(lo <= core.max(axis=0) + grow, axis=1) & np.all(hi >= core.min(axis=0) - grow, axis=1)
+            if near.any():
+                idx = np.nonzero(near)[0]
+                ok[idx] = segment_distance(a[idx], b[idx], ob) - ob.radius_m >= floor[idx]
+        return ok
+
+    def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Whether each straight segment a-b ((S, 2) each, or two points) keeps clear of the obstacles."""
+        a = np.asarray(a, float).reshape(-1, 2)
+        b = np.asarray(b, float).reshape(-1, 2)
+        return self._clear(a, b, self.distance(a), self.distance(b))
+
+    def _sight(self, points: np.ndarray) -> np.ndarray:
+        """Straight-line length from each point to each node it sees, inf where it sees none: (P, V)."""
+        count = len(self.nodes)
+        out = np.full((len(points), count), np.inf)
+        if not count:
+            return out
+        dp = self.distance(points)
+        p = np.repeat(points, count, axis=0)
+        n = np.tile(self.nodes, (len(points), 1))
+        seen = self._clear(p, n, np.repeat(dp, count), np.tile(self._node_distance, len(points)))
+        length = np.linalg.norm(p - n, axis=1)
+        out.reshape(-1)[seen] = length[seen]
+        return out
+
+    def lengths(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Shortest-path length from each origin (P, 2) to each target (Q, 2): (P, Q)."""
+        a = np.asarray(origins, float).reshape(-1, 2)
+        b = np.asarray(targets, float).reshape(-1, 2)
+        direct = np.linalg.norm(a[:, None] - b[None], axis=-1)
+        if not self.obstacles:
+            return direct
+        i, j = np.meshgrid(np.arange(len(a)), np.arange(len(b)), indexing="ij")
+        seen = self.clear(a[i.ravel()], b[j.ravel()]).reshape(direct.shape)
+        out = np.where(seen, direct, np.inf)
+        if len(self.nodes) and not seen.all():
+            via = _min_plus(_min_plus(self._sight(a), self._between), self._sight(b).T)
+            out = np.minimum(out, via)
+        return out
+
+    def path(self, a: Vec | np.ndarray, b: Vec | np.ndarray) -> list[Vec]:
+        """A shortest path from a to b as points, a first and b last; [a, b] if none exists."""
+        pa, pb = np.asarray(a, float), np.asarray(b, float)
+        ends = [(float(pa[0]), float(pa[1])), (float(pb[0]), float(pb[1]))]
+        if not self.obstacles or bool(self.clear(pa, pb)[0]) or not len(self.nodes):
+            return ends
+        from_a, to_b = self._sight(pa[None])[0], self._sight(pb[None])[0]
+        total = from_a[:, None] + self._between + to_b[None, :]
+        k, m = np.unravel_index(int(np.argmin(total)), total.shape)
+        if not np.isfinite(total[k, m]):
+            return ends
+        chain = [int(m)]
+        while chain[-1] != k:
+            chain.append(int(self._previous[k, chain[-1]]))
+        middle = [(float(self.nodes[n][0]), float(self.nodes[n][1])) for n in reversed(chain)]
+        return [ends[0], *middle, ends[1]]
+
+
+def _min_plus(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """(min, +) matrix product: out[i, j] = min_k left[i, k] + right[k, j]."""
+    out = np.empty((left.shape[0], right.shape[1]))
+    rows = max(1, _BLOCK // max(1, right.size))
+    for r in range(0, left.shape[0], rows):
+        out[r:r + rows] = np.min(left[r:r + rows, :, None] + right[None], axis=1)
+    return out
