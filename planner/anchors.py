@@ -120,7 +120,7 @@ def repair_anchor(problem: Problem, point: np.ndarray, rounds: int = 12) -> np.n
         d = np.linalg.norm(diff, axis=1)
         k = int(np.argmin(d))
         if d[k] >= c - 1e-9:
-            return p
+            break
         direction = diff[k] / d[k] if d[k] > 1e-9 else np.array([1.0, 0.0])
         p = problem.harvesters[k] + direction * (c + 1e-3)
     p = np.clip(p, lo, hi)

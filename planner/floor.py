@@ -277,6 +277,14 @@ class FloorMap:
         middle = [(float(self.nodes[n][0]), float(self.nodes[n][1])) for n in reversed(chain)]
         return [ends[0], *middle, ends[1]]
 
+    def last_turns(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """For each pair (origins[i], targets[i]), the path's last point before its target: (P, 2)."""
+        a = np.asarray(origins, float).reshape(-1, 2)
+        b = np.asarray(targets, float).reshape(-1, 2)
+        if not self.obstacles:
+            return a.copy()
+        return np.array([self.path(p, q)[-2] for p, q in zip(a, b, strict=True)]).reshape(-1, 2)
+
 
 def _min_plus(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """(min, +) matrix product: out[i, j] = min_k left[i, k] + right[k, j]."""

@@ -71,7 +71,7 @@ class _Search:
         self.start = np.asarray(problem.start, float)
         # Travel time is distance over speed unless rounds have refined it.
         motion = problem.motion
-        self.plain_motion = motion.pace is None and not motion.overhead_s and not motion.edges
+        self.plain_motion = motion.pace is None and not motion.overhead_s and not motion.edges and motion.floor is None
         self.lp_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
         self.pool = DwellLp(len(self.req))
         self.pool_cols: dict[tuple, np.ndarray] = {}
@@ -186,8 +186,11 @@ class _Search:
         motion = self.problem.motion
         nodes = np.vstack([self.start, s.points, self.start])
         grads = np.zeros_like(s.points)
-        # Each anchor pulls along the unit vectors from its neighbours on the tour.
+        # Each anchor pulls along the unit vectors from its neighbours on the tour (from the last
+        # corner of the path around obstacles, where there is one).
         for q in (nodes[:-2], nodes[2:]):
+            if motion.floor is not None:
+                q = motion.floor.last_turns(q, s.points)
             diff = s.points - q
             d = np.linalg.norm(diff, axis=1, keepdims=True)
             grads += np.where(d > 1e-9, diff / np.maximum(d, 1e-9), 0.0) / motion.velocity_mps * motion.scale

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.distance import cdist
 
+from planner.floor import FloorMap
+
 # Distances are clipped here so that a transmitter on top of a harvester saturates it
 # instead of dividing by zero.
 MIN_DISTANCE_M = 1e-3
@@ -115,7 +117,8 @@ class MotionModel:
     `edges` holds ((from_x, from_y), (to_x, to_y), seconds): a time measured for one directed
     edge, which HIL rounds feed back; the matrix may then be asymmetric. `overhead_s` is a fixed
     time per leg of nonzero length (turning, accelerating) and `pace` a relative pace per floor
-    region (congestion); both default to the ideal model and are learnt by planner.hil.
+    region (congestion); both default to the ideal model and are learnt by planner.hil. With `floor`,
+    distance is the shortest path around its obstacles, not the straight line.
     """
 
     velocity_mps: float
@@ -123,6 +126,7 @@ class MotionModel:
     edges: tuple[tuple[tuple[float, float], tuple[float, float], float], ...] = field(default=())
     overhead_s: float = 0.0
     pace: PaceGrid | None = None
+    floor: FloorMap | None = field(default=None, compare=False)
 
     def with_velocity(self, velocity_mps: float) -> MotionModel:
         """The same model at another speed (measured edges and the overhead scale with it)."""
@@ -178,7 +182,7 @@ def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """Planned travel time from each origin to each target, shape (P, Q)."""
-    d = distances(origins, targets)
+    d = model.floor.lengths(origins, targets) if model.floor is not None else distances(origins, targets)
     times = d / model.velocity_mps * model.scale
     if model.pace is not None:
         times *= model.pace.mean_along(origins, targets)

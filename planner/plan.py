@@ -32,6 +32,8 @@ class Plan:
     solve_s: float = 0.0
     extra: dict = field(default_factory=dict)
     scenario: str = ""  # the problem's name: what plan_to_json writes as "scenario" unless told
+    # One polyline per leg (start first, each leg's end last) around the floor's obstacles; () for straight legs.
+    paths: tuple[tuple[tuple[float, float], ...], ...] = ()
 
     @property
     def motion_s(self) -> float:
@@ -47,6 +49,14 @@ class Plan:
     def total_s(self) -> float:
         """Planned mission time."""
         return self.motion_s + self.charging_s
+
+
+def route_paths(motion: MotionModel, start: np.ndarray, anchors: np.ndarray) -> tuple:
+    """Each leg's shortest path around the obstacles of `motion.floor`; () without obstacles."""
+    if motion.floor is None or not motion.floor.obstacles:
+        return ()
+    stops = np.vstack([start, np.asarray(anchors, float).reshape(-1, 2), start])
+    return tuple(tuple(motion.floor.path(a, b)) for a, b in zip(stops[:-1], stops[1:], strict=True))
 
 
 def route_legs_s(motion: MotionModel, start: np.ndarray, anchors: np.ndarray) -> np.ndarray:
@@ -86,6 +96,7 @@ def make_plan(
         solve_s=solve_s,
         extra=dict(extra or {}),
         scenario=problem.name,
+        paths=route_paths(motion, problem.start, anchors),
     )
 
 
@@ -109,7 +120,7 @@ def plan_to_json(plan: Plan, scenario: str | None = None) -> dict:
             "legs_s": [float(x) for x in plan.legs_s],
             "energy_j": [float(x) for x in plan.energy_j],
         },
-        **({"paths": plan.extra["paths"]} if "paths" in plan.extra else {}),
+        **({"paths": [[[float(x), float(y)] for x, y in leg] for leg in plan.paths]} if plan.paths else {}),
     }
 
 
@@ -143,7 +154,11 @@ def _plan_from_json(data: Mapping, beams: int, harvesters: int | None) -> Plan:
         raise BadInputError(f"plan predicted.legs_s has {len(legs)} legs for {len(stops)} stops")
     if harvesters is not None and len(energy) != harvesters:
         raise BadInputError(f"plan predicted.energy_j has {len(energy)} entries for {harvesters} harvesters")
-    extra = {"paths": data["paths"]} if "paths" in data else {}
+    paths = tuple(tuple((float(x), float(y)) for x, y in leg) for leg in data.get("paths", ()))
+    if paths and len(paths) != len(legs):
+        raise BadInputError(f"plan paths has {len(paths)} legs for {len(stops)} stops")
+    if any(len(leg) < 2 for leg in paths):
+        raise BadInputError("plan paths: every leg needs at least its two ends")
     return Plan(scheme=str(data["scheme"]), start=np.asarray(data["start"], float), anchors=anchors,
                 dwell_s=dwell, legs_s=legs, energy_j=energy, velocity_mps=float(data["velocity_mps"]),
-                extra=extra, scenario=str(data.get("scenario", "")))
+                scenario=str(data.get("scenario", "")), paths=paths)

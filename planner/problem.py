@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.floor import FloorMap, Obstacle
 from planner.models import EnergyModel, MotionModel
 
 
@@ -39,6 +40,13 @@ class Problem:
     motion_power_w: float = 9.3
     uav_speed_mps: float = 5.0
     uav_power_w: float = 100.0
+    obstacles: tuple[Obstacle, ...] = ()
+    robot_radius_m: float = 0.18
+
+    def floor_map(self) -> FloorMap:
+        """The obstacles for the WET robot's centre: clear by its radius plus wall_clearance_m."""
+        return FloorMap(self.area_m, self.obstacles, self.robot_radius_m + self.wall_clearance_m,
+                        self.wall_clearance_m)
 
     @property
     def planning_energy(self) -> EnergyModel:
@@ -52,4 +60,8 @@ class Problem:
         w = self.wall_clearance_m
         inside = np.all((pts >= w - 1e-9) & (pts <= np.asarray(self.area_m) - w + 1e-9), axis=1)
         d = np.linalg.norm(pts[:, None, :] - self.harvesters[None, :, :], axis=-1)
-        return inside & np.all(d >= self.min_anchor_clearance_m - 1e-9, axis=1)
+        ok = inside & np.all(d >= self.min_anchor_clearance_m - 1e-9, axis=1)
+        if self.obstacles:
+            floor = self.motion.floor or self.floor_map()
+            ok &= floor.free(pts)
+        return ok

@@ -29,6 +29,7 @@ from typing import Any, NamedTuple, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
+from planner import floor
 from planner.errors import BadInputError
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
 from planner.plan import Plan, plan_from_json
@@ -137,6 +138,21 @@ def table_spec(**rules: Any) -> dict[str, TableSpec]:
     return {"spec": TableSpec(**rules)}
 
 
+@dataclass(frozen=True)
+class TablesSpec:
+    """How an array of tables ([[name]]) is read: each item a table of the list's dataclass, then `check`.
+
+    `check(item, tables)` returns None when the item is fine, else (key within the item, expected, got)."""
+
+    doc: str
+    check: Callable[[Any, Mapping[str, Any]], tuple[str, str, object] | None] | None = None
+
+
+def tables_spec(doc: str, **rules: Any) -> dict[str, TablesSpec]:
+    """Field metadata for an array of tables: [[obstacles]]."""
+    return {"spec": TablesSpec(doc, **rules)}
+
+
 # Fields the file does not hold.
 _NOT_A_KEY: dict[str, None] = {"spec": None}
 
@@ -176,12 +192,13 @@ def _harvester_place(point: Point, tables: Mapping[str, Any]) -> str | None:
 def _fits_on_floor(count: int, tables: Mapping[str, Any]) -> str | None:
     """Whether the start placement of the roster finds room for `count` robots with the scenario's seed."""
     seed, harvesters = tables["seed"], np.array(tables["harvesters"].positions, dtype=float)
+    bodies = [item.body() for item in tables.get("obstacles", ())]
     try:
-        noncooperative_starts(tables["area"].size_m, tables["wet_robot"].start, harvesters, count, seed)
+        noncooperative_starts(tables["area"].size_m, tables["wet_robot"].start, harvesters, count, seed, bodies)
     except NoRoom as full:
         return (f"at most {full.placed}: no room on the floor for more with seed {seed} "
-                f"(area.size_m, harvesters.positions, wet_robot.start; each starts {START_GAP_M:g} m from "
-                f"the walls and harvesters and {2 * START_GAP_M:g} m from the other robots)")
+                f"(area.size_m, harvesters.positions, wet_robot.start, obstacles; each starts {START_GAP_M:g} m "
+                f"from the walls, obstacles and harvesters and {2 * START_GAP_M:g} m from the other robots)")
     return None
 
 
@@ -383,6 +400,63 @@ class UavConfig:
     power_w: float = field(default=100.0, metadata=spec("W", "power drawn while flying", gt=0.0))
 
 
+_SHAPE_KEYS = {"box": ("center", "size_m", "yaw_deg"), "cylinder": ("center", "radius_m"), "polygon": ("points",)}
+
+
+@dataclass(frozen=True)
+class ObstacleTable:
+    """One [[obstacles]] table: a static box, upright cylinder or convex polygon."""
+
+    kind: str = field(metadata=spec(UNITLESS, "box, cylinder or polygon", choices=floor.KINDS))
+    center: Point | None = field(default=None, metadata=spec("m", "box and cylinder: centre [x, y]"))
+    size_m: Point | None = field(default=None, metadata=spec(
+        "m", "box: [length along yaw_deg, width]", gt=0.0))
+    yaw_deg: float | None = field(default=None, metadata=spec(
+        "deg", "box: direction of its length, counter-clockwise from +x; absent: 0"))
+    radius_m: float | None = field(default=None, metadata=spec("m", "cylinder: radius", gt=0.0))
+    points: tuple[Point, ...] | None = field(default=None, metadata=spec(
+        "m", "polygon: its corners [[x, y], ...], convex, in either orientation"))
+    height_m: float = field(default=1.0, metadata=spec("m", "height", gt=0.0))
+
+    def body(self) -> floor.Obstacle:
+        """The obstacle as the planner, the agents and the physics see it."""
+        if self.kind == "box":
+            assert self.center is not None and self.size_m is not None
+            return floor.box(self.center, self.size_m, self.yaw_deg or 0.0, self.height_m)
+        if self.kind == "cylinder":
+            assert self.center is not None and self.radius_m is not None
+            return floor.cylinder(self.center, self.radius_m, self.height_m)
+        assert self.points is not None
+        return floor.convex_polygon(self.points, self.height_m)
+
+
+def _obstacle_shape(item: ObstacleTable, tables: Mapping[str, Any]) -> tuple[str, str, object] | None:
+    """The keys its kind needs, no others, a convex polygon, and a body inside the area."""
+    wanted = _SHAPE_KEYS[item.kind]
+    for key in ("center", "size_m", "yaw_deg", "radius_m", "points"):
+        value = getattr(item, key)
+        if key not in wanted and value is not None:
+            return key, f"no {key} in a {item.kind} (its keys: {', '.join(wanted)}, height_m)", value
+        if key in wanted and key != "yaw_deg" and value is None:
+            return key, f"{_expected(_hints(ObstacleTable)[key], _spec(ObstacleTable, _field(key)))} " \
+                f"(a {item.kind} needs it)", _MISSING
+    try:
+        body = item.body()
+    except ValueError as exc:
+        return "points", f"a convex polygon ({exc})", [list(p) for p in item.points or ()]
+    w, h = tables["area"].size_m
+    outline = body.outline()
+    if outline.min() < -1e-9 or np.any(outline.max(axis=0) > np.array([w, h]) + 1e-9):
+        key = "points" if item.kind == "polygon" else "center"
+        return key, f"an obstacle inside the area [0, {w:g}] x [0, {h:g}] (it may touch a wall)", \
+            [list(p) for p in item.points] if item.points else list(item.center or ())
+    return None
+
+
+def _field(name: str) -> Field:
+    return next(f for f in fields(ObstacleTable) if f.name == name)
+
+
 # The planner's model dataclasses carry no metadata; their keys are declared here.
 _MODEL_KEYS: dict[type, dict[str, KeySpec]] = {
     Channel: {
@@ -410,6 +484,8 @@ class Scenario:
     harvesters: Harvesters
     seed: int = field(default=1, metadata=spec(
         UNITLESS, "seed of the plan and the round; a --seed given to a command wins", ge=0))
+    obstacles: tuple[ObstacleTable, ...] = field(default=(), metadata=tables_spec(
+        "static obstacles: boxes, cylinders and convex polygons", check=_obstacle_shape))
     transmitter: Transmitter = field(default_factory=Transmitter)
     channel: Channel = field(default_factory=Channel, metadata=table_spec(base=_free_space_channel))
     noncooperative: Noncooperative = field(default_factory=Noncooperative)
@@ -431,6 +507,10 @@ class Scenario:
         """Where a relative plug-in file is looked for: the scenario file's directory, else "."."""
         return Path(self.path).parent if self.path else Path(".")
 
+    def obstacle_bodies(self) -> tuple[floor.Obstacle, ...]:
+        """The [[obstacles]] as bodies, in file order."""
+        return tuple(item.body() for item in self.obstacles)
+
     def harvester_array(self) -> np.ndarray:
         """Harvester positions, shape (K, 2)."""
         return np.array(self.harvesters.positions, dtype=float).reshape(-1, 2)
@@ -451,7 +531,7 @@ class Scenario:
         """The planner's input for this scenario."""
         harvesters = self.harvester_array()
         p = self.planner
-        return Problem(
+        problem = Problem(
             name=self.name,
             harvesters=harvesters,
             requirement_j=np.full(len(harvesters), self.harvesters.requirement_j),
@@ -469,7 +549,12 @@ class Scenario:
             motion_power_w=self.wet_robot.motion_power_w,
             uav_speed_mps=self.uav.speed_mps,
             uav_power_w=self.uav.power_w,
+            obstacles=self.obstacle_bodies(),
+            robot_radius_m=ROBOT_RADIUS_M,
         )
+        if not problem.obstacles:
+            return problem
+        return replace(problem, motion=replace(problem.motion, floor=problem.floor_map()))
 
 
 # --- strict reading: one walker over the dataclasses ------------------------------------------
@@ -603,7 +688,7 @@ def _key_fields(cls: type) -> list[Field]:
     return [f for f in fields(cls) if "spec" not in f.metadata or f.metadata["spec"] is not None]
 
 
-def _spec(cls: type, f: Field) -> KeySpec | TableSpec:
+def _spec(cls: type, f: Field) -> KeySpec | TableSpec | TablesSpec:
     if f.metadata.get("spec") is not None:
         return f.metadata["spec"]
     if f.name in _MODEL_KEYS.get(cls, {}):
@@ -613,7 +698,7 @@ def _spec(cls: type, f: Field) -> KeySpec | TableSpec:
     raise TypeError(f"{cls.__name__}.{f.name}: a scenario field needs a spec(...) in its metadata")
 
 
-def _toml_name(f: Field, rules: KeySpec | TableSpec) -> str:
+def _toml_name(f: Field, rules: KeySpec | TableSpec | TablesSpec) -> str:
     return rules.toml or f.name if isinstance(rules, KeySpec) else f.name
 
 
@@ -636,6 +721,8 @@ def _read_table(cls: type, data: Mapping[str, Any], at: _At, base: Any = None,
         raw = data.get(names[-1], _MISSING)
         if isinstance(rules, TableSpec):
             values[f.name] = _read_subtable(f, _hints(cls)[f.name], rules, raw, at)
+        elif isinstance(rules, TablesSpec):
+            values[f.name] = _read_tables(f, _hints(cls)[f.name], rules, raw, at)
         else:
             values[f.name] = _read_key(f, _hints(cls)[f.name], rules, raw, at, base)
     for name, value in data.items():
@@ -656,6 +743,24 @@ def _read_subtable(f: Field, hint: Any, rules: TableSpec, raw: Any, at: _At) -> 
     elif not isinstance(raw, Mapping):
         raise at.fail(f.name, "a table", raw)
     return _read_table(cls, raw, at.inside(f.name), _base(rules, at.tables))
+
+
+def _read_tables(f: Field, hint: Any, rules: TablesSpec, raw: Any, at: _At) -> tuple:
+    """An array of tables: each item read as a table of the list's dataclass, then checked."""
+    if raw is _MISSING:
+        return _default(f)
+    if not isinstance(raw, (list, tuple)) or not all(isinstance(item, Mapping) for item in raw):
+        raise at.fail(f.name, f"an array of tables ([[{f.name}]] ...)", raw)
+    cls = get_args(hint)[0]
+    items = []
+    for i, item in enumerate(raw):
+        inner = at.inside(f"{f.name}[{i}]")
+        value = _read_table(cls, item, inner)
+        problem = rules.check(value, at.tables) if rules.check else None
+        if problem is not None:
+            raise inner.fail(*problem)
+        items.append(value)
+    return tuple(items)
 
 
 def _base(rules: TableSpec, tables: Mapping[str, Any]) -> Any:
@@ -758,8 +863,31 @@ def _stall_beyond_a_tick(s: Scenario) -> Conflict | None:
                     s.testbed.stall_s)
 
 
+def _start_off_obstacles(s: Scenario) -> Conflict | None:
+    """The WET robot does not start inside or on an obstacle."""
+    start = np.array([s.wet_robot.start], float)
+    for i, item in enumerate(s.obstacles):
+        if item.body().distance(start)[0] < ROBOT_RADIUS_M:
+            return Conflict("wet_robot.start", f"a point at least {ROBOT_RADIUS_M:g} m (the WET robot's radius) "
+                            f"from obstacles[{i}]", list(s.wet_robot.start))
+    return None
+
+
+def _harvesters_off_obstacles(s: Scenario) -> Conflict | None:
+    """No harvester inside an obstacle (one may stand against its face)."""
+    points = s.harvester_array()
+    for i, item in enumerate(s.obstacles):
+        inside = np.nonzero(item.body().distance(points) < HARVESTER_RADIUS_M - 1e-9)[0]
+        if len(inside):
+            j = int(inside[0])
+            return Conflict(f"harvesters.positions[{j}]", f"a point at least {HARVESTER_RADIUS_M:g} m (a harvester's "
+                            f"radius) from obstacles[{i}]", list(s.harvesters.positions[j]))
+    return None
+
+
 RULES: tuple[Callable[[Scenario], Conflict | None], ...] = (
-    _harvesters_apart, _control_in_physics_steps, _stall_beyond_a_tick)
+    _harvesters_apart, _control_in_physics_steps, _stall_beyond_a_tick, _start_off_obstacles,
+    _harvesters_off_obstacles)
 
 
 def _check_rules(scenario: Scenario, file: str) -> None:
@@ -866,6 +994,8 @@ def _leaves(cls: type, prefix: str = "", same_as: str | None = None) -> Iterator
         if isinstance(rules, TableSpec):
             inner = rules.same_as or (same_as and f"{same_as}.{name}")
             yield from _leaves(_optional(_hints(cls)[f.name])[0], f"{prefix}{name}.", inner)
+        elif isinstance(rules, TablesSpec):  # each item of [[name]]: keys listed as name[].key
+            yield from _leaves(get_args(_hints(cls)[f.name])[0], f"{prefix}{name}[].")
         else:
             yield _Leaf(prefix + name, f, rules.read_as or _hints(cls)[f.name], rules, same_as)
 

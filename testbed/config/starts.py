@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from planner.errors import BadInputError
+from planner.floor import Obstacle
 
 Pose = tuple[float, float, float]
 
@@ -29,10 +30,14 @@ class NoRoom(BadInputError):
         super().__init__(f"no room on the floor for noncooperative robot nc{placed}")
 
 
-def _clear(points: np.ndarray, harvesters: np.ndarray, taken: np.ndarray) -> np.ndarray:
-    """Which points are far enough from every harvester and every robot placed so far."""
-    with np.errstate(over="ignore"):  # a floor of 1e308 m: distances beyond a float are far enough
-        return _far(points, harvesters, START_GAP_M) & _far(points, taken, 2 * START_GAP_M)
+def _clear(points: np.ndarray, harvesters: np.ndarray, taken: np.ndarray,
+           obstacles: Sequence[Obstacle] = ()) -> np.ndarray:
+    """Which points are far enough from every harvester, obstacle and robot placed so far."""
+    with np.errstate(over="ignore", invalid="ignore"):  # a floor of 1e308 m: beyond a float is far enough
+        ok = _far(points, harvesters, START_GAP_M) & _far(points, taken, 2 * START_GAP_M)
+        for body in obstacles:
+            ok &= ~(body.distance(points) < START_GAP_M)
+        return ok
 
 
 def _far(points: np.ndarray, others: np.ndarray, gap: float) -> np.ndarray:
@@ -43,14 +48,14 @@ def _far(points: np.ndarray, others: np.ndarray, gap: float) -> np.ndarray:
 
 
 def _place_one(rng: np.random.Generator, hi: np.ndarray, harvesters: np.ndarray,
-               taken: np.ndarray) -> np.ndarray | None:
+               taken: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray | None:
     """The first of up to TRIES uniform draws that is clear, the generator left just after it; None if none."""
     left, batch = TRIES, _FIRST_BATCH
     while left:
         n = min(batch, left)
         state = rng.bit_generator.state
         points = rng.uniform(START_GAP_M, hi, (n, 2))
-        clear = _clear(points, harvesters, taken)
+        clear = _clear(points, harvesters, taken, obstacles)
         if clear.any():
             first = int(np.argmax(clear))
             if first + 1 < n:
@@ -62,8 +67,9 @@ def _place_one(rng: np.random.Generator, hi: np.ndarray, harvesters: np.ndarray,
 
 
 def noncooperative_starts(size_m: Sequence[float], wet_start: Sequence[float], harvesters: np.ndarray,
-                          count: int, seed: int) -> list[Pose]:
-    """Poses of nc0, nc1, ...: uniform at START_GAP_M from walls and harvesters, twice that apart; NoRoom if full.
+                          count: int, seed: int, obstacles: Sequence[Obstacle] = ()) -> list[Pose]:
+    """Poses of nc0, nc1, ...: uniform at START_GAP_M from walls, obstacles and harvesters, twice that apart;
+    NoRoom if full.
 
     The first n poses are the same whatever the count, so NoRoom(n) means: at most n fit with this seed."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 9999]))
@@ -72,7 +78,7 @@ def noncooperative_starts(size_m: Sequence[float], wet_start: Sequence[float], h
     harvesters = np.asarray(harvesters, float).reshape(-1, 2)
     starts: list[Pose] = []
     for placed in range(count):
-        p = _place_one(rng, hi, harvesters, np.array(taken)) if np.all(hi > START_GAP_M) else None
+        p = _place_one(rng, hi, harvesters, np.array(taken), obstacles) if np.all(hi > START_GAP_M) else None
         if p is None:
             raise NoRoom(placed)
         taken.append(p)
