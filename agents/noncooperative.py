@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,7 +9,7 @@ import numpy as np
 from agents.drive import DriveLimits, velocity_command
 from agents.interface import AgentEvent, Command, Floor, Observation
 from agents.orca import OrcaParams, orca_velocity
-from agents.paths import FloorPaths, Pursuit
+from agents.paths import FloorPaths, Pursuit, static_distance
 
 BEHAVIOURS = ("reciprocal", "oblivious")
 
@@ -62,7 +61,7 @@ class NoncooperativeAgent:
         m = self.config.margin_m
         for _ in range(1000):
             p = self.rng.uniform(m, size - m)
-            if all(math.dist(p, d.position) > d.radius_m + m for d in self.floor.obstacles):
+            if static_distance(self.floor, p)[0] > m:
                 return p
         return size / 2.0
 

@@ -9,26 +9,50 @@ the robots it meets on the way.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from agents.interface import Floor
+from planner.floor import Obstacle, convex_polygon, segment_distance
 
 Vec = tuple[float, float]
 Point = Vec | np.ndarray  # a position as agents pass it around: a pair or a numpy (2,) array
 
 
-def _segment_clear(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radius: float) -> bool:
-    """Whether the segment a-b keeps `radius` from every centre."""
+def _segment_clear(a: np.ndarray, b: np.ndarray, centres: np.ndarray, keep: np.ndarray) -> bool:
+    """Whether the segment a-b keeps keep[i] from every centre i."""
     if not len(centres):
         return True
     d = b - a
     length2 = float(d @ d)
     t = np.clip(((centres - a) @ d) / length2, 0.0, 1.0) if length2 > 0 else np.zeros(len(centres))
     closest = a + t[:, None] * d
-    return bool(np.all(np.linalg.norm(centres - closest, axis=1) >= radius))
+    return bool(np.all(np.linalg.norm(centres - closest, axis=1) >= keep))
+
+
+def floor_polygons(floor: Floor) -> tuple[Obstacle, ...]:
+    """The floor's polygons as obstacles that measure distances (built once per set of polygons)."""
+    return _as_obstacles(floor.polygons) if floor.polygons else ()
+
+
+@lru_cache(maxsize=64)
+def _as_obstacles(polygons: tuple[tuple[Vec, ...], ...]) -> tuple[Obstacle, ...]:
+    return tuple(convex_polygon(p) for p in polygons)
+
+
+def static_distance(floor: Floor, points: np.ndarray) -> np.ndarray:
+    """Distance from each point (P, 2) to the surface of the nearest wall, disc or polygon: (P,)."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    w, h = floor.size_m
+    out = np.minimum(np.minimum(pts[:, 0], w - pts[:, 0]), np.minimum(pts[:, 1], h - pts[:, 1]))
+    for d in floor.obstacles:
+        out = np.minimum(out, np.hypot(pts[:, 0] - d.position[0], pts[:, 1] - d.position[1]) - d.radius_m)
+    for polygon in floor_polygons(floor):
+        out = np.minimum(out, polygon.distance(pts))
+    return out
 
 
 class FloorPaths:
@@ -38,9 +62,9 @@ class FloorPaths:
         self.floor = floor
         self.centres = np.array([d.position for d in floor.obstacles], float).reshape(-1, 2)
         radii = np.array([d.radius_m for d in floor.obstacles], float)
-        # One radius for every disc: harvesters are all alike; the largest is the safe choice.
-        self.keep_m = robot_radius_m + (float(radii.max()) if len(radii) else 0.0) + margin_m
+        self.keep_m = robot_radius_m + radii + margin_m  # per disc
         self.wall_m = robot_radius_m + margin_m
+        self.polygons = floor_polygons(floor)
         w, h = floor.size_m
         self.cell_m = cell_m
         self.xs = np.arange(self.wall_m, w - self.wall_m + 1e-9, cell_m)
@@ -50,7 +74,9 @@ class FloorPaths:
         free = np.ones(len(self.nodes), bool)
         if len(self.centres):
             d = np.linalg.norm(self.nodes[:, None, :] - self.centres[None, :, :], axis=-1)
-            free = np.all(d >= self.keep_m, axis=1)
+            free = np.all(d >= self.keep_m[None, :], axis=1)
+        for polygon in self.polygons:
+            free &= polygon.distance(self.nodes) >= self.wall_m
         self.free = free
         nx, ny = len(self.xs), len(self.ys)
         index = np.arange(nx * ny).reshape(nx, ny)
@@ -68,8 +94,13 @@ class FloorPaths:
                                 shape=(len(self.nodes), len(self.nodes))).tocsr()
 
     def clear(self, a: Point, b: Point) -> bool:
-        """Whether the straight line from a to b keeps clear of every static disc."""
-        return _segment_clear(np.asarray(a, float), np.asarray(b, float), self.centres, self.keep_m - 0.02)
+        """Whether the straight line from a to b keeps clear of every static disc and polygon."""
+        pa, pb = np.asarray(a, float), np.asarray(b, float)
+        if not _segment_clear(pa, pb, self.centres, self.keep_m - 0.02):
+            return False
+        # A robot already nearer a polygon (pushed in) may leave it, but not go nearer still.
+        return all(float(segment_distance(pa, pb, p)[0]) >= min(self.wall_m - 0.02, float(p.distance(pa)[0]) - 1e-9)
+                   for p in self.polygons)
 
     def _nearest_free(self, p: np.ndarray) -> int:
         d = np.linalg.norm(self.nodes - p, axis=1)

@@ -34,6 +34,7 @@ import numpy as np
 
 from agents.drive import DriveLimits
 from agents.interface import Command, Disc, Floor, Neighbour, Observation
+from agents.paths import floor_polygons as _polygons
 
 Vec = tuple[float, float]
 
@@ -126,6 +127,8 @@ def static_margin(position_sigma_m: float, goal: Vec, floor: Floor, radius_m: fl
     room = min(gx, gy, w - gx, h - gy) - radius_m
     for disc in floor.obstacles:
         room = min(room, math.dist(goal, disc.position) - disc.radius_m - radius_m)
+    for polygon in _polygons(floor):
+        room = min(room, float(polygon.distance(np.array([goal]))[0]) - radius_m)
     # Keep a centimetre of the goal's room, so ORCA can still reach it.
     return max(0.0, min(wanted, room - 0.01))
 
@@ -174,7 +177,12 @@ def _static_residual(point: Vec, floor: Floor) -> float:
     residual = abs(min(x, w - x, y, h - y))
     for d in floor.obstacles:
         residual = min(residual, abs(math.dist(point, d.position) - d.radius_m))
+    for polygon in _polygons(floor):
+        residual = min(residual, abs(float(polygon.distance(np.array([point]))[0])))
     return residual
+
+
+
 
 
 def brake(command: Command, proximity: Sequence[Vec], config: SafetyConfig) -> Command:
@@ -260,6 +268,8 @@ def _static_gaps(paths: np.ndarray, floor: Floor, sensed: Sequence[Disc], radius
         for d in discs:
             distance = np.hypot(x - d.position[0], y - d.position[1])
             gap = np.minimum(gap, distance - d.radius_m - radius_m - margin)
+    for polygon in _polygons(floor):
+        gap = np.minimum(gap, polygon.distance(paths.reshape(-1, 2)).reshape(x.shape) - radius_m - margin_m)
     return gap
 
 

@@ -37,10 +37,11 @@ class Dwell:
 
 @dataclass(frozen=True)
 class Stop:
-    """An anchor and its dwells, in the plan's order."""
+    """An anchor and its dwells, in the plan's order; `via`: the corners the leg to it turns at."""
 
     anchor: Vec
     dwells: tuple[Dwell, ...]
+    via: tuple[Vec, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -65,12 +66,19 @@ class WetConfig:
 
 
 def stops_from_plan(plan: Plan, beams_deg: Sequence[Sequence[float]]) -> tuple[Stop, ...]:
-    """The plan's stops with each beam turned into the heading that faces its middle."""
+    """The plan's stops with each beam turned into the heading that faces its middle, and each leg's
+    corners (the plan's paths, ends dropped)."""
     middles = [math.radians((lo + hi) / 2.0) for lo, hi in beams_deg]
     return tuple(
         Stop((float(anchor[0]), float(anchor[1])),
-             tuple(Dwell(n, middles[n], float(s)) for n, s in enumerate(dwell) if s > 0))
-        for anchor, dwell in zip(plan.anchors, plan.dwell_s, strict=True))
+             tuple(Dwell(n, middles[n], float(s)) for n, s in enumerate(dwell) if s > 0),
+             tuple(plan.paths[i][1:-1]) if plan.paths else ())
+        for i, (anchor, dwell) in enumerate(zip(plan.anchors, plan.dwell_s, strict=True)))
+
+
+def home_via(plan: Plan) -> tuple[Vec, ...]:
+    """The corners of the plan's last leg, back to the start."""
+    return tuple(plan.paths[-1][1:-1]) if plan.paths else ()
 
 
 class WetAgent:
@@ -81,9 +89,12 @@ class WetAgent:
 
     def __init__(self, stops: Sequence[Stop], start: Vec, floor: Floor, config: WetConfig = WetConfig(),
                  responsibility: Mapping[str, float] | None = None, robot_id: str = "wet0", seed: int = 0,
-                 paths: FloorPaths | None = None):
+                 paths: FloorPaths | None = None, home_via: Sequence[Vec] = ()):
         self.id = robot_id
         self.pursuit = Pursuit(paths)
+        self.home_via = tuple(home_via)
+        self._via: list[Vec] = []  # corners of the leg being driven still ahead
+        self._via_leg = -1  # the stop index the corners are those of
         self.rng = np.random.default_rng(seed)
         self.stops = tuple(stops)
         self.start = (float(start[0]), float(start[1]))
@@ -119,6 +130,7 @@ class WetAgent:
             return self._serve(observation, gaps, local_time_s)
         goal = self.stops[self._stop].anchor if self._stop < len(self.stops) else self.start
         if math.dist(observation.position, goal) <= self.config.arrival_tolerance_m:
+            self._via = []
             home = self._stop >= len(self.stops)
             self._events.append(AgentEvent("arrive", None if home else self._stop))
             if home:
@@ -128,10 +140,26 @@ class WetAgent:
             return self._serve(observation, gaps, local_time_s)
         return self._move(observation, goal, self._evading(observation, gaps, local_time_s))
 
+    def _corner(self, position: Vec, goal: Vec) -> Vec:
+        """The next corner of the planned leg to the goal, or the goal once none is left ahead."""
+        if self._via_leg != self._stop:
+            self._via_leg = self._stop
+            self._via = list(self.stops[self._stop].via if self._stop < len(self.stops) else self.home_via)
+        paths = self.pursuit.paths
+        while self._via:
+            after = self._via[1] if len(self._via) > 1 else goal
+            passed = math.dist(position, self._via[0]) < self.pursuit.reached_m
+            if not (passed or (paths is not None and paths.clear(position, after))):
+                break
+            self._via.pop(0)
+        return self._via[0] if self._via else goal
+
     def _move(self, observation: Observation, goal: Vec, evading: bool) -> Command:
-        """Toward the goal along the floor's paths, ORCA among robots, the safety layer below."""
+        """Toward the goal along the plan's path and the floor's, ORCA among robots, the safety layer below."""
         c = self.config
-        target, final = self.pursuit.target(observation.position, goal)
+        corner = self._corner(observation.position, goal)
+        target, final = self.pursuit.target(observation.position, corner)
+        final = final and corner == goal
         offset = np.subtract(target, observation.position)
         distance = float(np.hypot(*offset))
         speed = c.orca.max_speed_mps * (min(1.0, distance / c.approach_m) if final else 1.0)

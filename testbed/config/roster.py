@@ -11,7 +11,7 @@ from agents.interface import Agent, Disc, Floor
 from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
 from agents.paths import FloorPaths
-from agents.wet import WetAgent, WetConfig, stops_from_plan
+from agents.wet import WetAgent, WetConfig, home_via, stops_from_plan
 from planner.errors import BadInputError
 from planner.plan import Plan
 from planner.plugins import PluginError, load_reference
@@ -28,9 +28,16 @@ def robot_ids(scenario: Scenario) -> list[str]:
 
 
 def floor_of(scenario: Scenario) -> Floor:
-    """The static map every agent knows: the walls of the area and the harvesters as discs."""
-    return Floor(scenario.area.size_m, tuple(Disc((float(x), float(y)), HARVESTER_RADIUS_M)
-                                             for x, y in scenario.harvesters.positions))
+    """The static map every agent knows: the walls of the area, the harvesters and cylinders as discs,
+    and the other obstacles as convex polygons."""
+    discs = [Disc((float(x), float(y)), HARVESTER_RADIUS_M) for x, y in scenario.harvesters.positions]
+    polygons = []
+    for body in scenario.obstacle_bodies():
+        if body.kind == "cylinder":
+            discs.append(Disc(body.core[0], body.radius_m))
+        else:
+            polygons.append(body.core)
+    return Floor(scenario.area.size_m, tuple(discs), tuple(polygons))
 
 
 def robot_seed(seed: int, robot_id: str) -> int:
@@ -43,7 +50,7 @@ def robot_starts(scenario: Scenario, seed: int) -> dict[str, tuple[float, float,
     """Start poses: the WET robot at the scenario's start facing +x, the others seeded at random."""
     x0, y0 = scenario.wet_robot.start
     others = noncooperative_starts(scenario.area.size_m, scenario.wet_robot.start, scenario.harvester_array(),
-                                   scenario.noncooperative.count, seed)
+                                   scenario.noncooperative.count, seed, scenario.obstacle_bodies())
     return {WET_ID: (float(x0), float(y0), 0.0)} | dict(zip(robot_ids(scenario)[1:], others))
 
 
@@ -65,7 +72,8 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> di
         return {"stops": stops_from_plan(plan, scenario.transmitter.codebook.sectors_deg),
                 "start": tuple(scenario.wet_robot.start), "floor": floor, "config": config,
                 "responsibility": dict.fromkeys(robot_ids(scenario)[1:], share), "robot_id": WET_ID,
-                "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m)}
+                "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
+                "home_via": home_via(plan)}
     if robot_id not in robot_ids(scenario):
         raise BadInputError(f"no robot {robot_id!r} in scenario {scenario.name}")
     wander = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),

@@ -3,7 +3,7 @@
 A World owns one PyBullet client (DIRECT unless `gui=True`) and passes its id to every call, so
 several worlds coexist in one process. Robots are Kobuki-like differential drives moved by their
 wheel motors through an acceleration ramp; harvesters are static cylinders; walls stand on the
-area's border.
+area's border; obstacles are static boxes, cylinders and convex prisms on the floor.
 
 Energy: at every physics step each harvester's DC power Y(P_in) is computed from the WET robot's
 true position and yaw with the physics' models (Scenario.world_energy()), and integrated with the
@@ -24,6 +24,7 @@ import numpy as np
 
 from agents.drive import DriveLimits, wheel_speeds
 from agents.interface import Command
+from planner.floor import Obstacle
 from planner.models import MIN_DISTANCE_M, EnergyModel, harvested_power_w
 from testbed.config.bodies import WALL_HEIGHT_M, WALL_THICKNESS_M
 from testbed.config.scenario import Scenario
@@ -188,6 +189,17 @@ class World:
                                physicsClientId=cid)
             self.harvester_bodies.append(body)
             self.names[body] = f"harvester{k}"
+        self.obstacle_bodies: list[int] = []
+        for k, obstacle in enumerate(self.scenario.obstacle_bodies()):
+            body = self._make_obstacle(obstacle)
+            self.obstacle_bodies.append(body)
+            self.names[body] = f"obstacle{k}"
+        # Static on static: no contact between obstacles and the floor, walls or harvesters is news.
+        for body in self.obstacle_bodies:
+            for other in [self.floor, self.walls, *self.harvester_bodies, *self.obstacle_bodies]:
+                if other != body:
+                    for link in range(-1, pb.getNumJoints(other, physicsClientId=cid)):
+                        pb.setCollisionFilterPair(body, other, -1, link, 0, physicsClientId=cid)
 
         self.robot_ids: tuple[str, ...] = tuple(robots)
         self.bodies: dict[str, int] = {}
@@ -248,6 +260,42 @@ class World:
         for link in range(-1, 3):
             pb.setCollisionFilterPair(walls, self.floor, link, -1, 0, physicsClientId=cid)
         return walls
+
+    def _make_obstacle(self, obstacle: Obstacle) -> int:
+        """A static body standing on the floor: a box, an upright cylinder or a convex prism."""
+        cid = self.client_id
+        h = obstacle.height_m
+        colour = [0.55, 0.45, 0.35, 1.0]
+        core = obstacle.core_array()
+        orientation = [0.0, 0.0, 0.0, 1.0]
+        if obstacle.kind == "cylinder":
+            centre = [*core[0], h / 2.0]
+            shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=obstacle.radius_m, height=h, physicsClientId=cid)
+            visual = pb.createVisualShape(pb.GEOM_CYLINDER, radius=obstacle.radius_m, length=h, rgbaColor=colour,
+                                          physicsClientId=cid)
+        elif obstacle.kind == "box":
+            (x0, y0), (x1, y1), (x2, y2) = core[0], core[1], core[2]
+            half = [math.hypot(x1 - x0, y1 - y0) / 2.0, math.hypot(x2 - x1, y2 - y1) / 2.0, h / 2.0]
+            centre = [*core.mean(axis=0), h / 2.0]
+            orientation = pb.getQuaternionFromEuler([0.0, 0.0, math.atan2(y1 - y0, x1 - x0)])
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+            visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=colour, physicsClientId=cid)
+        else:
+            mid = core.mean(axis=0)
+            centre = [*mid, h / 2.0]
+            ring = core - mid
+            vertices = [[x, y, z] for z in (-h / 2.0, h / 2.0) for x, y in ring]
+            n = len(ring)
+            # Bottom and top fans and the sides, each triangle counter-clockwise seen from outside.
+            triangles = [[0, i + 1, i] for i in range(1, n - 1)] + [[n, n + i, n + i + 1] for i in range(1, n - 1)]
+            for i in range(n):
+                j = (i + 1) % n
+                triangles += [[i, j, n + j], [i, n + j, n + i]]
+            shape = pb.createCollisionShape(pb.GEOM_MESH, vertices=vertices, physicsClientId=cid)
+            visual = pb.createVisualShape(pb.GEOM_MESH, vertices=vertices, indices=sum(triangles, []),
+                                          rgbaColor=colour, physicsClientId=cid)
+        return pb.createMultiBody(0, shape, visual, basePosition=centre, baseOrientation=orientation,
+                                  physicsClientId=cid)
 
     # --- lifetime -----------------------------------------------------------------------------
 
