@@ -96,5 +96,6 @@ def _show(scenario: Scenario, args: argparse.Namespace, seed: int, result: HilRe
         print(f"report written to {args.report}")
     figure = args.plot or str(log_dir / "hil.png")
     plot_hil(scenario.area.size_m, scenario.harvester_array(), document["rounds"], figure,
+             obstacles=scenario.obstacle_bodies(),
              title=f"{scenario.name}: HIL rounds in {args.mode} mode")
     print(f"logs in {log_dir}; figure written to {figure}")

@@ -87,7 +87,8 @@ def _plot(log: Log, source: str, entry: dict, path: str) -> None:
 
     scenario = loads(log.scenario_text or "", source) if log.scenario_text else None
     plot_replay(log, entry, path, area_m=scenario.area.size_m if scenario else None,
-                harvesters=scenario.harvester_array() if scenario else None)
+                harvesters=scenario.harvester_array() if scenario else None,
+                obstacles=scenario.obstacle_bodies() if scenario else ())
     print(f"figure written to {path}")
 
 

@@ -141,4 +141,4 @@ def plot_run(scenario: Scenario, entry: dict, mode: str, log: str, path: str) ->
     draw(scenario.area.size_m, scenario.harvester_array(), entry["plan"], trajectories, path,
          title=f"{scenario.name}: {entry['plan']['scheme']} plan driven in {mode} mode"
          f"\nmission {entry['mission_s']:.1f} s (planned {entry['plan']['predicted']['total_s']:.1f} s)",
-         energy_ratio=ratio)
+         energy_ratio=ratio, obstacles=scenario.obstacle_bodies())

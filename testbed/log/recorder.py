@@ -17,6 +17,7 @@ from typing import Any, Self
 import numpy as np
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
+from planner.floor import Obstacle
 from testbed.config.bodies import HARVESTER_HEIGHT_M, HARVESTER_RADIUS_M, WALL_HEIGHT_M, WALL_THICKNESS_M
 from testbed.log.messages import (
     CmdVel,
@@ -314,10 +315,12 @@ class Recorder:
         anchors: Iterable[Sequence[float]],
         route: Iterable[Sequence[float]],
         start: Sequence[float],
+        obstacles: Iterable[Obstacle] = (),
     ) -> None:
-        """Arena, harvesters, anchors, route and start, for viewing -> /scene (foxglove.SceneUpdate)."""
+        """Arena, obstacles, harvesters, anchors, route and start, for viewing -> /scene (foxglove.SceneUpdate)."""
         t_ns = _ns(t_s)
-        self._write(t_ns, "/scene", "foxglove.SceneUpdate", scene_update(t_ns, area_m, harvesters, anchors, route, start))
+        self._write(t_ns, "/scene", "foxglove.SceneUpdate",
+                    scene_update(t_ns, area_m, harvesters, anchors, route, start, obstacles))
 
 
 # -- foxglove.SceneUpdate -----------------------------------------------------------------------------------
@@ -330,8 +333,9 @@ def _xyz(x: float, y: float, z: float) -> dict:
     return {"x": float(x), "y": float(y), "z": float(z)}
 
 
-def _pose(x: float, y: float, z: float) -> dict:
-    return {"position": _xyz(x, y, z), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> dict:
+    return {"position": _xyz(x, y, z),
+            "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2.0), "w": math.cos(yaw / 2.0)}}
 
 
 def _rgba(r: float, g: float, b: float, a: float = 1.0) -> dict:
@@ -359,6 +363,43 @@ def _label(x: float, y: float, z: float, text: str) -> dict:
             "color": _rgba(1.0, 1.0, 1.0), "text": text}
 
 
+OBSTACLE_RGBA = (0.55, 0.45, 0.35, 0.9)
+
+
+def _obstacles_entity(t_ns: int, obstacles: Iterable[Obstacle]) -> dict:
+    """Boxes as cubes, cylinders as cylinders, polygons as prisms of triangles."""
+    colour = _rgba(*OBSTACLE_RGBA)
+    cubes, cylinders, triangles = [], [], []
+    for ob in obstacles:
+        core, h = ob.core_array(), ob.height_m
+        if ob.kind == "cylinder":
+            d = 2.0 * ob.radius_m
+            cylinders.append({"pose": _pose(*core[0], h / 2.0), "size": _xyz(d, d, h), "bottom_scale": 1.0,
+                              "top_scale": 1.0, "color": colour})
+        elif ob.kind == "box":
+            length, width = np.linalg.norm(core[1] - core[0]), np.linalg.norm(core[2] - core[1])
+            yaw = math.atan2(core[1][1] - core[0][1], core[1][0] - core[0][0])
+            cubes.append({"pose": _pose(*core.mean(axis=0), h / 2.0, yaw), "size": _xyz(length, width, h),
+                          "color": colour})
+        else:
+            triangles.append({"pose": _pose(0.0, 0.0, 0.0), "points": _prism(core, h), "color": colour,
+                              "colors": [], "indices": []})
+    return _entity(t_ns, "obstacles", cubes=cubes, cylinders=cylinders, triangles=triangles)
+
+
+def _prism(core: np.ndarray, height_m: float) -> list[dict]:
+    """Triangle-list points of an upright prism over a convex polygon: top, bottom and sides."""
+    n = len(core)
+    top = [(0, i, i + 1) for i in range(1, n - 1)]
+    faces = [[(*core[a], height_m), (*core[b], height_m), (*core[c], height_m)] for a, b, c in top]
+    faces += [[(*core[a], 0.0), (*core[c], 0.0), (*core[b], 0.0)] for a, b, c in top]
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [[(*core[i], 0.0), (*core[j], 0.0), (*core[j], height_m)],
+                  [(*core[i], 0.0), (*core[j], height_m), (*core[i], height_m)]]
+    return [_xyz(*p) for face in faces for p in face]
+
+
 def scene_update(
     t_ns: int,
     area_m: Sequence[float],
@@ -366,8 +407,9 @@ def scene_update(
     anchors: Iterable[Sequence[float]],
     route: Iterable[Sequence[float]],
     start: Sequence[float],
+    obstacles: Iterable[Obstacle] = (),
 ) -> dict:
-    """The foxglove.SceneUpdate message that draws the arena, harvesters, anchors, route and start."""
+    """The foxglove.SceneUpdate message that draws the arena, obstacles, harvesters, anchors, route and start."""
     w, h = float(area_m[0]), float(area_m[1])
     wall = _rgba(0.6, 0.6, 0.65, 0.6)
     z_wall = WALL_HEIGHT_M / 2
@@ -400,6 +442,7 @@ def scene_update(
     sx, sy = float(start[0]), float(start[1])
     entities = [
         _entity(t_ns, "arena", cubes=[floor, *walls]),
+        _obstacles_entity(t_ns, obstacles),
         _entity(t_ns, "harvesters", cylinders=cylinders,
                 texts=[_label(x, y, HARVESTER_HEIGHT_M + 0.1, f"h{i}") for i, (x, y) in enumerate(harvester_xy)]),
         _entity(t_ns, "anchors", spheres=spheres,

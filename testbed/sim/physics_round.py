@@ -81,8 +81,10 @@ class PhysicsRound:
         r.plan(0.0, self.plan)
         anchors = [s["anchor"] for s in self.plan["stops"]]
         start = list(self.plan["start"])
-        r.scene(0.0, self.scenario.area.size_m, self.scenario.harvesters.positions, anchors,
-                [start, *anchors, start], start)
+        legs = self.plan.get("paths")
+        route = [start, *anchors, start] if not legs else [legs[0][0]] + [p for leg in legs for p in leg[1:]]
+        r.scene(0.0, self.scenario.area.size_m, self.scenario.harvesters.positions, anchors, route, start,
+                self.scenario.obstacle_bodies())
         r.round_event(0.0, self.round_no, "start", None, f"scenario {self.scenario.name}, seed {self.seed}")
         r.event(0.0, "INFO", f"round {self.round_no} starts: {len(anchors)} stops planned, "
                              f"{self.plan['predicted']['total_s']:.1f} s expected")

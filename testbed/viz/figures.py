@@ -13,10 +13,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.artist import Artist
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch, Rectangle, Wedge
+from matplotlib.patches import Circle, Patch, Rectangle, Wedge
+from matplotlib.patches import Polygon as PolygonPatch
 from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
+from planner.floor import Obstacle
 from planner.plan import Plan
 from planner.problem import Problem
 
@@ -110,8 +112,28 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
     return out
 
 
-def _arena(ax: plt.Axes, area_m: tuple[float, float]) -> tuple[float, float]:
-    """Axes over the floor with a little margin, metres, equal aspect, walls drawn; (width, height)."""
+OBSTACLE_COLOUR = "tan"
+
+
+def _route(plan_start: np.ndarray, anchors: np.ndarray, paths: object) -> np.ndarray:
+    """The planned route as points: along the plan's paths where it has them, else straight legs."""
+    legs = list(paths or ())
+    if not legs:
+        return np.vstack([plan_start, anchors, plan_start])
+    return np.array([legs[0][0]] + [p for leg in legs for p in leg[1:]], float).reshape(-1, 2)
+
+
+def _obstacles(ax: plt.Axes, obstacles: tuple[Obstacle, ...]) -> None:
+    """Obstacles as filled shapes on the floor."""
+    for ob in obstacles:
+        core = ob.core_array()
+        patch = (Circle(tuple(core[0]), ob.radius_m) if ob.kind == "cylinder" else PolygonPatch(core, closed=True))
+        patch.set(facecolor=OBSTACLE_COLOUR, edgecolor="saddlebrown", linewidth=0.8, zorder=2)
+        ax.add_patch(patch)
+
+
+def _arena(ax: plt.Axes, area_m: tuple[float, float], obstacles: tuple[Obstacle, ...] = ()) -> tuple[float, float]:
+    """Axes over the floor with a little margin, metres, equal aspect, walls and obstacles drawn; (width, height)."""
     width, height = (float(v) for v in area_m)
     margin = 0.4
     ax.set_xlim(-margin, width + margin)
@@ -121,6 +143,7 @@ def _arena(ax: plt.Axes, area_m: tuple[float, float]) -> tuple[float, float]:
     ax.set_ylabel("y (m)")
     ax.grid(True, linewidth=0.3, alpha=0.5)
     ax.add_patch(Rectangle((0.0, 0.0), width, height, fill=False, edgecolor="black", linewidth=2.0, zorder=1))
+    _obstacles(ax, obstacles)
     return width, height
 
 
@@ -136,7 +159,7 @@ def plot_plan(problem: Problem, plan: Plan, path: str | Path, *, title: str | No
     start = np.asarray(plan.start, float)
     harvesters = np.asarray(problem.harvesters, float).reshape(-1, 2)
 
-    _arena(ax, problem.area_m)
+    _arena(ax, problem.area_m, problem.obstacles)
     stats = (f"{plan.scheme}: {len(anchors)} stops, motion {plan.motion_s:.1f} s, "
              f"charging {plan.charging_s:.1f} s, total {plan.total_s:.1f} s")
     ax.set_title(stats if title is None else f"{title}\n{stats}", fontsize=10)
@@ -145,7 +168,7 @@ def plot_plan(problem: Problem, plan: Plan, path: str | Path, *, title: str | No
         cand = np.asarray(plan.candidates, float).reshape(-1, 2)
         ax.scatter(cand[:, 0], cand[:, 1], s=6, color="lightgrey", zorder=3)
 
-    route = np.vstack([start, anchors, start])
+    route = _route(start, anchors, plan.paths)
     for a, b in pairwise(route):
         if np.allclose(a, b):
             continue
@@ -234,7 +257,7 @@ def plot_comparison(rows: list[tuple[str, float, float]], path: str | Path) -> P
 
 def plot_run(area_m: tuple[float, float], harvesters: np.ndarray, plan: dict,
              trajectories: dict[str, np.ndarray], path: str | Path, *, title: str | None = None,
-             energy_ratio: np.ndarray | None = None) -> Path:
+             energy_ratio: np.ndarray | None = None, obstacles: tuple[Obstacle, ...] = ()) -> Path:
     """The driven routes of every robot over the planned one (the paper's Fig. 4a); save PNG.
 
     `trajectories` maps robot id to rows of (t, x, y, yaw); `energy_ratio` (received over
@@ -243,12 +266,12 @@ def plot_run(area_m: tuple[float, float], harvesters: np.ndarray, plan: dict,
     width, height = (float(v) for v in area_m)
     axes_h = float(np.clip(AXES_WIDTH_IN * height / width, 3.5, 9.0))
     fig, ax = plt.subplots(figsize=(AXES_WIDTH_IN + 2.4, axes_h + 0.9))
-    _draw_run(ax, area_m, harvesters, plan, trajectories, title, energy_ratio)
+    _draw_run(ax, area_m, harvesters, plan, trajectories, title, energy_ratio, obstacles=obstacles)
     return _save(fig, path)
 
 
 def plot_replay(log, entry: dict, path: str | Path, *, area_m: tuple[float, float] | None = None,
-                harvesters: np.ndarray | None = None) -> Path:
+                harvesters: np.ndarray | None = None, obstacles: tuple[Obstacle, ...] = ()) -> Path:
     """From a log alone: every robot's trajectory over the arena, and each harvester's energy over time."""
     plan = entry["plan"]
     trajectories = {i: log.poses(i) for i in log.robot_ids()}
@@ -269,7 +292,7 @@ def plot_replay(log, entry: dict, path: str | Path, *, area_m: tuple[float, floa
         ratio = np.asarray(energies[-1][1]["energy_j"], float) / np.maximum(requirement, 1e-12)
     title = (f"{plan.get('scenario', '')}: mission {entry['mission_s']:.1f} s (planned "
              f"{plan['predicted']['total_s']:.1f} s)" + ("" if entry["completed"] else " - INCOMPLETE"))
-    _draw_run(ax, area_m, harvesters, plan, trajectories, title, ratio, legend_outside=False)
+    _draw_run(ax, area_m, harvesters, plan, trajectories, title, ratio, legend_outside=False, obstacles=obstacles)
     if energies:
         t = np.array([ts for ts, _ in energies])
         e = np.array([m["energy_j"] for _, m in energies]) * 1e3
@@ -291,14 +314,14 @@ def plot_replay(log, entry: dict, path: str | Path, *, area_m: tuple[float, floa
 
 def _draw_run(ax: plt.Axes, area_m: tuple[float, float], harvesters: np.ndarray, plan: dict,
               trajectories: dict[str, np.ndarray], title: str | None, energy_ratio: np.ndarray | None,
-              legend_outside: bool = True) -> None:
-    """Arena, planned route and anchors, driven paths and harvesters on one axes."""
-    _arena(ax, area_m)
+              legend_outside: bool = True, obstacles: tuple[Obstacle, ...] = ()) -> None:
+    """Arena, obstacles, planned route and anchors, driven paths and harvesters on one axes."""
+    _arena(ax, area_m, obstacles)
     if title:
         ax.set_title(title, fontsize=10)
     start = np.asarray(plan["start"], float)
     anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
-    route = np.vstack([start, anchors, start])
+    route = _route(start, anchors, plan.get("paths"))
     ax.plot(route[:, 0], route[:, 1], linestyle="--", color="dimgrey", linewidth=1.2, zorder=3)
     for robot_id, poses in sorted(trajectories.items()):
         poses = np.asarray(poses, float).reshape(-1, 4)
@@ -338,11 +361,11 @@ def _draw_run(ax: plt.Axes, area_m: tuple[float, float], harvesters: np.ndarray,
 
 
 def plot_hil(area_m: tuple[float, float], harvesters: np.ndarray, entries: list[dict], path: str | Path,
-             *, title: str | None = None) -> Path:
+             *, title: str | None = None, obstacles: tuple[Obstacle, ...] = ()) -> Path:
     """HIL rounds: the planned route of each round over the floor, and mission time per round
     (planned against measured), as the paper's Fig. 4b and its round-by-round comparison."""
     fig, (ax, ax_t) = plt.subplots(1, 2, figsize=(14.0, 6.0), gridspec_kw={"width_ratios": [1.2, 1.0]})
-    _arena(ax, area_m)
+    _arena(ax, area_m, obstacles)
     h = np.asarray(harvesters, float).reshape(-1, 2)
     ax.scatter(h[:, 0], h[:, 1], s=22, color="tab:green", edgecolor="darkgreen", linewidth=0.5, zorder=5,
                label="harvester")
@@ -351,8 +374,9 @@ def plot_hil(area_m: tuple[float, float], harvesters: np.ndarray, entries: list[
         plan = entry["plan"]
         start = np.asarray(plan["start"], float)
         anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
-        route = np.vstack([start, anchors, start])
-        ax.plot(route[:, 0], route[:, 1], "-o", color=colour, markersize=5, linewidth=1.5,
+        route = _route(start, anchors, plan.get("paths"))
+        ax.plot(anchors[:, 0], anchors[:, 1], "o", color=colour, markersize=5)
+        ax.plot(route[:, 0], route[:, 1], "-", color=colour, linewidth=1.5,
                 label=f"round {entry['round']}: {len(anchors)} stops")
     if entries:
         start = entries[0]["plan"]["start"]
