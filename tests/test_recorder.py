@@ -136,7 +136,8 @@ def test_message_contents(tmp_path, real_plan):
     assert log.topic("/robots/wet0/uwb")[3][1]["outlier"] is True
     assert log.topic("/robots/wet0/estimate")[0][1]["cov_xy"] == [[0.01, 0.001], [0.001, 0.02]]
     entities = {e["id"]: e for e in log.topic("/scene")[0][1]["entities"]}
-    assert set(entities) == {"arena", "harvesters", "anchors", "route", "start"}
+    assert set(entities) == {"arena", "obstacles", "harvesters", "anchors", "route", "start"}
+    assert entities["obstacles"]["cubes"] == [] and entities["obstacles"]["triangles"] == []
     assert all(e["frame_id"] == "world" and e["lifetime"] == {"sec": 0, "nsec": 0} for e in entities.values())
     assert len(entities["harvesters"]["cylinders"]) == 2
     assert len(entities["anchors"]["spheres"]) == len(real_plan["stops"])

@@ -391,6 +391,9 @@ def test_unknown_key_lists_the_agent_key() -> None:
 
 
 KEYS = list(scenario_keys())
+# Keys of one table of an array of tables ([[obstacles]]): tests/test_obstacles.py reads them.
+TABLE_KEYS = [k for k in KEYS if k.key.startswith("obstacles[].")]
+KEYS = [k for k in KEYS if k not in TABLE_KEYS]
 
 
 def test_every_key_has_a_unit_and_a_meaning() -> None:
@@ -585,3 +588,6 @@ def test_every_key_is_documented_in_its_table() -> None:
             continue
         table, _, leaf = k.key.rpartition(".")
         assert f"| `{leaf}` |" in tables[table], k.key
+    obstacles = doc.split("### `[[obstacles]]`", 1)[1].split("\n## ", 1)[0]
+    for k in TABLE_KEYS:
+        assert f"| `{k.key.rpartition('.')[2]}` |" in obstacles, k.key

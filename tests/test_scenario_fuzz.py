@@ -64,7 +64,22 @@ def _with(changes: dict[str, Any], raw: dict[str, str] | None = None) -> bytes:
     return text.encode()
 
 
+# An [[obstacles]] table of each kind clear of paper20's harvesters and start, key by key.
+OBSTACLE_BASE = {"box": {"kind": '"box"', "center": "[4.0, 1.0]", "size_m": "[1.0, 0.4]", "yaw_deg": "10.0"},
+                 "cylinder": {"kind": '"cylinder"', "center": "[4.0, 1.0]", "radius_m": "0.3"},
+                 "polygon": {"kind": '"polygon"', "points": "[[3.5, 0.8], [4.5, 0.8], [4.0, 1.4]]"}}
+
+
+def _obstacle(key: str, literal: str) -> bytes:
+    """paper20 with one obstacle of the kind that has `key`, that key written as the literal."""
+    kind = next((k for k, keys in OBSTACLE_BASE.items() if key in keys and key != "kind"), "box")
+    table = {**OBSTACLE_BASE[kind], "height_m": "1.0", key: literal}
+    return (TEXT + "\n[[obstacles]]\n" + "".join(f"{k} = {v}\n" for k, v in table.items())).encode()
+
+
 def _raw(key: str, literal: str) -> bytes:
+    if key.startswith("obstacles[]."):
+        return _obstacle(key.removeprefix("obstacles[]."), literal)
     return _with({key: "@RAW0@"}, {"@RAW0@": literal})
 
 
@@ -328,12 +343,28 @@ def conflicts(rng: random.Random, n: int) -> Iterator[Case]:
             yield Case(f"{key} = 1", _with({key: rng.choice([1, 1.0])}), True)
 
 
+def obstacle_conflicts() -> Iterator[Case]:
+    """Obstacles fine key by key, impossible on paper20's floor: broken."""
+    def text(table: str) -> bytes:
+        return (TEXT + "\n[[obstacles]]\n" + table).encode()
+    yield Case("obstacle on the start", text('kind = "cylinder"\ncenter = [0.6, 0.6]\nradius_m = 0.2\n'), True)
+    yield Case("obstacle over a harvester", text('kind = "box"\ncenter = [2.3, 2.0]\nsize_m = [0.6, 0.6]\n'), True)
+    yield Case("obstacle through a wall", text('kind = "box"\ncenter = [9.9, 5.0]\nsize_m = [1.0, 0.4]\n'), True)
+    yield Case("obstacle concave", text('kind = "polygon"\npoints = [[4, 1], [5, 1], [4.5, 1.2], [4.5, 2]]\n'), True)
+    yield Case("obstacle box with a radius", text('kind = "box"\ncenter = [4, 1]\nsize_m = [1, 1]\nradius_m = 1\n'),
+               True)
+    yield Case("obstacle cylinder without a radius", text('kind = "cylinder"\ncenter = [4, 1]\n'), True)
+    yield Case("obstacles as a table", (TEXT + '\n[obstacles]\nkind = "box"\n').encode(), True)
+    yield Case("obstacles as a value", ('obstacles = [1, 2]\n' + TEXT).encode(), True)
+    yield Case("obstacle robots cannot fit", text('kind = "box"\ncenter = [5.0, 5.0]\nsize_m = [9.9, 9.9]\n'), True)
+
+
 def all_cases() -> list[Case]:
     """Every case, the same list on every run."""
     rng = random.Random(SEED)
     return [*truncations(rng, 100), *byte_mutations(rng, 150), *token_swaps(rng, 150), *not_utf8(rng, 25),
             *wrong_types(), *out_of_range(), *non_finite(), *empty_tables(), *duplicates(rng, 30),
-            *unknown_keys(rng, 40), *wrong_nesting(rng, 40), *conflicts(rng, 96)]
+            *unknown_keys(rng, 40), *wrong_nesting(rng, 40), *conflicts(rng, 96), *obstacle_conflicts()]
 
 
 CASES = all_cases()

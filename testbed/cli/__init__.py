@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from planner.errors import WetbedError
-from testbed.cli import agent, compare, demo, hil, plan, replay, run
+from testbed.cli import agent, compare, demo, generate, hil, plan, replay, run
 from testbed.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAULT,
@@ -49,6 +49,7 @@ COMMANDS: dict[str, tuple[Configure, Handler]] = {
     "hil": (hil.configure, hil.handle),
     "compare": (compare.configure, compare.handle),
     "demo": (demo.configure, demo.handle),
+    "generate": (generate.configure, generate.handle),
     "agent": (agent.configure_agent, agent.agent),
     "replay": (replay.configure, replay.handle),
     "physics": (agent.configure_physics, agent.physics),

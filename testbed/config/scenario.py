@@ -1047,16 +1047,25 @@ def _value(value: Any) -> str:
     raise TypeError(f"cannot write {type(value).__name__} as TOML: {_show(value)}")
 
 
+def _is_table_array(value: Any) -> bool:
+    return isinstance(value, (list, tuple)) and bool(value) and all(isinstance(v, Mapping) for v in value)
+
+
 def _emit(table: Mapping[str, Any], prefix: str, lines: list[str]) -> None:
-    scalars = [(k, v) for k, v in table.items() if not isinstance(v, Mapping)]
+    scalars = [(k, v) for k, v in table.items() if not isinstance(v, Mapping) and not _is_table_array(v)]
     children = [(k, v) for k, v in table.items() if isinstance(v, Mapping)]
-    if prefix and (scalars or not children):
+    arrays = [(k, v) for k, v in table.items() if _is_table_array(v)]
+    if prefix and (scalars or not (children or arrays)):
         if lines:
             lines.append("")
         lines.append(f"[{prefix}]")
     lines.extend(f"{_key(k)} = {_value(v)}" for k, v in scalars)
     for k, v in children:
         _emit(v, f"{prefix}.{_key(k)}" if prefix else _key(k), lines)
+    for k, items in arrays:  # [[name]] tables, after every plain table: each one closes the one before
+        for item in items:
+            lines.extend(["", f"[[{prefix}.{_key(k)}]]" if prefix else f"[[{_key(k)}]]"])
+            lines.extend(f"{_key(name)} = {_value(v)}" for name, v in item.items())
 
 
 def to_toml(data: Mapping[str, Any]) -> str:

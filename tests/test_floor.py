@@ -1,0 +1,113 @@
+"""planner.floor: obstacle geometry and shortest paths around obstacles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner.floor import FloorMap, box, convex_polygon, cylinder, segment_distance
+
+RNG = np.random.default_rng(7)
+
+
+def test_distances_of_each_kind_are_exact():
+    b = box((5.0, 5.0), (4.0, 1.0), yaw_deg=90.0)  # 1 m wide along x, 4 m tall along y
+    np.testing.assert_allclose(b.distance(np.array([[5.0, 5.0], [6.5, 5.0], [5.0, 8.0], [6.5, 8.0]])),
+                               [-0.5, 1.0, 1.0, math.hypot(1.0, 1.0)], atol=1e-9)
+    c = cylinder((1.0, 1.0), 0.3)
+    np.testing.assert_allclose(c.distance(np.array([[2.0, 1.0], [1.0, 1.1]])), [0.7, -0.2], atol=1e-12)
+    t = convex_polygon([(0.0, 0.0), (0.0, 2.0), (2.0, 0.0)])  # clockwise: reordered
+    assert t.core == ((2.0, 0.0), (0.0, 2.0), (0.0, 0.0))
+    assert t.distance(np.array([[2.0, 2.0]]))[0] == pytest.approx(math.sqrt(2.0))
+
+
+@pytest.mark.parametrize("points", [
+    [(0, 0), (1, 0), (0.5, 0.1), (1, 1), (0, 1)],  # a dent
+    [(0, 0), (1, 0), (2, 0)],  # no area
+    [(0, 0), (1, 0)],
+])
+def test_a_polygon_that_is_not_convex_is_refused(points):
+    with pytest.raises(ValueError):
+        convex_polygon(points)
+
+
+@pytest.mark.parametrize("body", [box((3.0, 3.0), (2.0, 0.5), 30.0), cylinder((3.0, 3.0), 0.4),
+                                  convex_polygon([(2.0, 2.0), (4.0, 2.5), (3.0, 4.0)])])
+def test_outline_circumscribes_the_grown_body(body):
+    outline = body.outline(0.5)
+    # Every corner is at least the margin away, and the edges between corners never dip inside it.
+    assert body.distance(outline).min() >= 0.5 - 1e-9
+    a, b = outline, np.roll(outline, -1, axis=0)
+    assert (segment_distance(a, b, body) - body.radius_m).min() >= 0.5 - 1e-9
+    # ... and it is close: at most 3.5% of the margin out (CORNER_STEP_DEG), 2% for a cylinder's 16-gon.
+    assert body.distance(outline).max() <= 0.5 * 1.036
+
+
+def test_segment_distance_sees_crossings_and_containment():
+    square = box((0.0, 0.0), (2.0, 2.0))
+    a = np.array([[-3.0, 0.0], [-0.5, -0.5], [-3.0, 3.0], [-3.0, 1.5]])
+    b = np.array([[3.0, 0.0], [0.5, 0.5], [3.0, 3.0], [3.0, 1.5]])
+    np.testing.assert_allclose(segment_distance(a, b, square), [0.0, 0.0, 2.0, 0.5], atol=1e-12)
+
+
+def _polyline_clear(fm: FloorMap, path: list) -> bool:
+    pts = np.asarray(path, float)
+    return bool(fm.clear(pts[:-1], pts[1:]).all())
+
+
+def test_path_goes_round_a_wall_and_keeps_the_margin():
+    wall = box((5.0, 5.0), (6.0, 0.4))
+    fm = FloorMap((10.0, 10.0), [wall], margin_m=0.5, wall_m=0.3)
+    path = fm.path((5.0, 3.0), (5.0, 7.0))
+    assert len(path) > 2 and _polyline_clear(fm, path)
+    dense = np.concatenate([np.linspace(p, q, 50) for p, q in zip(path[:-1], path[1:], strict=True)])
+    assert wall.distance(dense).min() >= 0.5 - 1e-6
+    length = sum(math.dist(p, q) for p, q in zip(path[:-1], path[1:], strict=True))
+    # The exact shortest path round the grown wall's end: tangent to the quarter circle of radius 0.5
+    # round the corner (2, 4.8), over the arc and the 0.4 m end, and the same up to (5, 7).
+    d, r = math.hypot(3.0, 1.8), 0.5
+    arc = math.atan2(-1.8, 3.0) - math.acos(r / d) + math.pi
+    best = 2 * math.sqrt(d * d - r * r) + 0.4 + 2 * r * arc
+    assert best - 1e-9 <= length <= best * 1.01
+    assert fm.lengths(np.array([[5.0, 3.0]]), np.array([[5.0, 7.0]]))[0, 0] == pytest.approx(length)
+
+
+def test_lengths_match_paths_and_are_at_least_the_straight_line():
+    bodies = [box((4.0, 4.0), (3.0, 0.5), 20.0), cylinder((7.0, 7.0), 0.6),
+              convex_polygon([(2.0, 7.0), (3.5, 7.2), (2.6, 8.5)])]
+    fm = FloorMap((10.0, 10.0), bodies, margin_m=0.45, wall_m=0.3)
+    pts = RNG.uniform(0.3, 9.7, (60, 2))
+    pts = pts[fm.free(pts)]
+    lengths = fm.lengths(pts, pts)
+    straight = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    assert np.all(np.isfinite(lengths)) and np.all(lengths >= straight - 1e-9)
+    np.testing.assert_allclose(lengths, lengths.T, atol=1e-9)
+    for i, j in [(0, 1), (2, 5), (3, 7), (4, 9)]:
+        path = fm.path(pts[i], pts[j])
+        assert _polyline_clear(fm, path)
+        assert sum(math.dist(p, q) for p, q in zip(path[:-1], path[1:], strict=True)) == pytest.approx(lengths[i, j])
+
+
+def test_a_point_the_obstacles_enclose_has_no_path():
+    # Four walls round (5, 5), touching at the corners.
+    walls = [box((5.0, 4.0), (2.4, 0.4)), box((5.0, 6.0), (2.4, 0.4)), box((4.0, 5.0), (0.4, 2.4)),
+             box((6.0, 5.0), (0.4, 2.4))]
+    fm = FloorMap((10.0, 10.0), walls, margin_m=0.3, wall_m=0.3)
+    assert fm.lengths(np.array([[5.0, 5.0]]), np.array([[1.0, 1.0]]))[0, 0] == math.inf
+
+
+def test_a_robot_pushed_inside_the_margin_may_leave_but_not_go_deeper():
+    wall = box((5.0, 5.0), (4.0, 0.4))
+    fm = FloorMap((10.0, 10.0), [wall], margin_m=0.5, wall_m=0.3)
+    inside = (5.0, 5.4)  # 0.2 m from the wall's face
+    assert fm.clear(inside, (5.0, 8.0))[0]
+    assert not fm.clear(inside, (5.0, 5.3))[0]
+
+
+def test_without_obstacles_lengths_are_straight():
+    fm = FloorMap((10.0, 10.0), [], margin_m=0.5, wall_m=0.3)
+    a, b = RNG.uniform(1, 9, (5, 2)), RNG.uniform(1, 9, (4, 2))
+    np.testing.assert_allclose(fm.lengths(a, b), np.linalg.norm(a[:, None] - b[None], axis=-1))
+    assert fm.path((1.0, 1.0), (2.0, 2.0)) == [(1.0, 1.0), (2.0, 2.0)]
