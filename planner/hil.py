@@ -245,7 +245,9 @@ def refit_motion(
             ends = np.array([p for a, b, _ in data for p in (a, b)])
             extent_m = (float(ends[:, 0].max()), float(ends[:, 1].max()))
         overhead_s, factor, pace = fit_pace(data, motion.velocity_mps, pace_cell_m, extent_m, overhead)
-    return replace(motion, scale=factor, overhead_s=overhead_s, pace=pace, edges=tuple(edges.values()))
+    # What the rounds measured replaces what the kinematic model predicted.
+    return replace(motion, scale=factor, overhead_s=overhead_s, pace=pace, edges=tuple(edges.values()),
+                   kinematics=None)
 
 
 # ---------------------------------------------------------------------------------------------

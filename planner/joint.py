@@ -69,9 +69,10 @@ class _Search:
         # Power columns of every point seen so far, candidates first.
         self.columns = {self._key(p): self.cand_rate[:, i, :] for i, p in enumerate(self.cands)}
         self.start = np.asarray(problem.start, float)
-        # Travel time is distance over speed unless rounds have refined it.
+        # Travel time is straight distance over speed unless rounds, obstacles or the kinematic model refine it.
         motion = problem.motion
-        self.plain_motion = motion.pace is None and not motion.overhead_s and not motion.edges and motion.floor is None
+        self.plain_motion = (motion.pace is None and not motion.overhead_s and not motion.edges
+                             and motion.floor is None and motion.kinematics is None)
         self.lp_cache: dict[tuple, tuple[float, np.ndarray, np.ndarray]] = {}
         self.pool = DwellLp(len(self.req))
         self.pool_cols: dict[tuple, np.ndarray] = {}

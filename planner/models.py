@@ -9,6 +9,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from planner.floor import FloorMap
+from planner.kinematic import Kinematics
 
 # Distances are clipped here so that a transmitter on top of a harvester saturates it
 # instead of dividing by zero.
@@ -118,7 +119,9 @@ class MotionModel:
     edge, which HIL rounds feed back; the matrix may then be asymmetric. `overhead_s` is a fixed
     time per leg of nonzero length (turning, accelerating) and `pace` a relative pace per floor
     region (congestion); both default to the ideal model and are learnt by planner.hil. With `floor`,
-    distance is the shortest path around its obstacles, not the straight line.
+    distance is the shortest path around its obstacles, not the straight line. With `kinematics`
+    (the "kinematic" motion model), a leg also costs its turns, speeding up and approach
+    (planner/kinematic.py).
     """
 
     velocity_mps: float
@@ -127,6 +130,7 @@ class MotionModel:
     overhead_s: float = 0.0
     pace: PaceGrid | None = None
     floor: FloorMap | None = field(default=None, compare=False)
+    kinematics: Kinematics | None = None
 
     def with_velocity(self, velocity_mps: float) -> MotionModel:
         """The same model at another speed (measured edges and the overhead scale with it)."""
@@ -188,6 +192,8 @@ def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -
         times *= model.pace.mean_along(origins, targets)
     if model.overhead_s:
         times += np.where(d > 1e-9, model.overhead_s, 0.0)
+    if model.kinematics is not None:
+        times += np.where(d > 1e-9, model.kinematics.expected_leg_s(model.velocity_mps), 0.0)
     if model.edges:
         origins = np.asarray(origins, float)
         targets = np.asarray(targets, float)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from planner.errors import BadInputError
+from planner.kinematic import leg_times_s
 from planner.models import MotionModel, harvested_energy_j, motion_times
 from planner.problem import Problem
 
@@ -59,11 +60,18 @@ def route_paths(motion: MotionModel, start: np.ndarray, anchors: np.ndarray) -> 
     return tuple(tuple(motion.floor.path(a, b)) for a, b in zip(stops[:-1], stops[1:], strict=True))
 
 
-def route_legs_s(motion: MotionModel, start: np.ndarray, anchors: np.ndarray) -> np.ndarray:
-    """Planned time of each leg of start -> anchors... -> start."""
+def route_legs_s(motion: MotionModel, start: np.ndarray, anchors: np.ndarray,
+                 headings: Sequence[Sequence[float]] | None = None) -> np.ndarray:
+    """Planned time of each leg of start -> anchors... -> start; with a kinematic model and the beam
+    headings served at each stop (`headings[j]` for anchor j, radians in serving order), exact turns."""
     stops = np.vstack([start, np.asarray(anchors, float).reshape(-1, 2), start])
-    times = motion_times(motion, stops[:-1], stops[1:])
-    return np.diag(times).copy()
+    if motion.kinematics is None or headings is None:
+        times = motion_times(motion, stops[:-1], stops[1:])
+        return np.diag(times).copy()
+    legs = route_paths(motion, start, anchors) or tuple(zip(stops[:-1], stops[1:], strict=True))
+    # The robot starts facing +x; on the way home nothing is left to turn to.
+    return leg_times_s(motion.kinematics, motion.velocity_mps * 1.0 / motion.scale,
+                       [np.asarray(leg) for leg in legs], [[0.0], *headings, []])
 
 
 def make_plan(
@@ -84,12 +92,14 @@ def make_plan(
     keep = dwell.sum(axis=1) > 0
     anchors, dwell = anchors[keep], dwell[keep]
     motion = motion or problem.motion
+    middles = np.radians(problem.energy.codebook.middles_deg())
+    headings = [[float(middles[n]) for n in range(len(d)) if d[n] > 0] for d in dwell]
     return Plan(
         scheme=scheme,
         start=np.asarray(problem.start, float),
         anchors=anchors,
         dwell_s=dwell,
-        legs_s=route_legs_s(motion, problem.start, anchors),
+        legs_s=route_legs_s(motion, problem.start, anchors, headings),
         energy_j=harvested_energy_j(problem.planning_energy, problem.harvesters, anchors, dwell),
         velocity_mps=motion.velocity_mps,
         candidates=np.zeros((0, 2)) if candidates is None else np.asarray(candidates, float),

@@ -31,6 +31,7 @@ import numpy as np
 
 from planner import floor
 from planner.errors import BadInputError
+from planner.kinematic import Kinematics
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
 from planner.plan import Plan, plan_from_json
 from planner.plugins import PluginError, split_reference
@@ -41,6 +42,7 @@ from testbed.config.starts import START_GAP_M, NoRoom, noncooperative_starts
 Point = tuple[float, float]
 
 BEHAVIOURS = ("reciprocal", "oblivious")
+MOTION_MODELS = ("straight", "kinematic")
 
 # The unit of a key that has none (counts, ratios, names, seeds).
 UNITLESS = "-"
@@ -330,6 +332,9 @@ class PlannerConfig:
         UNITLESS, "moves per pass of the joint local search", ge=1))
     time_limit_s: float | None = field(default=SearchBudget.time_limit_s, metadata=spec(
         "s", "wall-clock limit of the search; absent: none (the seed alone fixes the plan)", gt=0.0))
+    motion_model: str = field(default="straight", metadata=spec(
+        UNITLESS, "straight: path length over speed (the paper's); kinematic: also the turns, speeding up "
+        "and approach of the robot's drive", choices=MOTION_MODELS))
 
 
 @dataclass(frozen=True)
@@ -538,7 +543,8 @@ class Scenario:
             start=np.array(self.wet_robot.start, dtype=float),
             area_m=self.area.size_m,
             energy=self.energy(),
-            motion=MotionModel(velocity_mps=self.wet_robot.max_speed_mps),
+            motion=MotionModel(velocity_mps=self.wet_robot.max_speed_mps, kinematics=Kinematics(
+                arrival_m=self.testbed.arrival_tolerance_m) if p.motion_model == "kinematic" else None),
             beam_margin_deg=p.beam_margin_deg,
             min_anchor_clearance_m=p.min_anchor_clearance_m,
             wall_clearance_m=p.wall_clearance_m,
