@@ -174,6 +174,8 @@ class FloorMap:
         self.wall_m = float(wall_m)
         self.nodes = self._nodes()
         self._node_distance = self.distance(self.nodes)
+        self._cache: dict[Vec, tuple[np.ndarray, np.ndarray]] = {}
+        self._pairs: dict[tuple[Vec, Vec], float] = {}
         count = len(self.nodes)
         i, j = np.triu_indices(count, 1)
         seen = self._clear(self.nodes[i], self.nodes[j], self._node_distance[i], self._node_distance[j])
@@ -245,6 +247,19 @@ class FloorMap:
         out.reshape(-1)[seen] = length[seen]
         return out
 
+    def _rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per point, cached: the nodes it sees (sight, (P, V)) and its path length to every node (reach)."""
+        keys = [(float(x), float(y)) for x, y in points]
+        fresh = list(dict.fromkeys(k for k in keys if k not in self._cache))
+        if fresh:
+            sight = self._sight(np.array(fresh, float))
+            reach = _min_plus(sight, self._between)
+            for k, s_row, r_row in zip(fresh, sight, reach, strict=True):
+                self._cache[k] = (s_row, r_row)
+        sight = np.array([self._cache[k][0] for k in keys]).reshape(len(keys), -1)
+        reach = np.array([self._cache[k][1] for k in keys]).reshape(len(keys), -1)
+        return sight, reach
+
     def lengths(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Shortest-path length from each origin (P, 2) to each target (Q, 2): (P, Q)."""
         a = np.asarray(origins, float).reshape(-1, 2)
@@ -252,12 +267,29 @@ class FloorMap:
         direct = np.linalg.norm(a[:, None] - b[None], axis=-1)
         if not self.obstacles:
             return direct
-        i, j = np.meshgrid(np.arange(len(a)), np.arange(len(b)), indexing="ij")
-        seen = self.clear(a[i.ravel()], b[j.ravel()]).reshape(direct.shape)
-        out = np.where(seen, direct, np.inf)
-        if len(self.nodes) and not seen.all():
-            via = _min_plus(_min_plus(self._sight(a), self._between), self._sight(b).T)
-            out = np.minimum(out, via)
+        # The search asks for the same points again and again: lengths are kept by pair.
+        ka = [(float(x), float(y)) for x, y in a]
+        kb = [(float(x), float(y)) for x, y in b]
+        out = np.empty(direct.shape)
+        todo = []
+        for i, p in enumerate(ka):
+            for j, q in enumerate(kb):
+                known = self._pairs.get((p, q))
+                if known is None:
+                    todo.append((i, j))
+                else:
+                    out[i, j] = known
+        if todo:
+            ii, jj = np.array(todo).T
+            seen = self.clear(a[ii], b[jj])
+            got = np.where(seen, direct[ii, jj], np.inf)
+            if len(self.nodes) and not seen.all():
+                _, reach = self._rows(a[ii[~seen]])
+                sight, _ = self._rows(b[jj[~seen]])
+                got[~seen] = np.min(reach + sight, axis=1)
+            out[ii, jj] = got
+            for i, j, length in zip(ii, jj, got, strict=True):
+                self._pairs[(ka[i], kb[j])] = self._pairs[(kb[j], ka[i])] = float(length)
         return out
 
     def path(self, a: Vec | np.ndarray, b: Vec | np.ndarray) -> list[Vec]:
@@ -266,7 +298,7 @@ class FloorMap:
         ends = [(float(pa[0]), float(pa[1])), (float(pb[0]), float(pb[1]))]
         if not self.obstacles or bool(self.clear(pa, pb)[0]) or not len(self.nodes):
             return ends
-        from_a, to_b = self._sight(pa[None])[0], self._sight(pb[None])[0]
+        (from_a, to_b), _ = self._rows(np.array([pa, pb]))
         total = from_a[:, None] + self._between + to_b[None, :]
         k, m = np.unravel_index(int(np.argmin(total)), total.shape)
         if not np.isfinite(total[k, m]):
