@@ -1,0 +1,163 @@
+"""Environments: the scenario library, the two motion models, and planning with obstacles against without.
+
+Three tables, each its own part (`--parts`):
+- library: for each scenario of scenarios/, the joint plan (stops, predicted mission, solve time)
+  and one centralized round (measured mission, harvesters satisfied, WET-robot collisions);
+- models: on paper20 and the warehouse, each motion model's round-1 prediction against the
+  centralized round's measured mission, and the measured mission in distributed mode over seeds;
+- solve: the joint planner's solve time on the same harvesters with the floor's obstacles and
+  without them.
+
+Run from the repository root:
+    .venv/bin/python -m benchmarks.environments [--parts library models solve] [--seeds 3]
+        [--rows environments.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from benchmarks.rows import add_rows_option, load_rows, save_rows
+from planner.schemes import plan_scheme
+from testbed.config.scenario import Scenario, load
+from testbed.experiments.round import execute_round
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARY = ("paper20", "warehouse", "office", "crowded", "large")
+MODELS_ON = ("paper20", "warehouse")
+
+
+def _scenario(name: str, motion_model: str = "straight") -> Scenario:
+    scenario = load(ROOT / "scenarios" / f"{name}.toml")
+    return dataclasses.replace(scenario, planner=dataclasses.replace(scenario.planner, motion_model=motion_model))
+
+
+def _round(scenario: Scenario, plan, mode: str, seed: int, tmp: Path) -> dict:
+    t0 = time.perf_counter()
+    record = execute_round(scenario, plan, mode=mode, seed=seed, log_path=str(tmp / f"{scenario.name}-{mode}-{seed}.mcap"),
+                           show_progress=False)
+    return {"mission_s": record.mission_s, "completed": record.completed, "fault": record.fault,
+            "satisfied": int(sum(record.satisfied)), "harvesters": len(record.satisfied),
+            "wet": int(record.collisions["wet_robot"]), "wall_s": time.perf_counter() - t0}
+
+
+def library(rows: list[dict], path: Path | None, tmp: Path) -> None:
+    """One plan and one centralized round per library scenario."""
+    for name in LIBRARY:
+        if any(r["part"] == "library" and r["scenario"] == name for r in rows):
+            continue
+        scenario = _scenario(name)
+        t0 = time.perf_counter()
+        plan = plan_scheme("joint", scenario.problem())
+        solve = time.perf_counter() - t0
+        row = {"part": "library", "scenario": name, "harvesters": len(scenario.harvesters.positions),
+               "obstacles": len(scenario.obstacles), "robots": scenario.noncooperative.count,
+               "stops": len(plan.anchors), "planned_s": plan.total_s, "solve_s": solve,
+               **_round(scenario, plan, "centralized", scenario.seed, tmp)}
+        rows.append(row)
+        save_rows(path, rows)
+        print(f"{name:>10}: {row['stops']} stops, planned {row['planned_s']:.1f} s in {solve:.1f} s; centralized "
+              f"{row['mission_s']:.1f} s, {row['satisfied']}/{row['harvesters']} satisfied, WET {row['wet']}",
+              flush=True)
+
+
+def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int) -> None:
+    """Each motion model's plan: predicted, centralized measured, distributed measured over seeds."""
+    for name in MODELS_ON:
+        for model in ("straight", "kinematic"):
+            scenario = _scenario(name, model)
+            plan = plan_scheme("joint", scenario.problem())
+            for mode, seed in [("centralized", scenario.seed)] + [("distributed", s) for s in range(1, seeds + 1)]:
+                if any(r["part"] == "models" and (r["scenario"], r["model"], r["mode"], r["seed"]) ==
+                       (name, model, mode, seed) for r in rows):
+                    continue
+                row = {"part": "models", "scenario": name, "model": model, "mode": mode, "seed": seed,
+                       "planned_s": plan.total_s, **_round(scenario, plan, mode, seed, tmp)}
+                rows.append(row)
+                save_rows(path, rows)
+                print(f"{name:>10} {model:>9} {mode:>11} seed {seed}: planned {plan.total_s:.1f} s, "
+                      f"measured {row['mission_s']:.1f} s ({row['mission_s'] / plan.total_s - 1:+.1%})", flush=True)
+
+
+def solve(rows: list[dict], path: Path | None) -> None:
+    """Joint solve time with and without each floor's obstacles, same harvesters."""
+    for name in ("warehouse", "office", "crowded"):
+        for obstacles in (True, False):
+            if any(r["part"] == "solve" and (r["scenario"], r["with_obstacles"]) == (name, obstacles) for r in rows):
+                continue
+            scenario = _scenario(name)
+            if not obstacles:
+                scenario = dataclasses.replace(scenario, obstacles=())
+            t0 = time.perf_counter()
+            plan = plan_scheme("joint", scenario.problem())
+            row = {"part": "solve", "scenario": name, "with_obstacles": obstacles, "solve_s": time.perf_counter() - t0,
+                   "planned_s": plan.total_s, "stops": len(plan.anchors)}
+            rows.append(row)
+            save_rows(path, rows)
+            print(f"{name:>10} {'with' if obstacles else 'without'} obstacles: {row['solve_s']:.1f} s, "
+                  f"{row['stops']} stops, {row['planned_s']:.1f} s planned", flush=True)
+
+
+def tables(rows: list[dict]) -> None:
+    """The three tables, from whatever rows there are."""
+    lib = [r for r in rows if r["part"] == "library"]
+    if lib:
+        print(f"\n{'scenario':>10} {'harv':>5} {'obst':>5} {'robots':>6} {'stops':>5} {'planned s':>9} {'solve s':>8} "
+              f"{'measured s':>10} {'satisfied':>9} {'WET coll':>8}")
+        for r in lib:
+            print(f"{r['scenario']:>10} {r['harvesters']:5d} {r['obstacles']:5d} {r['robots']:6d} {r['stops']:5d} "
+                  f"{r['planned_s']:9.1f} {r['solve_s']:8.1f} {r['mission_s']:10.1f} "
+                  f"{r['satisfied']:>4}/{r['harvesters']:<4} {r['wet']:8d}")
+    mod = [r for r in rows if r["part"] == "models"]
+    if mod:
+        print(f"\n{'scenario':>10} {'model':>9} {'planned s':>9} {'centralized s':>13} {'error':>7} "
+              f"{'distributed mean s':>18} {'sd':>5} {'rounds':>6}")
+        for name in dict.fromkeys(r["scenario"] for r in mod):
+            for model in ("straight", "kinematic"):
+                cell = [r for r in mod if r["scenario"] == name and r["model"] == model]
+                cen = [r for r in cell if r["mode"] == "centralized"]
+                dist = [r["mission_s"] for r in cell if r["mode"] == "distributed" and r["completed"]]
+                if not cen:
+                    continue
+                c = cen[0]
+                mean = statistics.mean(dist) if dist else float("nan")
+                sd = statistics.pstdev(dist) if len(dist) > 1 else float("nan")
+                print(f"{name:>10} {model:>9} {c['planned_s']:9.1f} {c['mission_s']:13.1f} "
+                      f"{c['planned_s'] / c['mission_s'] - 1:+7.1%} {mean:18.1f} {sd:5.1f} {len(dist):6d}")
+    sol = [r for r in rows if r["part"] == "solve"]
+    if sol:
+        print(f"\n{'scenario':>10} {'obstacles':>9} {'solve s':>8} {'stops':>5} {'planned s':>9}")
+        for r in sol:
+            print(f"{r['scenario']:>10} {'with' if r['with_obstacles'] else 'without':>9} {r['solve_s']:8.1f} "
+                  f"{r['stops']:5d} {r['planned_s']:9.1f}")
+
+
+def main() -> None:
+    """Run the parts asked for, then print every table."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--parts", nargs="+", default=["library", "models", "solve"],
+                        choices=["library", "models", "solve"])
+    parser.add_argument("--seeds", type=int, default=3, help="distributed rounds per motion model (default 3)")
+    add_rows_option(parser)
+    args = parser.parse_args()
+    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
+    rows = load_rows(args.rows)
+    tmp = Path(tempfile.mkdtemp(prefix="wetbed-environments-"))
+    if "library" in args.parts:
+        library(rows, args.rows, tmp)
+    if "models" in args.parts:
+        models(rows, args.rows, tmp, args.seeds)
+    if "solve" in args.parts:
+        solve(rows, args.rows)
+    tables(rows)
+    print(f"\nlogs in {tmp}")
+
+
+if __name__ == "__main__":
+    main()

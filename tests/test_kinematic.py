@@ -1,0 +1,58 @@
+"""The kinematic motion model (planner/kinematic.py) against the drive it models."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from agents.drive import DriveLimits, turn_command, wrap_angle
+from planner.kinematic import Kinematics, leg_times_s
+from planner.schemes import plan_scheme
+
+KIN = Kinematics()
+
+
+@pytest.mark.parametrize("angle", [0.3, 1.0, math.pi / 2, math.pi])
+def test_turn_time_is_the_drive_s_own_turn_in_place(angle):
+    # Step the drive's own turn command at the control period until within the tolerance.
+    limits, yaw, t, dt = DriveLimits(), 0.0, 0.0, 0.001
+    tick, command = 0.1, turn_command(angle, 0.0, limits)
+    while abs(wrap_angle(angle - yaw)) > KIN.heading_tolerance_rad:
+        if t >= tick:
+            command, tick = turn_command(angle, yaw, limits), tick + 0.1
+        yaw += command.omega_rps * dt
+        t += dt
+    assert KIN.turn_s(angle) == pytest.approx(t, abs=0.15)
+
+
+def test_small_turns_and_straight_legs_cost_nothing_extra_but_the_drive():
+    assert KIN.turn_s(math.radians(1.0)) == 0.0
+    assert KIN.set_off_s(math.radians(30.0)) == 0.0
+    assert KIN.set_off_s(math.pi) == pytest.approx((math.pi - math.pi / 4) / 1.5)
+    straight = leg_times_s(KIN, 0.2, [np.array([[0.0, 0.0], [4.0, 0.0]])], [[0.0], []])
+    assert straight[0] == pytest.approx(4.0 / 0.2 + KIN.drive_overhead_s(0.2))
+    assert 0.0 < KIN.drive_overhead_s(0.2) < 0.5
+
+
+def test_a_leg_pays_for_setting_off_its_corners_and_the_beams_at_its_end():
+    leg = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])  # one left turn of 90 degrees
+    facing_away = leg_times_s(KIN, 0.2, [leg], [[math.pi], [0.0, math.pi]])[0]
+    base = 4.0 / 0.2 + KIN.drive_overhead_s(0.2)
+    corner = KIN.set_off_s(math.pi / 2)
+    expected = base + KIN.set_off_s(math.pi) + corner + KIN.turn_s(-math.pi / 2) + KIN.turn_s(math.pi)
+    assert facing_away == pytest.approx(expected)
+    assert facing_away > base + 4.0
+
+
+def test_kinematic_plans_predict_more_and_price_each_stop(paper20):
+    straight = plan_scheme("joint", paper20.problem())
+    scenario = dataclasses.replace(paper20, planner=dataclasses.replace(paper20.planner, motion_model="kinematic"))
+    kinematic = plan_scheme("joint", scenario.problem())
+    assert kinematic.total_s > straight.total_s
+    # Each leg costs at least its straight time plus the approach.
+    stops = np.vstack([kinematic.start, kinematic.anchors, kinematic.start])
+    lengths = np.linalg.norm(np.diff(stops, axis=0), axis=1)
+    assert np.all(kinematic.legs_s >= lengths / 0.2 + KIN.drive_overhead_s(0.2) - 1e-9)
