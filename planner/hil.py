@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import warnings
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -173,9 +174,16 @@ def _pace_solve(x: np.ndarray, t: np.ndarray, frac: np.ndarray, with_a: bool) ->
     return a, float(sol[len(cols)]), sol[len(cols) + 1:]
 
 
+def _distance_m(motion: MotionModel, a: Sequence[float], b: Sequence[float]) -> float:
+    """The leg's length as the motion model measures it: round the floor's obstacles, or straight."""
+    if motion.floor is not None:
+        return float(motion.floor.lengths(np.asarray([a], float), np.asarray([b], float))[0, 0])
+    return float(np.hypot(b[0] - a[0], b[1] - a[1]))
+
+
 def fit_pace(
     legs: list[Leg], velocity_mps: float, cell_m: float, extent_m: tuple[float, float],
-    overhead: bool | None = None,
+    overhead: bool | None = None, distances_m: np.ndarray | None = None,
 ) -> tuple[float, float, PaceGrid]:
     """(overhead_s, factor, pace grid) fitted jointly: measured = a + x * factor * (mean pace along).
 
@@ -187,7 +195,8 @@ def fit_pace(
     shape = (max(1, int(np.ceil(extent_m[0] / cell_m))), max(1, int(np.ceil(extent_m[1] / cell_m))))
     flat = PaceGrid(cell_m, tuple(tuple(1.0 for _ in range(shape[1])) for _ in range(shape[0])))
     ends = [(np.asarray(a), np.asarray(b)) for a, b, _ in legs]
-    x = np.array([np.linalg.norm(b - a) / velocity_mps for a, b in ends])
+    x = (np.array([np.linalg.norm(b - a) for a, b in ends]) if distances_m is None
+         else np.asarray(distances_m, float)) / velocity_mps
     t = np.array([s for _, _, s in legs])
     frac = np.array([_segment_fractions(flat, a, b) for a, b in ends])
     if overhead is None:
@@ -235,7 +244,8 @@ def refit_motion(
     # A mirrored pair is one measurement, not two.
     unique = {(min(_edge_key(a, b), _edge_key(b, a)), s): (a, b, s) for a, b, s in edges.values()}
     data = list(unique.values())
-    straight = np.array([np.hypot(b[0] - a[0], b[1] - a[1]) / motion.velocity_mps for a, b, _ in data])
+    # The model's own distance: round the obstacles when the floor has them (straight otherwise).
+    straight = np.array([_distance_m(motion, a, b) / motion.velocity_mps for a, b, _ in data])
     measured = np.array([s for _, _, s in data])
     pace = None
     if pace_cell_m is None:
@@ -244,7 +254,8 @@ def refit_motion(
         if extent_m is None:
             ends = np.array([p for a, b, _ in data for p in (a, b)])
             extent_m = (float(ends[:, 0].max()), float(ends[:, 1].max()))
-        overhead_s, factor, pace = fit_pace(data, motion.velocity_mps, pace_cell_m, extent_m, overhead)
+        overhead_s, factor, pace = fit_pace(data, motion.velocity_mps, pace_cell_m, extent_m, overhead,
+                                            distances_m=straight * motion.velocity_mps)
     # What the rounds measured replaces what the kinematic model predicted.
     return replace(motion, scale=factor, overhead_s=overhead_s, pace=pace, edges=tuple(edges.values()),
                    kinematics=None)
