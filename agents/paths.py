@@ -93,13 +93,15 @@ class FloorPaths:
                                                                np.concatenate([cols_a, rows_a]))),
                                 shape=(len(self.nodes), len(self.nodes))).tocsr()
 
-    def clear(self, a: Point, b: Point) -> bool:
-        """Whether the straight line from a to b keeps clear of every static disc and polygon."""
+    def clear(self, a: Point, b: Point, polygon_extra_m: float = 0.0) -> bool:
+        """Whether the straight line from a to b keeps clear of every static disc and polygon (the
+        polygons by `polygon_extra_m` more)."""
         pa, pb = np.asarray(a, float), np.asarray(b, float)
         if not _segment_clear(pa, pb, self.centres, self.keep_m - 0.02):
             return False
+        keep = self.wall_m - 0.02 + polygon_extra_m
         # A robot already nearer a polygon (pushed in) may leave it, but not go nearer still.
-        return all(float(segment_distance(pa, pb, p)[0]) >= min(self.wall_m - 0.02, float(p.distance(pa)[0]) - 1e-9)
+        return all(float(segment_distance(pa, pb, p)[0]) >= min(keep, float(p.distance(pa)[0]) - 1e-9)
                    for p in self.polygons)
 
     def _nearest_free(self, p: np.ndarray) -> int:

@@ -59,6 +59,9 @@ class WetConfig:
     # Well beyond the arrival tolerance plus the estimate's noise: at 0.2 m, UWB noise alone cut
     # 7 dwells of one distributed round on paper20 short (true distances 0.12 to 0.19 m).
     return_m: float = 0.4
+    # The next corner of a planned leg is skipped once the one after it is in sight with this much
+    # more room from the obstacles than the robot's radius (the plan's corners keep 0.3 m more).
+    corner_berth_m: float = 0.15
     orca: OrcaParams = field(default_factory=OrcaParams)
     drive: DriveLimits = field(default_factory=DriveLimits)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -149,7 +152,8 @@ class WetAgent:
         while self._via:
             after = self._via[1] if len(self._via) > 1 else goal
             passed = math.dist(position, self._via[0]) < self.pursuit.reached_m
-            if not (passed or (paths is not None and paths.clear(position, after))):
+            # Cut a corner only where the way on keeps a good berth from the obstacles.
+            if not (passed or (paths is not None and paths.clear(position, after, self.config.corner_berth_m))):
                 break
             self._via.pop(0)
         return self._via[0] if self._via else goal
