@@ -165,3 +165,31 @@ def test_paper20_is_unchanged_by_the_obstacle_machinery():
     problem = scenario.problem()
     assert problem.obstacles == () and problem.motion.floor is None
     assert plan_scheme("joint", problem).paths == ()
+
+
+WAREHOUSE: object = None
+
+
+def small_warehouse():
+    """A warehouse of the generator's, small enough for the test suite: two shelf rows, 8 harvesters."""
+    from testbed.config.layouts import generate
+
+    global WAREHOUSE
+    if WAREHOUSE is None:
+        WAREHOUSE = loads(generate("warehouse", 8, noncooperative=2, size_m=(10.0, 8.6), seed=3), "<warehouse>")
+    return WAREHOUSE
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("mode", ["centralized", "distributed"])
+def test_a_warehouse_round_completes_with_every_harvester_and_no_wet_collision(mode, tmp_path):
+    from testbed.experiments.round import execute_round
+
+    scenario = small_warehouse()
+    assert len(scenario.obstacles) >= 2
+    plan = plan_scheme("joint", scenario.problem())
+    assert plan.paths and any(len(leg) > 2 for leg in plan.paths)  # some leg goes round a shelf
+    record = execute_round(scenario, plan, mode=mode, seed=2, log_path=str(tmp_path / "w.mcap"), show_progress=False)
+    assert record.completed, record.fault
+    assert all(record.satisfied)
+    assert record.collisions["wet_robot"] == 0
