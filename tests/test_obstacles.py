@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 
@@ -159,25 +160,18 @@ def test_a_centralized_round_on_the_walled_floor_completes_clear_of_the_obstacle
     assert out.stat().st_size > 10_000
 
 
-def test_paper20_is_unchanged_by_the_obstacle_machinery():
-    scenario = scenario_from_dict(json.loads(json.dumps(
-        __import__("tomllib").loads((ROOT / "scenarios" / "paper20.toml").read_text()))))
-    problem = scenario.problem()
+def test_paper20_is_unchanged_by_the_obstacle_machinery(paper20):
+    problem = paper20.problem()
     assert problem.obstacles == () and problem.motion.floor is None
     assert plan_scheme("joint", problem).paths == ()
 
 
-WAREHOUSE: object = None
-
-
+@functools.cache
 def small_warehouse():
     """A warehouse of the generator's, small enough for the test suite: two shelf rows, 8 harvesters."""
     from testbed.config.layouts import generate
 
-    global WAREHOUSE
-    if WAREHOUSE is None:
-        WAREHOUSE = loads(generate("warehouse", 8, noncooperative=2, size_m=(10.0, 8.6), seed=3), "<warehouse>")
-    return WAREHOUSE
+    return loads(generate("warehouse", 8, noncooperative=2, size_m=(10.0, 8.6), seed=3), "<warehouse>")
 
 
 @pytest.mark.e2e
