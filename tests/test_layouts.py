@@ -52,15 +52,15 @@ def test_wetbed_generate_writes_a_file_that_loads_and_refuses_bad_input(tmp_path
     out = tmp_path / "office.toml"
     cmd = [sys.executable, "-m", "testbed", "generate", "office", "--harvesters", "10", "--noncooperative", "2",
            "--seed", "3", "--out", str(out)]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert load(out).name == "office10" and "# Generated: wetbed generate office" in out.read_text()
     first = out.read_bytes()
     out.unlink()
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    again = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and out.read_bytes() == first
     bad = subprocess.run([sys.executable, "-m", "testbed", "generate", "uniform", "--harvesters", "500", "--size",
-                          "3", "3", "--out", str(tmp_path / "x.toml")], capture_output=True, text=True, timeout=120)
+                          "3", "3", "--out", str(tmp_path / "x.toml")], check=False, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
     assert not (tmp_path / "x.toml").exists()
 

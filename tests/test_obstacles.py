@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import ROOT, small_scenario
+from conftest import small_scenario
 
 from planner.plan import plan_from_json, plan_to_json
 from planner.schemes import plan_scheme
