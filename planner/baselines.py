@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from sklearn.cluster import KMeans
@@ -67,7 +68,8 @@ def plan_fixed(problem: Problem) -> Plan:
 
 def plan_uav(problem: Problem, joint: Plan) -> Plan:
     """The joint plan's route and dwell flown at the UAV's speed (the paper's flying transmitter)."""
-    motion = problem.motion.with_velocity(problem.uav_speed_mps)
+    # A flying transmitter has no wheels to turn on: the kinematic model is the ground robot's.
+    motion = replace(problem.motion.with_velocity(problem.uav_speed_mps), kinematics=None)
     return make_plan(problem, "uav", joint.anchors, joint.dwell_s, motion=motion,
                      candidates=joint.candidates, solve_s=joint.solve_s)
 
