@@ -113,5 +113,10 @@ def plan_scheme(name: str, problem: Problem, *, seed: int | None = None, base_di
     plan = function(problem, seed=problem.seed)
     if not isinstance(plan, Plan):
         raise PluginError(f"scheme {name!r} returned {type(plan).__name__}, not a planner.Plan")
+    if problem.obstacles and not plan.paths:
+        # A plug-in's plan without paths on a floor with obstacles: each leg's shortest path round them.
+        from planner.plan import route_paths
+
+        plan = dataclasses.replace(plan, paths=route_paths(problem.motion, plan.start, plan.anchors))
     # A plug-in building on a built-in scheme returns that scheme's plan: the plan says who made it.
     return plan if plan.scheme == name else dataclasses.replace(plan, scheme=name)

@@ -506,7 +506,11 @@ class Scenario:
 
     def plan_from_json(self, data: Mapping) -> Plan:
         """A `wetbed.plan/1` document for this scenario as the typed plan (as written, not recomputed)."""
-        return plan_from_json(data, beams=self.transmitter.codebook.size, harvesters=len(self.harvesters.positions))
+        plan = plan_from_json(data, beams=self.transmitter.codebook.size, harvesters=len(self.harvesters.positions))
+        if self.obstacles and not plan.paths:
+            raise BadInputError(f"plan for {self.name}: the scenario has obstacles, so the plan needs paths "
+                                "(one polyline per leg round them)")
+        return plan
 
     def base_dir(self) -> Path:
         """Where a relative plug-in file is looked for: the scenario file's directory, else "."."""
