@@ -187,3 +187,25 @@ def test_a_warehouse_round_completes_with_every_harvester_and_no_wet_collision(m
     assert record.completed, record.fault
     assert all(record.satisfied)
     assert record.collisions["wet_robot"] == 0
+
+
+def test_a_plan_file_without_paths_is_refused_on_a_floor_with_obstacles():
+    from planner.errors import BadInputError
+
+    scenario = scenario_from_dict(walled())
+    doc = plan_to_json(plan_scheme("joint", scenario.problem()))
+    del doc["paths"]
+    with pytest.raises(BadInputError, match="needs paths"):
+        scenario.plan_from_json(doc)
+
+
+def test_a_plug_in_plan_without_paths_gets_the_floors(tmp_path):
+    from planner.plan import make_plan
+
+    scenario = scenario_from_dict(walled())
+    scheme = tmp_path / "straight.py"
+    scheme.write_text("import dataclasses\nfrom planner import plan_scheme\n\n"
+                      "def plan(problem, *, seed):\n"
+                      "    return dataclasses.replace(plan_scheme('joint', problem, seed=seed), paths=())\n")
+    plan = plan_scheme(f"{scheme}:plan", scenario.problem())
+    assert plan.paths == make_plan(scenario.problem(), "x", plan.anchors, plan.dwell_s).paths
