@@ -6,8 +6,8 @@ more than `turn_in_place_rad` off its heading, speeds up and slows down, and cre
 decimetres to its anchor. This model prices each of those from the robot's own limits:
 
 - a turn in place by theta: the yaw rate is heading_gain * error capped at max_omega_rps, so
-  max(0, theta - w/k) / w saturated, then ln(min(theta, w/k) / tolerance) / k converging, plus one
-  control period to notice;
+  max(0, theta - w/k) / w saturated, then control periods that each shrink the error by
+  1 - k * period down to the tolerance, plus one control period to notice;
 - setting off at an angle phi: the turn in place down to turn_in_place_rad, then arcs;
 - a corner of a path round obstacles: the same as setting off, at the corner's turn;
 - speeding up: v / 2a (a = the wheels' acceleration) once per leg;
@@ -49,8 +49,10 @@ class Kinematics:
             return 0.0
         knee = self.max_omega_rps / self.heading_gain
         saturated = max(0.0, theta - knee) / self.max_omega_rps
-        converging = math.log(min(theta, knee) / self.heading_tolerance_rad) / self.heading_gain
-        return saturated + converging + self.control_period_s
+        # Below the knee each control period takes the error down by the factor 1 - gain * period.
+        shrink = max(1e-9, 1.0 - self.heading_gain * self.control_period_s)
+        ticks = math.log(min(theta, knee) / self.heading_tolerance_rad) / -math.log(shrink) if shrink < 1 else 0.0
+        return saturated + ticks * self.control_period_s + self.control_period_s
 
     def set_off_s(self, angle_rad: float) -> float:
         """Time lost setting off (or rounding a corner) angle_rad off the heading: the turn in place."""
