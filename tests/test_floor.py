@@ -102,8 +102,9 @@ def test_a_robot_pushed_inside_the_margin_may_leave_but_not_go_deeper():
     wall = box((5.0, 5.0), (4.0, 0.4))
     fm = FloorMap((10.0, 10.0), [wall], margin_m=0.5, wall_m=0.3)
     inside = (5.0, 5.4)  # 0.2 m from the wall's face
-    assert fm.clear(inside, (5.0, 8.0))[0]
-    assert not fm.clear(inside, (5.0, 5.3))[0]
+    assert fm.clear(inside, (5.0, 8.0))[0]  # straight out
+    assert fm.clear(inside, (6.0, 5.4))[0]  # along the face, no closer
+    assert not fm.clear(inside, (8.0, 5.25))[0]  # past the wall's end, 0.1 m from it on the way
 
 
 def test_without_obstacles_lengths_are_straight():

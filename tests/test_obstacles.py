@@ -42,7 +42,7 @@ def test_obstacles_load_as_bodies_and_write_back_as_tables():
     ({"size_m": None}, "obstacles[0].size_m", "(a box needs it)"),
     ({"kind": "cone"}, "obstacles[0].kind", 'one of "box", "cylinder", "polygon"'),
     ({"center": [4.4, 2.9]}, "obstacles[0].center", "an obstacle inside the area"),
-    ({"size_m": [2.0, -0.3]}, "obstacles[0].size_m[1]", "> 0"),
+    ({"size_m": [2.0, -0.3]}, "obstacles[0].size_m", "positive numbers"),
     ({"colour": "red"}, "obstacles[0].colour", "a known key"),
 ])
 def test_a_bad_obstacle_is_one_line_naming_its_key(change, key, expected):
@@ -129,7 +129,7 @@ def test_a_robot_driven_into_an_obstacle_collides_with_it_in_physics():
         world.set_command("wet0", Command(0.2, 0.0))
         for _ in range(int(5.0 * world.physics_hz)):
             world.step()
-        assert world.collisions()["wet_robot"] >= 1
+        assert world.collisions["wet_robot"] >= 1
         assert any("obstacle0" in pair for _, *pair in world.collision_log)
         assert world.pose("wet0")[1] < 2.9 - 0.15 - 0.17  # it stopped at the face
 
