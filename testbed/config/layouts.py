@@ -49,8 +49,11 @@ class Floor:
 
 
 def _box(center: tuple[float, float], size: tuple[float, float], height_m: float = 1.0) -> dict[str, Any]:
-    return {"kind": "box", "center": [round(center[0], 3), round(center[1], 3)],
-            "size_m": [round(size[0], 3), round(size[1], 3)], "height_m": height_m}
+    """A box table whose written sides are its sides rounded to the millimetre (no side rounds past a wall)."""
+    x0, x1 = round(center[0] - size[0] / 2.0, 3), round(center[0] + size[0] / 2.0, 3)
+    y0, y1 = round(center[1] - size[1] / 2.0, 3), round(center[1] + size[1] / 2.0, 3)
+    return {"kind": "box", "center": [round((x0 + x1) / 2.0, 4), round((y0 + y1) / 2.0, 4)],
+            "size_m": [round(x1 - x0, 3), round(y1 - y0, 3)], "height_m": height_m}
 
 
 def _uniform(size: tuple[float, float], n: int) -> Floor:
