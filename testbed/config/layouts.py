@@ -143,8 +143,8 @@ def _default_size(layout: str, harvesters: int) -> tuple[float, float]:
 
 
 def _problem(size: tuple[float, float], obstacles: tuple[floor.Obstacle, ...]) -> floor.FloorMap:
-    p = Problem.__dataclass_fields__
-    clearance = p["wall_clearance_m"].default
+    """The planner's map of the floor with its default clearances."""
+    clearance = float(Problem.wall_clearance_m)
     return floor.FloorMap(size, obstacles, ROBOT_RADIUS_M + clearance, clearance)
 
 

@@ -443,8 +443,9 @@ def _obstacle_shape(item: ObstacleTable, tables: Mapping[str, Any]) -> tuple[str
         if key not in wanted and value is not None:
             return key, f"no {key} in a {item.kind} (its keys: {', '.join(wanted)}, height_m)", value
         if key in wanted and key != "yaw_deg" and value is None:
-            return key, f"{_expected(_hints(ObstacleTable)[key], _spec(ObstacleTable, _field(key)))} " \
-                f"(a {item.kind} needs it)", _MISSING
+            rules = _spec(ObstacleTable, _field(key))
+            assert isinstance(rules, KeySpec)
+            return key, f"{_expected(_hints(ObstacleTable)[key], rules)} (a {item.kind} needs it)", _MISSING
     try:
         body = item.body()
     except ValueError as exc:

@@ -374,13 +374,14 @@ def _obstacles_entity(t_ns: int, obstacles: Iterable[Obstacle]) -> dict:
         core, h = ob.core_array(), ob.height_m
         if ob.kind == "cylinder":
             d = 2.0 * ob.radius_m
-            cylinders.append({"pose": _pose(*core[0], h / 2.0), "size": _xyz(d, d, h), "bottom_scale": 1.0,
+            cylinders.append({"pose": _pose(float(core[0][0]), float(core[0][1]), h / 2.0), "size": _xyz(d, d, h),
+                              "bottom_scale": 1.0,
                               "top_scale": 1.0, "color": colour})
         elif ob.kind == "box":
-            length, width = np.linalg.norm(core[1] - core[0]), np.linalg.norm(core[2] - core[1])
+            length, width = float(np.linalg.norm(core[1] - core[0])), float(np.linalg.norm(core[2] - core[1]))
             yaw = math.atan2(core[1][1] - core[0][1], core[1][0] - core[0][0])
-            cubes.append({"pose": _pose(*core.mean(axis=0), h / 2.0, yaw), "size": _xyz(length, width, h),
-                          "color": colour})
+            cx, cy = (float(c) for c in core.mean(axis=0))
+            cubes.append({"pose": _pose(cx, cy, h / 2.0, yaw), "size": _xyz(length, width, h), "color": colour})
         else:
             triangles.append({"pose": _pose(0.0, 0.0, 0.0), "points": _prism(core, h), "color": colour,
                               "colors": [], "indices": []})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from itertools import pairwise
 from pathlib import Path
 
@@ -115,7 +116,7 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
 OBSTACLE_COLOUR = "tan"
 
 
-def _route(plan_start: np.ndarray, anchors: np.ndarray, paths: object) -> np.ndarray:
+def _route(plan_start: np.ndarray, anchors: np.ndarray, paths: Sequence[Sequence[Sequence[float]]] | None) -> np.ndarray:
     """The planned route as points: along the plan's paths where it has them, else straight legs."""
     legs = list(paths or ())
     if not legs:
