@@ -96,6 +96,12 @@ class SafetyConfig:
     evade_hold_s: float = 4.0
     # Beyond this least clearance over the roll-out an evasion counts as safe, and progress decides.
     evade_clear_m: float = 0.2
+    # An evasion keeps to the side it chose (the signs of its forward speed and turn rate) while the
+    # best candidate on that side touches nothing over its roll-out, or stays within commit_clear_m
+    # of the best overall. Chosen afresh each tick, estimate noise of a few centimetres flipped
+    # it between backing and driving on, or turning left and right, and the robot went nowhere while
+    # the threat came on (the 50 distributed seeds of 7d4ee4b: both contacts in the first 25).
+    commit_clear_m: float = 0.05
     # An evasion ends once no robot has been a threat for this long.
     clear_s: float = 1.0
 
@@ -289,10 +295,23 @@ def _beyond(gap: np.ndarray, now: float) -> np.ndarray:
     return gap - min(now, 0.0)
 
 
+def _kept(v: np.ndarray, w: np.ndarray, clear: np.ndarray, order: np.ndarray, previous: Command,
+          tolerance_m: float) -> int:
+    """The best candidate in `order` on the side of `previous` (signs of v and omega, zero on either),
+    if its clearance is not negative or within tolerance_m of the best's; else the best."""
+    same = (v * previous.v_mps >= 0.0) & (w * previous.omega_rps >= 0.0)
+    best, side = order[0], order[same[order]]
+    if side.size and clear[side[0]] >= min(clear[best] - tolerance_m, 0.0):
+        return int(side[0])
+    return int(best)
+
+
 def evasion(observation: Observation, goal: Vec, floor: Floor, radius_m: float, margin_m: float,
-            limits: DriveLimits, config: SafetyConfig, never_yield: Collection[str] = ()) -> Command:
+            limits: DriveLimits, config: SafetyConfig, never_yield: Collection[str] = (),
+            previous: Command | None = None) -> Command:
     """The (v, omega) that keeps clear of robots and obstacles longest and widest over its roll-out
-    (robots in `never_yield` also as if setting off straight at this one)."""
+    (robots in `never_yield` also as if setting off straight at this one), on the side of the
+    `previous` evasion command while that side is about as good."""
     v, w, t, paths = rollouts(observation.position, observation.yaw_rad, limits, config)
     sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity)
     here = np.asarray(observation.position, dtype=float).reshape(1, 1, 2)
@@ -311,5 +330,6 @@ def evasion(observation: Observation, goal: Vec, floor: Floor, radius_m: float, 
     clear = np.minimum(gap.min(axis=1), config.evade_clear_m)
     to_goal = np.hypot(paths[:, -1, 0] - goal[0], paths[:, -1, 1] - goal[1])
     # Lexicographic: latest first touch, then widest clearance (up to evade_clear_m), then nearest the goal.
-    best = np.lexsort((to_goal, -clear, -first_touch))[0]
+    order = np.lexsort((to_goal, -clear, -first_touch))
+    best = int(order[0]) if previous is None else _kept(v, w, clear, order, previous, config.commit_clear_m)
     return Command(float(v[best]), float(w[best]))

@@ -84,6 +84,12 @@ def home_via(plan: Plan) -> tuple[Vec, ...]:
     return tuple(plan.paths[-1][1:-1]) if plan.paths else ()
 
 
+def _side(side: Command | None, command: Command) -> Command:
+    """The evasion's side after `command`: its signs, a zero keeping the side's sign before."""
+    old = side or Command()
+    return Command(command.v_mps or old.v_mps, command.omega_rps or old.omega_rps)
+
+
 class WetAgent:
     """Follows the plan: drive (ORCA) to the next anchor, turn to each beam, dwell, next; then home.
 
@@ -109,6 +115,7 @@ class WetAgent:
         self._dwell_ends: float | None = None
         self._remaining: float | None = None  # seconds left of an interrupted dwell
         self._evade_until: float | None = None  # local time an evasion lasts to, unless threatened again
+        self._side: Command | None = None  # the signs of the evasion's speed and turn so far, while it lasts
         self._events: list[AgentEvent] = []
         self._done = False
 
@@ -172,7 +179,10 @@ class WetAgent:
         margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
         if evading:
             never_yield = [i for i, share in self.responsibility.items() if share >= 1.0]
-            return evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety, never_yield)
+            command = evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety,
+                              never_yield, self._side)
+            self._side = _side(self._side, command)
+            return command
         sensed = sensed_obstacles(observation.position, observation.yaw_rad, observation.proximity,
                                   observation.neighbours)
         # More room from robots that never yield (SafetyConfig.oblivious_room_m).
@@ -194,7 +204,7 @@ class WetAgent:
                   self.responsibility, safety, gaps, safety.crowd_gap_m + extra) is not None:
             self._evade_until = local_time_s + safety.clear_s
         elif self._evade_until is not None and local_time_s >= self._evade_until:
-            self._evade_until = None
+            self._evade_until, self._side = None, None
         return self._evade_until is not None
 
     def _serve(self, observation: Observation, gaps: Mapping[str, float], local_time_s: float) -> Command:

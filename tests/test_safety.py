@@ -137,6 +137,35 @@ def test_evasion_leaves_the_path_of_a_robot_bearing_down_beside_a_harvester():
     assert command.v_mps < 0.0
 
 
+def test_the_evasion_keeps_its_side_while_the_estimate_jitters():
+    # nc0 stands 0.6 m behind, closing 2 cm a tick; the WET robot's estimate jitters by 3 cm across
+    # the line. Chosen afresh, the turn flips side with the jitter (the robot goes nowhere); given
+    # the side it chose, the evasion keeps it.
+    floor = Floor((5.0, 5.0))
+    side, fresh, kept = None, [], []
+    for k, jitter in enumerate([0.0, 0.03, -0.03, 0.02, -0.02, 0.03, -0.01, 0.01]):
+        here = Observation((2.5, 2.5 + jitter), 0.0, (0.0, 0.0),
+                           (Neighbour("nc0", (1.9 + 0.02 * k, 2.5), (0.0, 0.0), 0.2),))
+        fresh.append(evasion(here, (2.5, 2.5), floor, 0.2, 0.0, LIMITS, SAFETY, ["nc0"]))
+        command = evasion(here, (2.5, 2.5), floor, 0.2, 0.0, LIMITS, SAFETY, ["nc0"], side)
+        side = command if side is None else Command(command.v_mps or side.v_mps, command.omega_rps or side.omega_rps)
+        kept.append(command)
+    assert len({math.copysign(1.0, c.omega_rps) for c in fresh}) == 2
+    assert len({math.copysign(1.0, c.omega_rps) for c in kept if c.omega_rps}) == 1, kept
+    assert all(c.v_mps > 0.0 for c in kept)  # and drives on, leaving the line
+
+
+def test_the_evasion_changes_side_when_its_side_would_touch():
+    # Its side (backing while turning left, which swings the base's back to the right) runs into
+    # the wall 0.25 m away: the evasion leaves it.
+    floor = Floor((5.0, 5.0))
+    here = Observation((2.5, 0.45), 0.0, (0.0, 0.0), (Neighbour("nc0", (3.0, 0.45), (-0.2, 0.0), 0.2),))
+    command = evasion(here, (2.5, 2.5), floor, 0.2, 0.0, LIMITS, SAFETY, ["nc0"], Command(-0.2, 0.9))
+    assert not (command.v_mps < 0.0 and command.omega_rps > 0.0), command
+    fresh = evasion(here, (2.5, 2.5), floor, 0.2, 0.0, LIMITS, SAFETY, ["nc0"])
+    assert command == fresh
+
+
 def test_evasion_moves_away_from_a_standing_robot_that_never_yields():
     # nc0 stands (or turns in place) 0.5 m ahead: it may set off straight at the WET robot any moment,
     # faster than an estimate shows. As a robot that never yields it is escaped; as any other, not.
