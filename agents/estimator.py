@@ -109,6 +109,14 @@ class UwbFilter:
         """Estimated (vx, vy), m/s."""
         return float(self.kf.x[1, 0]), float(self.kf.x[3, 0])
 
+    def velocity_along(self, yaw_rad: float) -> tuple[float, float]:
+        """The estimated velocity's part along the heading `yaw_rad`, m/s: a differential drive moves
+        only along it, and the filter's velocity across it (0.05 to 0.14 m/s at the default UWB) is noise."""
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        vx, vy = self.velocity
+        along = vx * c + vy * s
+        return along * c, along * s
+
     @property
     def position_sigma_m(self) -> float:
         """The largest standard deviation of the position estimate, m."""
@@ -120,10 +128,10 @@ class UwbFilter:
         return self.kf.P[np.ix_([0, 2], [0, 2])].copy()
 
     def estimate(self, yaw_rad: float, stamp_local_s: float) -> dict:
-        """The /robots/<id>/estimate message (wetbed.Estimate) for this state."""
+        """The /robots/<id>/estimate message (wetbed.Estimate) for this state, its velocity along `yaw_rad`."""
         if not self.initialised:
             raise RuntimeError("no estimate before the first UWB fix")
-        (x, y), (vx, vy) = self.position, self.velocity
+        (x, y), (vx, vy) = self.position, self.velocity_along(yaw_rad)
         return {
             "stamp_local_s": float(stamp_local_s),
             "x_m": x, "y_m": y, "vx_mps": vx, "vy_mps": vy,

@@ -159,7 +159,7 @@ def test_estimate_message_validates_against_the_schema():
     jsonschema.Draft202012Validator(schema).validate(msg)
     assert set(msg) == set(schema["properties"])
     assert msg["stamp_local_s"] == 12.5 and msg["yaw_rad"] == 0.3
-    assert (msg["x_m"], msg["y_m"]) == f.position and (msg["vx_mps"], msg["vy_mps"]) == f.velocity
+    assert (msg["x_m"], msg["y_m"]) == f.position and (msg["vx_mps"], msg["vy_mps"]) == f.velocity_along(0.3)
     np.testing.assert_allclose(msg["cov_xy"], f.position_covariance)
     json.dumps(msg)  # plain floats and lists only
 
@@ -263,3 +263,26 @@ def test_reinitialises_after_persistent_rejection():
     f.predict(0.1)
     assert f.update(5.05, 5.0)
 
+
+
+def test_the_velocity_along_the_heading_drops_the_noise_across_it():
+    # A robot driving at 0.2 m/s heading 30 degrees, fixed at 10 Hz with 0.1 m noise: the filter's
+    # velocity wanders across the heading; its part along the heading is parallel to it and nearer.
+    rng = np.random.default_rng(3)
+    yaw, speed = math.radians(30.0), 0.2
+    truth = np.array([math.cos(yaw), math.sin(yaw)]) * speed
+    f = UwbFilter(sigma_m=0.1)
+    raw, along = [], []
+    for k in range(300):
+        t = 0.1 * k
+        if k:
+            f.predict(0.1)
+        f.update(*(truth * t + rng.normal(0.0, 0.1, 2)))
+        if t >= 5.0:
+            v, a = np.array(f.velocity), np.array(f.velocity_along(yaw))
+            assert abs(a[0] * math.sin(yaw) - a[1] * math.cos(yaw)) < 1e-12  # nothing across
+            raw.append(np.linalg.norm(v - truth))
+            along.append(np.linalg.norm(a - truth))
+    assert np.sqrt(np.mean(np.square(along))) < 0.8 * np.sqrt(np.mean(np.square(raw)))
+    message = f.estimate(yaw, 30.0)
+    assert (message["vx_mps"], message["vy_mps"]) == pytest.approx(f.velocity_along(yaw))

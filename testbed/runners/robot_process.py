@@ -236,7 +236,7 @@ class RobotProcess:
             Neighbour(o, (x + vx * (local - t0), y + vy * (local - t0)), (vx, vy),
                       radius + UNCERTAINTY_SIGMAS * (own_sigma + sigma))
             for o, (t0, x, y, vx, vy, sigma) in sorted(self.latest.items()))
-        return Observation(self.estimator.position, yaw, self.estimator.velocity, neighbours,
+        return Observation(self.estimator.position, yaw, self.estimator.velocity_along(yaw), neighbours,
                            self._sensed(local), own_sigma)
 
     def _sensed(self, local: float) -> tuple[tuple[float, float], ...]:
