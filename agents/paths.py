@@ -55,11 +55,18 @@ def static_distance(floor: Floor, points: np.ndarray) -> np.ndarray:
     return out
 
 
+# The static margins paths are built for come in steps of this: a handful of graphs per floor.
+GROW_STEP_M = 0.025
+
+
 class FloorPaths:
     """Shortest obstacle-free paths for a robot of a given radius on one floor."""
 
     def __init__(self, floor: Floor, robot_radius_m: float, cell_m: float = 0.1, margin_m: float = 0.03):
         self.floor = floor
+        self.robot_radius_m = robot_radius_m
+        self.margin_m = margin_m
+        self._grown: dict[int, FloorPaths] = {}
         self.centres = np.array([d.position for d in floor.obstacles], float).reshape(-1, 2)
         radii = np.array([d.radius_m for d in floor.obstacles], float)
         self.keep_m = robot_radius_m + radii + margin_m  # per disc
@@ -93,11 +100,26 @@ class FloorPaths:
                                                                np.concatenate([cols_a, rows_a]))),
                                 shape=(len(self.nodes), len(self.nodes))).tocsr()
 
+    def grown(self, margin_m: float) -> FloorPaths:
+        """These paths for a robot keeping `margin_m` from every static body (rounded up to
+        GROW_STEP_M; never less than this one's margin), built once per step."""
+        steps = math.ceil(max(margin_m - self.margin_m, 0.0) / GROW_STEP_M - 1e-9)
+        if steps == 0:
+            return self
+        if steps not in self._grown:
+            self._grown[steps] = FloorPaths(self.floor, self.robot_radius_m, self.cell_m,
+                                            self.margin_m + steps * GROW_STEP_M)
+        return self._grown[steps]
+
     def clear(self, a: Point, b: Point, polygon_extra_m: float = 0.0) -> bool:
         """Whether the straight line from a to b keeps clear of every static disc and polygon (the
-        polygons by `polygon_extra_m` more)."""
+        polygons by `polygon_extra_m` more); from a point already nearer one, the line may leave it
+        but not go nearer."""
         pa, pb = np.asarray(a, float), np.asarray(b, float)
-        if not _segment_clear(pa, pb, self.centres, self.keep_m - 0.02):
+        keep = self.keep_m - 0.02
+        if len(self.centres):
+            keep = np.minimum(keep, np.linalg.norm(self.centres - pa, axis=1) - 1e-9)
+        if not _segment_clear(pa, pb, self.centres, keep):
             return False
         keep = self.wall_m - 0.02 + polygon_extra_m
         # A robot already nearer a polygon (pushed in) may leave it, but not go nearer still.
@@ -142,17 +164,22 @@ class Pursuit:
         self.paths = paths
         self.reached_m = reached_m
         self._goal: Vec | None = None
+        self._used: FloorPaths | None = None  # the grown paths the route was found on
         self._route: list[Vec] = []
 
-    def target(self, position: Point, goal: Point) -> tuple[Vec, bool]:
-        """The point to head for and whether it is the goal itself."""
+    def target(self, position: Point, goal: Point, margin_m: float = 0.0) -> tuple[Vec, bool]:
+        """The point to head for and whether it is the goal itself, on paths that keep `margin_m`
+        from the static bodies (the margin ORCA grows them by: a path through a gap ORCA will not
+        pass holds the robot in front of it)."""
         goal = (float(goal[0]), float(goal[1]))
         if self.paths is None:
             return goal, True
-        if goal != self._goal or not self._route or not self.paths.clear(position, self._route[0]):
-            self._goal = goal
-            self._route = self.paths.route(position, goal)
+        paths = self.paths.grown(margin_m)
+        if (goal != self._goal or paths is not self._used or not self._route
+                or not paths.clear(position, self._route[0])):
+            self._goal, self._used = goal, paths
+            self._route = paths.route(position, goal)
         while len(self._route) > 1 and (math.dist(position, self._route[0]) < self.reached_m
-                                        or self.paths.clear(position, self._route[1])):
+                                        or paths.clear(position, self._route[1])):
             self._route.pop(0)
         return self._route[0], len(self._route) == 1

@@ -168,15 +168,15 @@ class WetAgent:
     def _move(self, observation: Observation, goal: Vec, evading: bool) -> Command:
         """Toward the goal along the plan's path and the floor's, ORCA among robots, the safety layer below."""
         c = self.config
+        margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
         corner = self._corner(observation.position, goal)
-        target, final = self.pursuit.target(observation.position, corner)
+        target, final = self.pursuit.target(observation.position, corner, margin)
         final = final and corner == goal
         offset = np.subtract(target, observation.position)
         distance = float(np.hypot(*offset))
         speed = c.orca.max_speed_mps * (min(1.0, distance / c.approach_m) if final else 1.0)
         noise = self.rng.normal(0.0, c.noise_mps, 2) * speed / c.orca.max_speed_mps
         preferred = offset / max(distance, 1e-9) * speed + noise
-        margin = static_margin(observation.position_sigma_m, goal, self.floor, c.orca.radius_m, c.safety)
         if evading:
             never_yield = [i for i, share in self.responsibility.items() if share >= 1.0]
             command = evasion(observation, target, self.floor, c.orca.radius_m, margin, c.drive, c.safety,

@@ -157,6 +157,52 @@ def test_paths_go_around_a_gap_too_narrow_for_the_robot():
     assert all(paths.clear(a, b) for a, b in itertools.pairwise(points))
 
 
+def test_paths_grown_by_the_static_margin_leave_a_gap_orca_would_not_pass():
+    from agents.interface import Disc, Floor
+    from agents.paths import FloorPaths
+
+    # 0.6 m between centres: room for a 0.2 m robot keeping 0.03 m, none keeping 0.12 m.
+    floor = Floor((5.0, 5.0), (Disc((2.5, 2.2), 0.05), Disc((2.5, 2.8), 0.05)))
+    paths = FloorPaths(floor, 0.2)
+    start, goal = (1.5, 2.5), (3.5, 2.5)
+    assert paths.clear(start, goal)
+    grown = paths.grown(0.12)
+    assert grown is paths.grown(0.11) and paths.grown(0.0) is paths
+    assert not grown.clear(start, goal)
+    route = grown.route(start, goal)
+    assert min(abs(y - 2.5) for _x, y in route[:-1]) > 0.3  # around a disc, not through the gap
+
+
+def test_a_line_may_leave_a_disc_it_is_too_near_but_not_approach_it():
+    from agents.interface import Disc, Floor
+    from agents.paths import FloorPaths
+
+    paths = FloorPaths(Floor((5.0, 5.0), (Disc((2.5, 2.5), 0.05),)), 0.2)
+    assert paths.clear((2.5, 2.75), (2.5, 3.5))  # 0.25 m from the centre, moving away
+    assert not paths.clear((2.5, 2.75), (2.7, 2.6))  # nearer still
+
+
+def test_the_wet_robot_with_an_uncertain_estimate_goes_around_a_gap_orca_would_not_pass():
+    from agents.interface import Disc, Floor
+    from agents.paths import FloorPaths
+    from agents.wet import Dwell, Stop, WetAgent
+
+    floor = Floor((5.0, 5.0), (Disc((2.5, 2.2), 0.05), Disc((2.5, 2.8), 0.05)))
+    agent = WetAgent([Stop((3.5, 2.5), (Dwell(0, 0.0, 0.5),))], (1.5, 2.5), floor, paths=FloorPaths(floor, 0.2))
+    x, y, yaw = 1.5, 2.5, 0.0
+    for k in range(400):  # 0.06 m sigma: a 0.12 m static margin, capped by nothing at this goal
+        cmd = agent.step(Observation((x, y), yaw, (0.0, 0.0), position_sigma_m=0.06), k * 0.1)
+        yaw += cmd.omega_rps * 0.1
+        x, y = x + cmd.v_mps * math.cos(yaw) * 0.1, y + cmd.v_mps * math.sin(yaw) * 0.1
+        if agent.done:
+            break
+    events = [e.kind for e in agent.drain_events()]
+    # There and home, about 2.5 m each way around a disc at 0.2 m/s, with turns; on paths through
+    # the gap it stood in front of it and never arrived.
+    assert events[:2] == ["arrive", "dwell_start"], events
+    assert agent.done and k * 0.1 < 36.0
+
+
 def test_the_wet_robot_reaches_an_anchor_behind_a_narrow_gap():
     from agents.interface import Disc, Floor
     from agents.paths import FloorPaths
