@@ -185,10 +185,13 @@ def test_a_line_may_leave_a_disc_it_is_too_near_but_not_approach_it():
 def test_the_wet_robot_with_an_uncertain_estimate_goes_around_a_gap_orca_would_not_pass():
     from agents.interface import Disc, Floor
     from agents.paths import FloorPaths
-    from agents.wet import Dwell, Stop, WetAgent
+    from agents.safety import SafetyConfig
+    from agents.wet import Dwell, Stop, WetAgent, WetConfig
 
     floor = Floor((5.0, 5.0), (Disc((2.5, 2.2), 0.05), Disc((2.5, 2.8), 0.05)))
-    agent = WetAgent([Stop((3.5, 2.5), (Dwell(0, 0.0, 0.5),))], (1.5, 2.5), floor, paths=FloorPaths(floor, 0.2))
+    grown = WetConfig(safety=SafetyConfig(static_sigmas=2.0))
+    agent = WetAgent([Stop((3.5, 2.5), (Dwell(0, 0.0, 0.5),))], (1.5, 2.5), floor, grown,
+                     paths=FloorPaths(floor, 0.2))
     x, y, yaw = 1.5, 2.5, 0.0
     for k in range(400):  # 0.06 m sigma: a 0.12 m static margin, capped by nothing at this goal
         cmd = agent.step(Observation((x, y), yaw, (0.0, 0.0), position_sigma_m=0.06), k * 0.1)
