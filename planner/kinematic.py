@@ -11,6 +11,12 @@ decimetres to its anchor. This model prices each of those from the robot's own l
 - setting off at an angle phi: the turn in place down to turn_in_place_rad, then arcs;
 - a corner of a path round obstacles: the same as setting off, at the corner's turn;
 - speeding up: v / 2a (a = the wheels' acceleration) once per leg;
+- cruising below top speed: the agent adds noise of sigma s to its preferred velocity (agents.wet,
+  `noise_mps`) and the drive clips the result at top speed, so on average the robot makes
+  v - s / sqrt(2 pi) - s^2 / 2v along its way (the lost forward half of the noise, and the sideways
+  part's cosine);
+- a turn in place at setting off starts a control period after the decision and spins the wheels
+  up at their acceleration: one period plus half the spin-up time, beyond the turn itself;
 - the approach: within approach_m the speed falls in proportion to the distance, so the last
   approach_m take approach_m / v * ln(approach_m / arrival_m) instead of approach_m / v.
 
@@ -41,6 +47,13 @@ class Kinematics:
     approach_m: float = 0.3
     arrival_m: float = 0.1
     control_period_s: float = 0.1
+    noise_mps: float = 0.01
+    axle_m: float = 0.23
+
+    def cruise_mps(self, speed_mps: float) -> float:
+        """The mean forward speed of a robot told speed_mps, its velocity noise clipped at that speed."""
+        s = self.noise_mps
+        return speed_mps - s / math.sqrt(2.0 * math.pi) - s * s / (2.0 * speed_mps)
 
     def turn_s(self, angle_rad: float) -> float:
         """Time to turn in place by angle_rad to within the heading tolerance."""
@@ -57,7 +70,10 @@ class Kinematics:
     def set_off_s(self, angle_rad: float) -> float:
         """Time lost setting off (or rounding a corner) angle_rad off the heading: the turn in place."""
         theta = abs(angle_rad)
-        return max(0.0, theta - self.turn_in_place_rad) / self.max_omega_rps
+        if theta <= self.turn_in_place_rad:
+            return 0.0
+        spin_up = self.max_omega_rps * self.axle_m / 2.0 / self.accel_mps2
+        return (theta - self.turn_in_place_rad) / self.max_omega_rps + self.control_period_s + spin_up / 2.0
 
     def drive_overhead_s(self, speed_mps: float) -> float:
         """Speeding up, braking and the slow approach, beyond length over speed, per leg."""
@@ -67,8 +83,12 @@ class Kinematics:
         approach = a / speed_mps * (math.log(a / r) - 1.0) if 0.0 < r < a else -r / speed_mps
         return ramp + approach
 
+    def cruise_factor(self, speed_mps: float) -> float:
+        """How much longer a leg's length takes at the cruise speed than at speed_mps."""
+        return speed_mps / self.cruise_mps(speed_mps)
+
     def expected_leg_s(self, speed_mps: float) -> float:
-        """A leg's time beyond its length over speed when its headings are not known (uniform)."""
+        """A leg's time beyond its length over the cruise speed when its headings are not known (uniform)."""
         angles = np.linspace(0.0, math.pi, 181)
         departure = float(np.mean([self.set_off_s(a) for a in angles]))
         arrival = float(np.mean([self.turn_s(a) for a in angles]))
@@ -96,7 +116,7 @@ def leg_times_s(kin: Kinematics, speed_mps: float, legs: Sequence[np.ndarray],
         leaving = headings[i][-1] if headings[i] else directions[0]
         t = kin.set_off_s(_wrap(directions[0] - leaving))
         t += sum(kin.set_off_s(_wrap(b - a)) for a, b in zip(directions[:-1], directions[1:], strict=True))
-        t += float(lengths.sum()) / speed_mps + kin.drive_overhead_s(speed_mps)
+        t += float(lengths.sum()) / kin.cruise_mps(speed_mps) + kin.drive_overhead_s(speed_mps)
         arriving = list(headings[i + 1]) if i + 1 < len(headings) else []
         previous = directions[-1]
         for heading in arriving:  # to the first beam, then from beam to beam

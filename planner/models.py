@@ -190,6 +190,8 @@ def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -
     times = d / model.velocity_mps * model.scale
     if model.pace is not None:
         times *= model.pace.mean_along(origins, targets)
+    if model.kinematics is not None:
+        times *= model.kinematics.cruise_factor(model.velocity_mps)
     if model.overhead_s:
         times += np.where(d > 1e-9, model.overhead_s, 0.0)
     if model.kinematics is not None:
