@@ -9,7 +9,7 @@ Three tables, each its own part (`--parts`):
   without them.
 
 Run from the repository root:
-    .venv/bin/python -m benchmarks.environments [--parts library models solve] [--seeds 3]
+    .venv/bin/python -m benchmarks.environments [--parts library models solve] [--seeds 3] [--modes ...]
         [--rows environments.json]
 """
 
@@ -67,13 +67,14 @@ def library(rows: list[dict], path: Path | None, tmp: Path) -> None:
               flush=True)
 
 
-def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int) -> None:
+def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int, modes: list[str]) -> None:
     """Each motion model's plan: predicted, centralized measured, distributed measured over seeds."""
     for name in MODELS_ON:
         for model in ("straight", "kinematic"):
             scenario = _scenario(name, model)
             plan = plan_scheme("joint", scenario.problem())
-            for mode, seed in [("centralized", scenario.seed)] + [("distributed", s) for s in range(1, seeds + 1)]:
+            runs = [("centralized", scenario.seed)] + [("distributed", s) for s in range(1, seeds + 1)]
+            for mode, seed in [(m, s) for m, s in runs if m in modes]:
                 if any(r["part"] == "models" and (r["scenario"], r["model"], r["mode"], r["seed"]) ==
                        (name, model, mode, seed) for r in rows):
                     continue
@@ -144,6 +145,9 @@ def main() -> None:
     parser.add_argument("--parts", nargs="+", default=["library", "models", "solve"],
                         choices=["library", "models", "solve"])
     parser.add_argument("--seeds", type=int, default=3, help="distributed rounds per motion model (default 3)")
+    parser.add_argument("--modes", nargs="+", default=["centralized", "distributed"],
+                        choices=["centralized", "distributed"],
+                        help="the models part's rounds to run (default both; distributed rounds want the machine alone)")
     add_rows_option(parser)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
@@ -152,7 +156,7 @@ def main() -> None:
     if "library" in args.parts:
         library(rows, args.rows, tmp)
     if "models" in args.parts:
-        models(rows, args.rows, tmp, args.seeds)
+        models(rows, args.rows, tmp, args.seeds, args.modes)
     if "solve" in args.parts:
         solve(rows, args.rows)
     tables(rows)
