@@ -3,8 +3,9 @@
 Three tables, each its own part (`--parts`):
 - library: for each scenario of scenarios/, the joint plan (stops, predicted mission, solve time)
   and one centralized round (measured mission, harvesters satisfied, WET-robot collisions);
-- models: on paper20 and the warehouse, each motion model's round-1 prediction against the
-  centralized round's measured mission, and the measured mission in distributed mode over seeds;
+- models: on paper20 and the warehouse, each motion model's plan (its round-1 prediction) against
+  the mission it measures: on the empty floor (no noncooperative robot: what the model prices),
+  and among the scenario's robots in centralized and distributed mode over seeds;
 - solve: the joint planner's solve time on the same harvesters with the floor's obstacles and
   without them.
 
@@ -67,23 +68,34 @@ def library(rows: list[dict], path: Path | None, tmp: Path) -> None:
               flush=True)
 
 
+def _runs(seeds: int, modes: list[str]) -> list[tuple[str, int]]:
+    """The models part's rounds per plan: the empty floor once, then each mode over seeds 1..N."""
+    runs = [("empty", 1)] if "centralized" in modes else []
+    return runs + [(mode, seed) for mode in ("centralized", "distributed") if mode in modes
+                   for seed in range(1, seeds + 1)]
+
+
 def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int, modes: list[str]) -> None:
-    """Each motion model's plan: predicted, centralized measured, distributed measured over seeds."""
+    """Each motion model's plan: predicted, measured on the empty floor, and among the robots in
+    centralized and distributed mode over seeds."""
     for name in MODELS_ON:
         for model in ("straight", "kinematic"):
             scenario = _scenario(name, model)
             plan = plan_scheme("joint", scenario.problem())
-            runs = [("centralized", scenario.seed)] + [("distributed", s) for s in range(1, seeds + 1)]
-            for mode, seed in [(m, s) for m, s in runs if m in modes]:
+            for mode, seed in _runs(seeds, modes):
                 if any(r["part"] == "models" and (r["scenario"], r["model"], r["mode"], r["seed"]) ==
                        (name, model, mode, seed) for r in rows):
                     continue
+                # The empty floor: the same plan with no noncooperative robot, what the model prices.
+                ran = (dataclasses.replace(scenario, noncooperative=dataclasses.replace(scenario.noncooperative, count=0))
+                       if mode == "empty" else scenario)
                 row = {"part": "models", "scenario": name, "model": model, "mode": mode, "seed": seed,
-                       "planned_s": plan.total_s, **_round(scenario, plan, mode, seed, tmp)}
+                       "planned_s": plan.total_s,
+                       **_round(ran, plan, "distributed" if mode == "distributed" else "centralized", seed, tmp)}
                 rows.append(row)
                 save_rows(path, rows)
                 print(f"{name:>10} {model:>9} {mode:>11} seed {seed}: planned {plan.total_s:.1f} s, "
-                      f"measured {row['mission_s']:.1f} s ({row['mission_s'] / plan.total_s - 1:+.1%})", flush=True)
+                      f"measured {row['mission_s']:.1f} s ({plan.total_s / row['mission_s'] - 1:+.1%})", flush=True)
 
 
 def solve(rows: list[dict], path: Path | None) -> None:
@@ -117,20 +129,14 @@ def tables(rows: list[dict]) -> None:
                   f"{r['satisfied']:>4}/{r['harvesters']:<4} {r['wet']:8d}")
     mod = [r for r in rows if r["part"] == "models"]
     if mod:
-        print(f"\n{'scenario':>10} {'model':>9} {'planned s':>9} {'centralized s':>13} {'error':>7} "
-              f"{'distributed mean s':>18} {'sd':>5} {'rounds':>6}")
+        print("\nerror: planned against measured; centralized and distributed: the mean over seeds")
+        print(f"{'scenario':>10} {'model':>9} {'planned s':>9} {'empty s':>8} {'error':>7} {'centralized s':>13} "
+              f"{'error':>7} {'n':>2} {'distributed s':>13} {'sd':>5} {'error':>7} {'n':>2}")
         for name in dict.fromkeys(r["scenario"] for r in mod):
             for model in ("straight", "kinematic"):
                 cell = [r for r in mod if r["scenario"] == name and r["model"] == model]
-                cen = [r for r in cell if r["mode"] == "centralized"]
-                dist = [r["mission_s"] for r in cell if r["mode"] == "distributed" and r["completed"]]
-                if not cen:
-                    continue
-                c = cen[0]
-                mean = statistics.mean(dist) if dist else float("nan")
-                sd = statistics.pstdev(dist) if len(dist) > 1 else float("nan")
-                print(f"{name:>10} {model:>9} {c['planned_s']:9.1f} {c['mission_s']:13.1f} "
-                      f"{c['planned_s'] / c['mission_s'] - 1:+7.1%} {mean:18.1f} {sd:5.1f} {len(dist):6d}")
+                if cell:
+                    print(f"{name:>10} {model:>9} {cell[0]['planned_s']:9.1f} " + _measured(cell))
     sol = [r for r in rows if r["part"] == "solve"]
     if sol:
         print(f"\n{'scenario':>10} {'obstacles':>9} {'solve s':>8} {'stops':>5} {'planned s':>9}")
@@ -139,12 +145,26 @@ def tables(rows: list[dict]) -> None:
                   f"{r['stops']:5d} {r['planned_s']:9.1f}")
 
 
+def _measured(cell: list[dict]) -> str:
+    """The empty floor's, centralized and distributed mission means of one plan, with the plan's error."""
+    planned, out = cell[0]["planned_s"], []
+    for mode, width in (("empty", 8), ("centralized", 13), ("distributed", 13)):
+        done = [r["mission_s"] for r in cell if r["mode"] == mode and r["completed"]]
+        mean = statistics.mean(done) if done else float("nan")
+        text = f"{mean:{width}.1f}"
+        if mode == "distributed":
+            text += f" {statistics.pstdev(done) if len(done) > 1 else float('nan'):5.1f}"
+        text += f" {planned / mean - 1 if done else float('nan'):+7.1%}"
+        out.append(text + ("" if mode == "empty" else f" {len(done):2d}"))
+    return " ".join(out)
+
+
 def main() -> None:
     """Run the parts asked for, then print every table."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--parts", nargs="+", default=["library", "models", "solve"],
                         choices=["library", "models", "solve"])
-    parser.add_argument("--seeds", type=int, default=3, help="distributed rounds per motion model (default 3)")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per motion model and mode in the models part (default 3)")
     parser.add_argument("--modes", nargs="+", default=["centralized", "distributed"],
                         choices=["centralized", "distributed"],
                         help="the models part's rounds to run (default both; distributed rounds want the machine alone)")
