@@ -39,9 +39,9 @@ def _scenario(name: str, motion_model: str = "straight") -> Scenario:
     return dataclasses.replace(scenario, planner=dataclasses.replace(scenario.planner, motion_model=motion_model))
 
 
-def _round(scenario: Scenario, plan, mode: str, seed: int, tmp: Path) -> dict:
+def _round(scenario: Scenario, plan, mode: str, seed: int, tmp: Path, label: str = "") -> dict:
     t0 = time.perf_counter()
-    record = execute_round(scenario, plan, mode=mode, seed=seed, log_path=str(tmp / f"{scenario.name}-{mode}-{seed}.mcap"),
+    record = execute_round(scenario, plan, mode=mode, seed=seed, log_path=str(tmp / f"{scenario.name}{label}-{mode}-{seed}.mcap"),
                            show_progress=False)
     return {"mission_s": record.mission_s, "completed": record.completed, "fault": record.fault,
             "satisfied": int(sum(record.satisfied)), "harvesters": len(record.satisfied),
@@ -91,7 +91,8 @@ def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int, modes: li
                        if mode == "empty" else scenario)
                 row = {"part": "models", "scenario": name, "model": model, "mode": mode, "seed": seed,
                        "planned_s": plan.total_s,
-                       **_round(ran, plan, "distributed" if mode == "distributed" else "centralized", seed, tmp)}
+                       **_round(ran, plan, "distributed" if mode == "distributed" else "centralized", seed, tmp,
+                                label=f"-{model}" + ("-empty" if mode == "empty" else ""))}
                 rows.append(row)
                 save_rows(path, rows)
                 print(f"{name:>10} {model:>9} {mode:>11} seed {seed}: planned {plan.total_s:.1f} s, "
