@@ -102,6 +102,30 @@ def test_the_plan_routes_round_obstacles_and_carries_its_paths(plan_validator):
     assert back.paths == plan.paths
 
 
+@pytest.mark.parametrize("scheme", ["joint", "sequential", "visit-each", "exact", "uav"])
+def test_every_scheme_routes_round_the_obstacles_and_prices_its_paths(scheme):
+    problem = scenario_from_dict(walled()).problem()
+    plan = plan_scheme(scheme, problem)
+    fm = problem.floor_map()
+    stops = np.vstack([plan.start, plan.anchors, plan.start])
+    assert len(plan.paths) == len(stops) - 1
+    margin = problem.robot_radius_m + problem.wall_clearance_m
+    for leg, a, b in zip(plan.paths, stops[:-1], stops[1:], strict=True):
+        pts = np.asarray(leg)
+        assert np.allclose(pts[0], a) and np.allclose(pts[-1], b)
+        assert fm.clear(pts[:-1], pts[1:]).all()
+    if len(plan.anchors):
+        assert min(float(ob.distance(plan.anchors).min()) for ob in problem.obstacles) >= margin - 1e-9
+    lengths = np.array([sum(math.dist(p, q) for p, q in zip(leg[:-1], leg[1:], strict=True)) for leg in plan.paths])
+    # Each leg takes its path's length at the scheme's speed, never the straight line's.
+    np.testing.assert_allclose(plan.legs_s, lengths / plan.velocity_mps, rtol=1e-6)
+    # A leg whose straight line an obstacle blocks goes round it; visiting every harvester must.
+    blocked = ~fm.clear(stops[:-1], stops[1:])
+    straight = np.linalg.norm(np.diff(stops, axis=0), axis=1)
+    assert np.all(lengths[blocked] > straight[blocked] + 1e-6)
+    assert blocked.any() or scheme != "visit-each"
+
+
 def test_a_wall_across_the_floor_makes_the_planned_tour_longer():
     open_floor = scenario_from_dict(small_scenario("open", seed=1, noncooperative=0))
     walled_floor = scenario_from_dict(walled())
