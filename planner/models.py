@@ -192,10 +192,9 @@ def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -
         times *= model.pace.mean_along(origins, targets)
     if model.kinematics is not None:
         times *= model.kinematics.cruise_factor(model.velocity_mps)
+        times += np.where(d > 1e-9, model.kinematics.expected_leg_s(model.velocity_mps), 0.0)
     if model.overhead_s:
         times += np.where(d > 1e-9, model.overhead_s, 0.0)
-    if model.kinematics is not None:
-        times += np.where(d > 1e-9, model.kinematics.expected_leg_s(model.velocity_mps), 0.0)
     if model.edges:
         origins = np.asarray(origins, float)
         targets = np.asarray(targets, float)
