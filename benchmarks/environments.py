@@ -5,7 +5,8 @@ Three tables, each its own part (`--parts`):
   and one centralized round (measured mission, harvesters satisfied, WET-robot collisions);
 - models: on paper20 and the warehouse, each motion model's plan (its round-1 prediction) against
   the mission it measures: on the empty floor (no noncooperative robot: what the model prices),
-  and among the scenario's robots in centralized and distributed mode over seeds;
+  and among the scenario's robots in centralized and distributed mode over seeds (the kinematic
+  model prices their traffic: its empty-floor prediction is the same plan priced without it);
 - solve: the joint planner's solve time on the same harvesters with the floor's obstacles and
   without them.
 
@@ -25,6 +26,7 @@ import time
 from pathlib import Path
 
 from benchmarks.rows import add_rows_option, load_rows, save_rows
+from planner.plan import make_plan
 from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario, load
 from testbed.experiments.round import execute_round
@@ -75,11 +77,12 @@ def _runs(seeds: int, modes: list[str]) -> list[tuple[str, int]]:
                    for seed in range(1, seeds + 1)]
 
 
-def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int, modes: list[str]) -> None:
+def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int, modes: list[str],
+           which: tuple[str, ...] = ("straight", "kinematic")) -> None:
     """Each motion model's plan: predicted, measured on the empty floor, and among the robots in
     centralized and distributed mode over seeds."""
     for name in MODELS_ON:
-        for model in ("straight", "kinematic"):
+        for model in which:
             scenario = _scenario(name, model)
             plan = plan_scheme("joint", scenario.problem())
             for mode, seed in _runs(seeds, modes):
@@ -89,14 +92,17 @@ def models(rows: list[dict], path: Path | None, tmp: Path, seeds: int, modes: li
                 # The empty floor: the same plan with no noncooperative robot, what the model prices.
                 ran = (dataclasses.replace(scenario, noncooperative=dataclasses.replace(scenario.noncooperative, count=0))
                        if mode == "empty" else scenario)
+                # On the empty floor the plan's prediction holds no traffic: the same plan priced there.
+                planned = make_plan(ran.problem(), plan.scheme, plan.anchors, plan.dwell_s).total_s \
+                    if mode == "empty" else plan.total_s
                 row = {"part": "models", "scenario": name, "model": model, "mode": mode, "seed": seed,
-                       "planned_s": plan.total_s,
+                       "planned_s": planned, "traffic": ran.traffic() if model == "kinematic" else 0.0,
                        **_round(ran, plan, "distributed" if mode == "distributed" else "centralized", seed, tmp,
                                 label=f"-{model}" + ("-empty" if mode == "empty" else ""))}
                 rows.append(row)
                 save_rows(path, rows)
-                print(f"{name:>10} {model:>9} {mode:>11} seed {seed}: planned {plan.total_s:.1f} s, "
-                      f"measured {row['mission_s']:.1f} s ({plan.total_s / row['mission_s'] - 1:+.1%})", flush=True)
+                print(f"{name:>10} {model:>9} {mode:>11} seed {seed}: planned {planned:.1f} s, "
+                      f"measured {row['mission_s']:.1f} s ({planned / row['mission_s'] - 1:+.1%})", flush=True)
 
 
 def solve(rows: list[dict], path: Path | None) -> None:
@@ -137,7 +143,8 @@ def tables(rows: list[dict]) -> None:
             for model in ("straight", "kinematic"):
                 cell = [r for r in mod if r["scenario"] == name and r["model"] == model]
                 if cell:
-                    print(f"{name:>10} {model:>9} {cell[0]['planned_s']:9.1f} " + _measured(cell))
+                    among = next((r["planned_s"] for r in cell if r["mode"] != "empty"), cell[0]["planned_s"])
+                    print(f"{name:>10} {model:>9} {among:9.1f} " + _measured(cell))
     sol = [r for r in rows if r["part"] == "solve"]
     if sol:
         print(f"\n{'scenario':>10} {'obstacles':>9} {'solve s':>8} {'stops':>5} {'planned s':>9}")
@@ -148,9 +155,11 @@ def tables(rows: list[dict]) -> None:
 
 def _measured(cell: list[dict]) -> str:
     """The empty floor's, centralized and distributed mission means of one plan, with the plan's error."""
-    planned, out = cell[0]["planned_s"], []
+    out = []
     for mode, width in (("empty", 8), ("centralized", 13), ("distributed", 13)):
         done = [r["mission_s"] for r in cell if r["mode"] == mode and r["completed"]]
+        # Each mode against its own prediction: the empty floor's holds no traffic.
+        planned = next((r["planned_s"] for r in cell if r["mode"] == mode), float("nan"))
         mean = statistics.mean(done) if done else float("nan")
         text = f"{mean:{width}.1f}"
         if mode == "distributed":
@@ -169,6 +178,8 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", default=["centralized", "distributed"],
                         choices=["centralized", "distributed"],
                         help="the models part's rounds to run (default both; distributed rounds want the machine alone)")
+    parser.add_argument("--models", nargs="+", default=["straight", "kinematic"], choices=["straight", "kinematic"],
+                        help="the motion models the models part plans with (default both)")
     add_rows_option(parser)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
@@ -177,7 +188,7 @@ def main() -> None:
     if "library" in args.parts:
         library(rows, args.rows, tmp)
     if "models" in args.parts:
-        models(rows, args.rows, tmp, args.seeds, args.modes)
+        models(rows, args.rows, tmp, args.seeds, args.modes, tuple(args.models))
     if "solve" in args.parts:
         solve(rows, args.rows)
     tables(rows)

@@ -60,6 +60,14 @@ class Obstacle:
         inside = np.all(cross >= 0.0, axis=1)
         return np.where(inside, -edge, edge) - self.radius_m
 
+    def area_m2(self) -> float:
+        """The footprint's area: the core's, its perimeter times the radius, and the radius's disc."""
+        core = self.core_array()
+        nxt = np.roll(core, -1, axis=0)
+        shoelace = 0.5 * abs(float(np.sum(core[:, 0] * nxt[:, 1] - nxt[:, 0] * core[:, 1])))
+        perimeter = float(np.linalg.norm(nxt - core, axis=1).sum()) if len(core) > 1 else 0.0
+        return shoelace + perimeter * self.radius_m + math.pi * self.radius_m ** 2
+
     def outline(self, margin_m: float = 0.0) -> np.ndarray:
         """A counter-clockwise polygon circumscribing the body grown by `margin_m`: (n, 2)."""
         core = self.core_array()

@@ -18,7 +18,13 @@ decimetres to its anchor. This model prices each of those from the robot's own l
 - a turn in place at setting off starts a control period after the decision and spins the wheels
   up at their acceleration: one period plus half the spin-up time, beyond the turn itself;
 - the approach: within approach_m the speed falls in proportion to the distance, so the last
-  approach_m take approach_m / v * ln(approach_m / arrival_m) instead of approach_m / v.
+  approach_m take approach_m / v * ln(approach_m / arrival_m) instead of approach_m / v;
+- traffic: noncooperative robots now and then hold the robot up on its way (the logs show the
+  hold-ups on legs, never at stops: a stop's dwell is the same with or without robots about). Their
+  expected cost is a fraction of the driving time proportional to the robots' density on the free
+  floor, `traffic_fraction`: HOLD_UP_M2 * robots / free area. HOLD_UP_M2 is a cross-section times
+  a relative speed times the mean hold-up, measured as one number (BENCHMARKS.md, "The motion
+  models").
 
 In the search (motion_times) a robot's headings at a stop are not known yet: a leg is charged the
 expected departure and arrival turns (headings uniform). The plan's own legs (legs_s) use the
@@ -33,6 +39,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+# The expected driving time lost to hold-ups, per robot per square metre of free floor: measured on
+# paper20's reciprocal robots over 20 centralized rounds (two plans, 10 seeds each, BENCHMARKS.md).
+HOLD_UP_M2 = 1.4
 
 
 @dataclass(frozen=True)
@@ -49,6 +59,7 @@ class Kinematics:
     control_period_s: float = 0.1
     noise_mps: float = 0.01
     axle_m: float = 0.23
+    traffic: float = 0.0  # expected fraction of driving time lost to hold-ups (traffic_fraction)
 
     def cruise_mps(self, speed_mps: float) -> float:
         """The mean forward speed of a robot told speed_mps, its velocity noise clipped at that speed."""
@@ -84,8 +95,8 @@ class Kinematics:
         return ramp + approach
 
     def cruise_factor(self, speed_mps: float) -> float:
-        """How much longer a leg's length takes at the cruise speed than at speed_mps."""
-        return speed_mps / self.cruise_mps(speed_mps)
+        """How much longer a leg's length takes at the cruise speed, held up by traffic, than at speed_mps."""
+        return speed_mps / self.cruise_mps(speed_mps) * (1.0 + self.traffic)
 
     def expected_leg_s(self, speed_mps: float) -> float:
         """A leg's time beyond its length over the cruise speed when its headings are not known (uniform)."""
@@ -93,6 +104,12 @@ class Kinematics:
         departure = float(np.mean([self.set_off_s(a) for a in angles]))
         arrival = float(np.mean([self.turn_s(a) for a in angles]))
         return departure + arrival + self.drive_overhead_s(speed_mps)
+
+
+def traffic_fraction(robots: int, free_area_m2: float) -> float:
+    """The expected fraction of driving time that `robots` noncooperative robots on `free_area_m2`
+    of floor cost in hold-ups."""
+    return HOLD_UP_M2 * robots / free_area_m2 if robots > 0 else 0.0
 
 
 def _wrap(angle: float) -> float:
@@ -116,7 +133,7 @@ def leg_times_s(kin: Kinematics, speed_mps: float, legs: Sequence[np.ndarray],
         leaving = headings[i][-1] if headings[i] else directions[0]
         t = kin.set_off_s(_wrap(directions[0] - leaving))
         t += sum(kin.set_off_s(_wrap(b - a)) for a, b in zip(directions[:-1], directions[1:], strict=True))
-        t += float(lengths.sum()) / kin.cruise_mps(speed_mps) + kin.drive_overhead_s(speed_mps)
+        t += float(lengths.sum()) / speed_mps * kin.cruise_factor(speed_mps) + kin.drive_overhead_s(speed_mps)
         arriving = list(headings[i + 1]) if i + 1 < len(headings) else []
         previous = directions[-1]
         for heading in arriving:  # to the first beam, then from beam to beam

@@ -79,3 +79,20 @@ def test_the_model_s_limits_are_the_agent_s_and_the_world_s():
         drive.max_omega_rps, drive.heading_gain, drive.turn_in_place_rad, drive.axle_m)
     assert (KIN.approach_m, KIN.noise_mps, KIN.control_period_s) == (wet.approach_m, wet.noise_mps, wet.control_period_s)
     assert KIN.accel_mps2 == MAX_WHEEL_ACCEL_MPS2
+
+
+def test_traffic_prices_the_robots_density_on_the_free_floor(paper20):
+    from planner.kinematic import HOLD_UP_M2, traffic_fraction
+    from testbed.config.scenario import ObstacleTable
+
+    assert traffic_fraction(0, 100.0) == 0.0
+    assert paper20.traffic() == pytest.approx(HOLD_UP_M2 * paper20.noncooperative.count / 100.0)
+    # A box of 2 x 5 m leaves 90 m^2 of paper20's floor free: the same robots are denser there.
+    box = dataclasses.replace(paper20, obstacles=(ObstacleTable(kind="box", center=(8.0, 8.0), size_m=(2.0, 5.0)),))
+    assert box.traffic() == pytest.approx(HOLD_UP_M2 * paper20.noncooperative.count / 90.0)
+    # Traffic lengthens the drive, in proportion, and nothing else.
+    held = dataclasses.replace(KIN, traffic=0.1)
+    leg = [np.array([[0.0, 0.0], [4.0, 0.0]])]
+    extra = leg_times_s(held, 0.2, leg, [[0.0], []])[0] - leg_times_s(KIN, 0.2, leg, [[0.0], []])[0]
+    assert extra == pytest.approx(0.1 * 4.0 / KIN.cruise_mps(0.2))
+    assert held.turn_s(math.pi) == KIN.turn_s(math.pi)

@@ -31,7 +31,7 @@ import numpy as np
 
 from planner import floor
 from planner.errors import BadInputError
-from planner.kinematic import Kinematics
+from planner.kinematic import Kinematics, traffic_fraction
 from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
 from planner.plan import Plan, plan_from_json
 from planner.plugins import PluginError, split_reference
@@ -521,6 +521,12 @@ class Scenario:
         """The [[obstacles]] as bodies, in file order."""
         return tuple(item.body() for item in self.obstacles)
 
+    def traffic(self) -> float:
+        """The kinematic model's expected hold-up fraction from the noncooperative robots' density on the
+        floor the obstacles leave free."""
+        free = self.area.size_m[0] * self.area.size_m[1] - sum(body.area_m2() for body in self.obstacle_bodies())
+        return traffic_fraction(self.noncooperative.count, max(free, 1.0))
+
     def harvester_array(self) -> np.ndarray:
         """Harvester positions, shape (K, 2)."""
         return np.array(self.harvesters.positions, dtype=float).reshape(-1, 2)
@@ -549,7 +555,8 @@ class Scenario:
             area_m=self.area.size_m,
             energy=self.energy(),
             motion=MotionModel(velocity_mps=self.wet_robot.max_speed_mps, kinematics=Kinematics(
-                arrival_m=self.testbed.arrival_tolerance_m) if p.motion_model == "kinematic" else None),
+                arrival_m=self.testbed.arrival_tolerance_m, traffic=self.traffic())
+                if p.motion_model == "kinematic" else None),
             beam_margin_deg=p.beam_margin_deg,
             min_anchor_clearance_m=p.min_anchor_clearance_m,
             wall_clearance_m=p.wall_clearance_m,
