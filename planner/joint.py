@@ -69,6 +69,7 @@ class _Search:
         # Power columns of every point seen so far, candidates first.
         self.columns = {self._key(p): self.cand_rate[:, i, :] for i, p in enumerate(self.cands)}
         self.start = np.asarray(problem.start, float)
+        self.end = problem.home
         # Travel time is straight distance over speed unless rounds, obstacles or the kinematic model refine it.
         motion = problem.motion
         self.plain_motion = (motion.pace is None and not motion.overhead_s and not motion.edges
@@ -122,13 +123,13 @@ class _Search:
         """Time of the closed tour start -> points (in order) -> start."""
         if not self.plain_motion:
             return tour_cost(self.times(points), list(range(1, len(points) + 1)))
-        path = np.vstack([self.start, points, self.start])
+        path = np.vstack([self.start, points, self.end])
         length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
         return float(length / self.problem.motion.velocity_mps * self.problem.motion.scale)
 
     def times(self, points: np.ndarray) -> np.ndarray:
-        nodes = np.vstack([self.start, points])
-        return motion_times(self.problem.motion, nodes, nodes)
+        """The tour matrix of start + points (tour_matrix)."""
+        return tour_matrix(self.problem, points)
 
     def lp(self, points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """LP value, dwell (in the given order) and duals for a set of anchors, cached by set."""
@@ -185,7 +186,7 @@ class _Search:
     def gradients(self, s: _State) -> np.ndarray:
         """d(tour time + LP value)/d(anchor position) for every anchor, beams held fixed: (S, 2)."""
         motion = self.problem.motion
-        nodes = np.vstack([self.start, s.points, self.start])
+        nodes = np.vstack([self.start, s.points, self.end])
         grads = np.zeros_like(s.points)
         # Each anchor pulls along the unit vectors from its neighbours on the tour (from the last
         # corner of the path around obstacles, where there is one).
@@ -267,7 +268,7 @@ class _Search:
         if not len(useful):
             return []
         scale = s.dwell.sum() / max(1, np.count_nonzero(s.dwell > 0))
-        path = np.vstack([self.start, s.points, self.start])
+        path = np.vstack([self.start, s.points, self.end])
         legs = np.diagonal(motion_times(self.problem.motion, path[:-1], path[1:]))
         # added[c, i]: the detour through candidate c on leg i, for every candidate at once.
         added = (motion_times(self.problem.motion, path[:-1], self.cands[useful]).T
@@ -281,7 +282,7 @@ class _Search:
     def swaps(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
         """An anchor replaced in place by a candidate, ranked by travel change + LP promise."""
         rc = self.reduced_costs(s)
-        nodes = np.vstack([self.start, s.points, self.start])
+        nodes = np.vstack([self.start, s.points, self.end])
         to_cand = motion_times(self.problem.motion, nodes, self.cands)
         from_cand = motion_times(self.problem.motion, self.cands, nodes)
         rate = self.rate_of(s.points)
@@ -369,6 +370,16 @@ class _Search:
         return pts
 
 
+def tour_matrix(problem: Problem, points: np.ndarray) -> np.ndarray:
+    """Travel times between the start (node 0) and `points` (nodes 1..), where the leg into node 0
+    is the leg to the problem's end: a closed tour through it costs the route start -> ... -> end."""
+    nodes = np.vstack([problem.start, np.asarray(points, float).reshape(-1, 2)])
+    times = motion_times(problem.motion, nodes, nodes)
+    if problem.end is not None:
+        times[:, 0] = motion_times(problem.motion, nodes, problem.home[None, :])[:, 0]
+    return times
+
+
 def plan_joint(problem: Problem, candidates: Candidates | None = None, *, relocate: bool = True) -> Plan:
     """The joint plan: anchors, order, beams and dwell minimising motion + charging time.
 
@@ -419,8 +430,7 @@ def finish(problem: Problem, scheme: str, anchors: np.ndarray, *, candidates: np
            t0: float | None = None, extra: dict | None = None) -> Plan:
     """Best order and exact (untruncated) dwell for a chosen anchor set, as a Plan."""
     anchors = np.asarray(anchors, float).reshape(-1, 2)
-    nodes = np.vstack([problem.start, anchors])
-    order, _ = solve_tour(motion_times(problem.motion, nodes, nodes), list(range(1, len(anchors) + 1)))
+    order, _ = solve_tour(tour_matrix(problem, anchors), list(range(1, len(anchors) + 1)))
     anchors = anchors[np.array(order, dtype=int) - 1] if order else anchors
     table = problem.planning_energy.power_table(problem.harvesters, anchors)
     alloc = allocate(table, problem.requirement_j)

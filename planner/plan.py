@@ -35,6 +35,12 @@ class Plan:
     scenario: str = ""  # the problem's name: what plan_to_json writes as "scenario" unless told
     # One polyline per leg (start first, each leg's end last) around the floor's obstacles; () for straight legs.
     paths: tuple[tuple[tuple[float, float], ...], ...] = ()
+    end: np.ndarray | None = None  # (2,): where the route ends; None: back at the start
+
+    @property
+    def home(self) -> np.ndarray:
+        """Where the route ends: `end`, or the start."""
+        return np.asarray(self.start if self.end is None else self.end, float)
 
     @property
     def motion_s(self) -> float:
@@ -52,23 +58,23 @@ class Plan:
         return self.motion_s + self.charging_s
 
 
-def route_paths(motion: MotionModel, start: np.ndarray, anchors: np.ndarray) -> tuple:
+def route_paths(motion: MotionModel, start: np.ndarray, anchors: np.ndarray, end: np.ndarray | None = None) -> tuple:
     """Each leg's shortest path around the obstacles of `motion.floor`; () without obstacles."""
     if motion.floor is None or not motion.floor.obstacles:
         return ()
-    stops = np.vstack([start, np.asarray(anchors, float).reshape(-1, 2), start])
+    stops = np.vstack([start, np.asarray(anchors, float).reshape(-1, 2), start if end is None else end])
     return tuple(tuple(motion.floor.path(a, b)) for a, b in zip(stops[:-1], stops[1:], strict=True))
 
 
 def route_legs_s(motion: MotionModel, start: np.ndarray, anchors: np.ndarray,
-                 headings: Sequence[Sequence[float]] | None = None) -> np.ndarray:
-    """Planned time of each leg of start -> anchors... -> start; with a kinematic model and the beam
-    headings served at each stop (`headings[j]` for anchor j, radians in serving order), exact turns."""
-    stops = np.vstack([start, np.asarray(anchors, float).reshape(-1, 2), start])
+                 headings: Sequence[Sequence[float]] | None = None, end: np.ndarray | None = None) -> np.ndarray:
+    """Planned time of each leg of start -> anchors... -> end (default the start); with a kinematic model
+    and the beam headings served at each stop (`headings[j]` for anchor j, radians in serving order), exact turns."""
+    stops = np.vstack([start, np.asarray(anchors, float).reshape(-1, 2), start if end is None else end])
     if motion.kinematics is None or headings is None:
         times = motion_times(motion, stops[:-1], stops[1:])
         return np.diag(times).copy()
-    legs = route_paths(motion, start, anchors) or tuple(zip(stops[:-1], stops[1:], strict=True))
+    legs = route_paths(motion, start, anchors, end) or tuple(zip(stops[:-1], stops[1:], strict=True))
     # The robot starts facing +x; on the way home nothing is left to turn to.
     return leg_times_s(motion.kinematics, motion.velocity_mps * 1.0 / motion.scale,
                        [np.asarray(leg) for leg in legs], [[0.0], *headings, []])
@@ -99,14 +105,15 @@ def make_plan(
         start=np.asarray(problem.start, float),
         anchors=anchors,
         dwell_s=dwell,
-        legs_s=route_legs_s(motion, problem.start, anchors, headings),
+        legs_s=route_legs_s(motion, problem.start, anchors, headings, problem.end),
         energy_j=harvested_energy_j(problem.planning_energy, problem.harvesters, anchors, dwell),
         velocity_mps=motion.velocity_mps,
         candidates=np.zeros((0, 2)) if candidates is None else np.asarray(candidates, float),
         solve_s=solve_s,
         extra=dict(extra or {}),
         scenario=problem.name,
-        paths=route_paths(motion, problem.start, anchors),
+        paths=route_paths(motion, problem.start, anchors, problem.end),
+        end=None if problem.end is None else np.asarray(problem.end, float),
     )
 
 
@@ -131,6 +138,7 @@ def plan_to_json(plan: Plan, scenario: str | None = None) -> dict:
             "energy_j": [float(x) for x in plan.energy_j],
         },
         **({"paths": [[[float(x), float(y)] for x, y in leg] for leg in plan.paths]} if plan.paths else {}),
+        **({"end": [float(plan.end[0]), float(plan.end[1])]} if plan.end is not None else {}),
     }
 
 
@@ -171,4 +179,5 @@ def _plan_from_json(data: Mapping, beams: int, harvesters: int | None) -> Plan:
         raise BadInputError("plan paths: every leg needs at least its two ends")
     return Plan(scheme=str(data["scheme"]), start=np.asarray(data["start"], float), anchors=anchors,
                 dwell_s=dwell, legs_s=legs, energy_j=energy, velocity_mps=float(data["velocity_mps"]),
-                scenario=str(data.get("scenario", "")), paths=paths)
+                scenario=str(data.get("scenario", "")), paths=paths,
+                end=np.asarray(data["end"], float).reshape(2) if "end" in data else None)

@@ -42,6 +42,12 @@ class Problem:
     uav_power_w: float = 100.0
     obstacles: tuple[Obstacle, ...] = ()
     robot_radius_m: float = 0.18
+    end: np.ndarray | None = None  # (2,): where the route ends; None: back at the start
+
+    @property
+    def home(self) -> np.ndarray:
+        """Where the route ends: `end`, or the start."""
+        return np.asarray(self.start if self.end is None else self.end, float)
 
     def floor_map(self) -> FloorMap:
         """The obstacles for the WET robot's centre: clear by its radius plus wall_clearance_m."""

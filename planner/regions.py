@@ -1,0 +1,124 @@
+"""Large floors planned by regions: cluster first, plan each region alone, stitch, improve globally.
+
+The joint search's cost grows steeply with the number of harvesters (its LPs have a row per
+harvester and its moves rank every candidate). A floor of thousands is therefore split: DBSCAN
+clusters (never cut) are grouped by weighted k-means into regions of about REGION_SIZE
+harvesters; each region is planned alone by the joint search, its tour closed at the region's own
+centre; the regions' anchors, taken together, already charge every harvester (each region's do
+its own, and a neighbour's power only adds). The regions are visited in the order of a tour over
+their centres, and each region's route runs from the door it is entered by (midway between its
+closest harvesters and the previous region's) to the door it is left by, so that what a stop
+costs inside a region is what it costs in the whole tour. Stitching chains those routes, improves
+the tour (OR-Tools from the chained order), allocates dwell by one LP over every
+anchor (power across a seam now counts, so stops near seams need less), and drops the stops that
+LP leaves without work. Regions are independent: they are planned in parallel worker processes
+where there are several cores, with the same result as in one (each region's search has its own
+seed and budget)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from sklearn.cluster import KMeans
+
+from planner.anchors import dbscan_clusters, repair_anchor
+from planner.joint import finish, plan_joint
+from planner.models import motion_times
+from planner.plan import Plan
+from planner.problem import Problem
+from planner.route import solve_tour
+
+REGION_SIZE = 60  # harvesters per region, about
+DECOMPOSE_ABOVE = 150  # floors with more harvesters than this are planned by regions
+CLUSTER_EPS_M = 1.0  # the DBSCAN radius whose clusters a region never cuts
+
+
+def split_regions(problem: Problem, size: int = REGION_SIZE) -> list[np.ndarray]:
+    """Harvester indices per region: whole DBSCAN clusters grouped by k-means on their centres."""
+    clusters = dbscan_clusters(problem.harvesters, CLUSTER_EPS_M)
+    count = max(1, math.ceil(len(problem.harvesters) / size))
+    if count == 1 or len(clusters) <= count:
+        return [np.sort(c) for c in clusters] if count > 1 else [np.arange(len(problem.harvesters))]
+    centres = np.array([problem.harvesters[c].mean(axis=0) for c in clusters])
+    weights = np.array([len(c) for c in clusters], float)
+    labels = KMeans(n_clusters=count, n_init=4, random_state=problem.seed).fit(
+        centres, sample_weight=weights).labels_
+    regions = [np.sort(np.concatenate([clusters[i] for i in np.nonzero(labels == r)[0]]))
+               for r in range(count)]
+    return [r for r in regions if len(r)]
+
+
+def region_order(problem: Problem, parts: list[np.ndarray]) -> list[int]:
+    """The regions in the order of the shortest closed tour from the start through their centres."""
+    centres = np.vstack([problem.start, [problem.harvesters[p].mean(axis=0) for p in parts]])
+    straight = dataclasses.replace(problem.motion, floor=None, kinematics=None, edges=(), pace=None)
+    order, _ = solve_tour(motion_times(straight, centres, centres), None)
+    return [r - 1 for r in order]
+
+
+def door(problem: Problem, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Where the route passes from region a to region b (harvester indices): midway between their
+    closest harvesters, moved to an allowed point."""
+    d = np.linalg.norm(problem.harvesters[a][:, None, :] - problem.harvesters[b][None, :, :], axis=-1)
+    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    middle = (problem.harvesters[a][i] + problem.harvesters[b][j]) / 2.0
+    fixed = repair_anchor(problem, middle)
+    return middle if fixed is None else fixed
+
+
+def region_problems(problem: Problem, parts: list[np.ndarray]) -> list[Problem]:
+    """One problem per region, in route order: its harvesters alone, its route from the door it is
+    entered by to the door it is left by (the first from the start, the last back home)."""
+    order = region_order(problem, parts)
+    doors = [np.asarray(problem.start, float)]
+    doors += [door(problem, parts[a], parts[b]) for a, b in zip(order[:-1], order[1:], strict=True)]
+    doors.append(problem.home)
+    return [dataclasses.replace(problem, name=f"{problem.name}/region{n}", harvesters=problem.harvesters[parts[r]],
+                                requirement_j=np.asarray(problem.requirement_j)[parts[r]], start=doors[n],
+                                end=doors[n + 1], seed=problem.seed + n)
+            for n, r in enumerate(order)]
+
+
+def _plan_region(region: Problem) -> tuple[np.ndarray, np.ndarray]:
+    plan = plan_joint(region)
+    return plan.anchors, plan.dwell_s
+
+
+def _workers(jobs: int) -> int:
+    """Worker processes for `jobs` independent regions: one per core, none inside a daemon (a Dask worker)."""
+    if multiprocessing.current_process().daemon:
+        return 1
+    return max(1, min(jobs, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+
+
+def plan_regions(regions: list[Problem], workers: int | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each region's joint anchors and dwell, in region order, in parallel where there are cores."""
+    workers = _workers(len(regions)) if workers is None else workers
+    if workers <= 1:
+        return [_plan_region(r) for r in regions]
+    # Spawned, not forked: the caller may hold threads (a Zenoh session, a progress bar).
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(_plan_region, regions))
+
+
+def plan_decomposed(problem: Problem, *, size: int = REGION_SIZE, workers: int | None = None) -> Plan:
+    """The joint plan of a large floor by regions of about `size` harvesters, stitched into one tour
+    and one dwell LP."""
+    t0 = time.perf_counter()
+    regions = region_problems(problem, split_regions(problem, size))
+    if problem.budget.time_limit_s is not None:
+        # The time limit is the whole plan's: each region gets its share, and stitching the rest.
+        share = 0.8 * problem.budget.time_limit_s * max(1, _workers(len(regions))) / len(regions)
+        regions = [dataclasses.replace(r, budget=dataclasses.replace(r.budget, time_limit_s=share)) for r in regions]
+    planned = plan_regions(regions, workers)
+    # Each region's route runs from its entry door to its exit door: chained, they make one tour,
+    # which finish() improves (OR-Tools' descent from this order) under one dwell LP.
+    anchors = np.vstack([a for a, _ in planned if len(a)])
+    return finish(problem, "joint", anchors, t0=t0,
+                  extra={"regions": len(regions), "region_stops": [len(a) for a, _ in planned]})
