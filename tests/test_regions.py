@@ -1,73 +1,90 @@
-"""Routes that end elsewhere than they start, and large floors planned by regions (planner/regions.py)."""
+"""Who hears whom in distributed mode: the cell grid, and subscriptions that follow a robot (real Zenoh)."""
 
 from __future__ import annotations
 
-import dataclasses
-import itertools
+import math
+import time
 
 import numpy as np
 import pytest
+from conftest import publish_until
 
-from planner.anchors import dbscan_clusters
-from planner.joint import plan_joint, tour_matrix
-from planner.models import distances
-from planner.plan import plan_from_json, plan_to_json
-from planner.regions import CLUSTER_EPS_M, plan_decomposed, region_problems, split_regions
-from planner.route import held_karp, tour_cost
-from testbed.config.generate import random_scenario
-
-pytestmark = pytest.mark.unit
+from testbed.runners.regions import CELL_M, NearEstimates, cell_of, cell_topic, cells_within, robot_of
+from testbed.transport.bus import Bus
 
 
-def test_a_closed_tour_of_the_tour_matrix_costs_the_open_route_to_the_end():
-    problem = dataclasses.replace(random_scenario(8, 1).problem(), end=np.array([3.0, 0.5]))
-    points = np.array([[1.0, 1.0], [2.5, 3.0], [0.8, 2.2], [3.1, 1.4]])
-    times = tour_matrix(problem, points)
-    speed = problem.motion.velocity_mps
-    costs = {}
-    for order in itertools.permutations(range(1, 5)):
-        route = np.vstack([problem.start, points[np.array(order) - 1], problem.end])
-        costs[order] = float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum()) / speed
-        assert tour_cost(times, list(order)) == pytest.approx(costs[order])
-    best, value = held_karp(times)
-    assert value == pytest.approx(min(costs.values()))
+def test_cells_within_is_exactly_the_cells_the_reach_touches():
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        x, y = rng.uniform(-3.0, 30.0, 2)
+        reach = float(rng.uniform(0.1, 9.0))
+        got = cells_within(x, y, reach)
+        # Brute force: sample each candidate cell's closest point to (x, y).
+        want = set()
+        for cx in range(-5, 12):
+            for cy in range(-5, 12):
+                px = min(max(x, cx * CELL_M), (cx + 1) * CELL_M)
+                py = min(max(y, cy * CELL_M), (cy + 1) * CELL_M)
+                if math.hypot(px - x, py - y) <= reach:
+                    want.add((cx, cy))
+        assert got == want
+        assert cell_of(x, y) in got
 
 
-def test_a_plan_to_an_end_charges_everyone_and_its_last_leg_goes_there():
-    base = random_scenario(12, 2).problem()
-    problem = dataclasses.replace(base, end=np.array([4.0, 4.0]))
-    plan = plan_joint(problem)
-    assert np.all(plan.energy_j >= problem.requirement_j * (1 - 1e-9))
-    assert plan.legs_s[-1] == pytest.approx(distances(plan.anchors[-1:], problem.end[None])[0, 0] / plan.velocity_mps)
-    back = plan_from_json(plan_to_json(plan), beams=problem.energy.codebook.size)
-    assert np.allclose(back.home, [4.0, 4.0])
-    assert plan_from_json(plan_to_json(plan_joint(base)), beams=3).end is None
+def test_a_robot_within_reach_is_always_heard():
+    rng = np.random.default_rng(5)
+    reach = 4.5
+    for _ in range(2000):
+        a = rng.uniform(0.0, 28.0, 2)
+        angle, dist = rng.uniform(0.0, 2 * math.pi), rng.uniform(0.0, reach)
+        b = a + dist * np.array([math.cos(angle), math.sin(angle)])
+        assert cell_of(*b) in cells_within(*a, reach)
 
 
-def test_regions_partition_the_harvesters_without_cutting_a_cluster():
-    problem = random_scenario(90, 3).problem()
-    parts = split_regions(problem, 25)
-    assert len(parts) == 4
-    assert sorted(np.concatenate(parts).tolist()) == list(range(90))
-    region_of = np.empty(90, int)
-    for r, part in enumerate(parts):
-        region_of[part] = r
-    for cluster in dbscan_clusters(problem.harvesters, CLUSTER_EPS_M):
-        assert len(set(region_of[cluster])) == 1
-    # Chained, the regions' routes run start -> door -> ... -> door -> start.
-    regions = region_problems(problem, parts)
-    assert np.allclose(regions[0].start, problem.start) and np.allclose(regions[-1].home, problem.start)
-    for a, b in zip(regions[:-1], regions[1:], strict=True):
-        assert np.allclose(a.home, b.start)
+def test_topics_name_cell_and_robot():
+    topic = cell_topic(cell_of(-0.1, 9.2), "nc3")
+    assert topic == "/near/-1_2/nc3"
+    assert robot_of(topic) == "nc3"
 
 
-def test_a_decomposed_plan_is_feasible_and_the_same_in_one_process_or_two():
-    problem = random_scenario(36, 4).problem()
-    one = plan_decomposed(problem, size=12, workers=1)
-    assert one.extra["regions"] == 3
-    assert np.all(one.energy_j >= problem.requirement_j * (1 - 1e-9))
-    assert problem.anchor_is_allowed(one.anchors).all()
-    # Every stop the regions chose is in the plan unless the one LP over all of them left it idle.
-    assert len(one.anchors) <= sum(one.extra["region_stops"])
-    two = plan_decomposed(problem, size=12, workers=2)
-    assert np.array_equal(one.anchors, two.anchors) and np.array_equal(one.dwell_s, two.dwell_s)
+def _heard(near: NearEstimates, timeout_s: float = 2.0) -> list[str]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = near.drain()
+        if got:
+            return [robot for robot, _ in got]
+        time.sleep(0.02)
+    return []
+
+
+@pytest.fixture
+def router():
+    with Bus.router("t") as bus:
+        yield bus
+
+
+def test_near_estimates_follow_the_robot(router):
+    with Bus.client("t", router.listen) as listener, Bus.client("t", router.listen) as talker:
+        near = NearEstimates(listener, reach_m=4.5)
+        near.follow(1.0, 1.0)
+        assert set(near.boxes) == cells_within(1.0, 1.0, 4.5)
+        # A fresh subscription reaches the router a little later: publish until it is heard.
+        heard: list[str] = []
+        assert publish_until(lambda: talker.publish(cell_topic(cell_of(3.0, 2.0), "nc1"), {"x_m": 3.0}),
+                             lambda: heard.extend(r for r, _ in near.drain()) or heard)
+        assert set(heard) == {"nc1"}
+        far = cell_of(20.0, 20.0)
+        talker.publish(cell_topic(far, "nc2"), {"x_m": 20.0})
+        assert _heard(near, 0.5) == []
+        near.follow(18.0, 19.0)  # the listener drove over there
+        assert far in near.boxes and cell_of(1.0, 1.0) not in near.boxes
+        heard.clear()
+        assert publish_until(lambda: talker.publish(cell_topic(far, "nc2"), {"x_m": 20.0}),
+                             lambda: heard.extend(r for r, _ in near.drain()) or heard)
+        assert set(heard) == {"nc2"}
+        talker.publish(cell_topic(cell_of(1.0, 1.0), "nc1"), {"x_m": 1.0})
+        assert _heard(near, 0.5) == []  # the cell it left is no longer heard
+        # On a border, small moves keep the subscriptions (hysteresis).
+        before = set(near.boxes)
+        near.follow(18.0 + 0.3, 19.0 - 0.3)
+        assert before <= set(near.boxes)
