@@ -13,6 +13,7 @@ count, so a seed fixes the plan."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +44,10 @@ POOL_FACTOR = 2  # ... or this many times the columns of the LP at hand
 GAIN = 1e-4
 
 
+class OutOfTime(Exception):
+    """The search's time limit has passed: it stops where it is and keeps its best plan."""
+
+
 @dataclass(frozen=True)
 class _State:
     """Anchors in tour order with their evaluation."""
@@ -57,8 +62,12 @@ class _State:
 class _Search:
     """Evaluation machinery shared by all moves: cached LPs over normalised power tables."""
 
-    def __init__(self, problem: Problem, candidates: Candidates, relocate: bool = True):
+    def __init__(self, problem: Problem, candidates: Candidates, relocate: bool = True,
+                 deadline: float | None = None, clock: Callable[[], float] = time.monotonic):
         self.problem = problem
+        self.deadline = deadline  # the clock's time past which no plan is evaluated (OutOfTime)
+        self.clock = clock
+        self.best: _State | None = None  # the best plan evaluated so far
         self.relocating = relocate
         self.energy = problem.planning_energy
         self.req = np.asarray(problem.requirement_j, float)
@@ -156,6 +165,10 @@ class _Search:
     def state(self, points: np.ndarray, *, reorder: bool = False, tour: float | None = None) -> _State:
         """Evaluate anchors in the given order (or in the best order, with `reorder`); `tour`,
         if given, is the time of that order."""
+        if self.deadline is not None and self.best is not None and self.clock() >= self.deadline:
+            # Nothing is evaluated past the deadline (but one plan always is): a longer limit runs
+            # the same search further.
+            raise OutOfTime
         points = np.asarray(points, float).reshape(-1, 2)
         if reorder and len(points) > 1:
             # The best tour depends on the set alone: solved once per set, in sorted order.
@@ -168,7 +181,10 @@ class _Search:
         elif tour is None:
             tour = self.tour_time(points)
         total, dwell, duals = self.lp(points) if len(points) else (float("inf"), np.zeros((0, 0)), np.zeros(0))
-        return _State(points, tour + total, tour, dwell, duals)
+        s = _State(points, tour + total, tour, dwell, duals)
+        if self.best is None or s.cost < self.best.cost:
+            self.best = s
+        return s
 
     # Moves -------------------------------------------------------------------------------
 
@@ -308,9 +324,9 @@ class _Search:
                     moves.append((pts, self.lp_floor(s, rc[c])))
         return moves
 
-    def descend(self, s: _State, limit: int, deadline: float | None, relocate: bool = False) -> _State:
+    def descend(self, s: _State, limit: int, relocate: bool = False) -> _State:
         """Local search: drop, add or swap while one improves; then (if asked) relocate, and again."""
-        while deadline is None or time.monotonic() < deadline:
+        while True:
             moved = self._first_improvement(s, limit)
             if moved is None:
                 # The tour is re-solved only once the moves run out: moves keep a good order
@@ -325,7 +341,6 @@ class _Search:
                 # at the price of a few dozen LPs.
                 relocate = moved.cost < s.cost * (1 - RELOCATE_AGAIN)
             s = moved
-        return s
 
     def _first_improvement(self, s: _State, limit: int) -> _State | None:
         # Moves are evaluated in the order they keep (drop, cheapest insertion, in place).
@@ -380,16 +395,33 @@ def tour_matrix(problem: Problem, points: np.ndarray) -> np.ndarray:
     return times
 
 
-def plan_joint(problem: Problem, candidates: Candidates | None = None, *, relocate: bool = True) -> Plan:
+def plan_joint(problem: Problem, candidates: Candidates | None = None, *, relocate: bool = True,
+               clock: Callable[[], float] = time.monotonic) -> Plan:
     """The joint plan: anchors, order, beams and dwell minimising motion + charging time.
 
-    Without `relocate`, anchors stay on the candidate list (a pure selection search).
+    Without `relocate`, anchors stay on the candidate list (a pure selection search). With the
+    budget's `time_limit_s`, the search runs the same course as without it and goes on kicking
+    until the limit, then returns the best plan it has evaluated: more time never gives a worse one.
+    `clock` measures the limit (tests inject one that counts evaluations).
     """
     t0 = time.perf_counter()
     candidates = candidates or candidate_anchors(problem)
-    search = _Search(problem, candidates, relocate)
+    limit = problem.budget.time_limit_s
+    search = _Search(problem, candidates, relocate, None if limit is None else clock() + limit, clock)
+    try:
+        best = _search(problem, candidates, search)
+        if limit is not None:
+            _keep_kicking(search, best)
+    except OutOfTime:
+        pass
+    assert search.best is not None  # the first start is always evaluated
+    return finish(problem, "joint", search.best.points, candidates=candidates.points, t0=t0,
+                  extra={"evaluations": search.evaluations})
+
+
+def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State:
+    """The search a seed fixes: descents from several starts, then the best optima polished."""
     budget = problem.budget
-    deadline = None if budget.time_limit_s is None else time.monotonic() + budget.time_limit_s
     inits = {init for init in candidates.initial if init}
     if len(problem.harvesters) <= DENSE_START_MAX:
         # Also start from the candidate nearest each harvester and prune: another basin.
@@ -399,7 +431,7 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
                     key=lambda s: s.cost)
     optima: dict[tuple, _State] = {}
     for s in starts[:STARTS]:
-        s = search.descend(s, budget.moves_per_pass, deadline)
+        s = search.descend(s, budget.moves_per_pass)
         optima.setdefault(search.set_key(s.points), s)
     # Deep drops and relocation polish a few of the best local optima, not only the best:
     # relocation gains more on some plans than on others, and so reorders them. Kicks, the
@@ -408,22 +440,27 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
     finals = []
     for rank, best in enumerate(elite):
         for _ in range(budget.kicks if rank == 0 else 0):
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            s = search.descend(search.state(search.kick(best), reorder=True), budget.moves_per_pass, deadline)
+            s = search.descend(search.state(search.kick(best), reorder=True), budget.moves_per_pass)
             if s.cost < best.cost - 1e-9:
                 best = s
         # Deep drops: an anchor removed and the rest searched again, which escapes optima where
         # one stop fewer only pays once the others have moved.
         for pts, _ in search.drops(best, budget.moves_per_pass):
-            s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass, deadline)
+            s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass)
             if s.cost < best.cost - 1e-9:
                 best = s
         # Relocation is dear (an LP per step): it polishes the elite, not every selection.
-        finals.append(search.descend(best, budget.moves_per_pass, deadline, relocate=True))
-    best = min(finals, key=lambda s: s.cost)
-    return finish(problem, "joint", best.points, candidates=candidates.points, t0=t0,
-                  extra={"evaluations": search.evaluations})
+        finals.append(search.descend(best, budget.moves_per_pass, relocate=True))
+    return min(finals, key=lambda s: s.cost)
+
+
+def _keep_kicking(search: _Search, best: _State) -> None:
+    """Anytime: kick the best plan and descend, relocating each new best, until OutOfTime."""
+    moves = search.problem.budget.moves_per_pass
+    while True:
+        s = search.descend(search.state(search.kick(best), reorder=True), moves)
+        if s.cost < best.cost * (1 - GAIN):
+            best = search.descend(s, moves, relocate=True)
 
 
 def finish(problem: Problem, scheme: str, anchors: np.ndarray, *, candidates: np.ndarray | None = None,

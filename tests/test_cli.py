@@ -33,6 +33,16 @@ def test_plan_prints_table_writes_json_and_figure(small, tmp_path, plan_validato
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_plan_with_a_time_limit_and_a_bad_one(small, tmp_path, plan_validator):
+    out = tmp_path / "plan.json"
+    res = run("plan", str(small), "--time-limit", "0.5", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    plan_validator.validate(json.loads(out.read_text()))
+    bad = run("plan", str(small), "--time-limit", "0")
+    assert bad.returncode == 2 and "--time-limit: expected a positive number of seconds, got '0'" in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
 @pytest.mark.parametrize("scheme", ["sequential", "visit-each", "fixed", "uav"])
 def test_plan_each_scheme(small, tmp_path, scheme, plan_validator):
     out = tmp_path / "plan.json"

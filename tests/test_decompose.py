@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from planner.anchors import dbscan_clusters
+from planner.decompose import CLUSTER_EPS_M, plan_decomposed, region_problems, split_regions
 from planner.joint import plan_joint, tour_matrix
 from planner.models import distances
 from planner.plan import plan_from_json, plan_to_json
-from planner.decompose import CLUSTER_EPS_M, plan_decomposed, region_problems, split_regions
 from planner.route import held_karp, tour_cost
 from testbed.config.generate import random_scenario
 

@@ -40,6 +40,11 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
         parents=[scenario_arg(optional=True), scheme_arg(SCHEME_HELP), seed_arg()])
     parser.add_argument("--out", metavar="PLAN.json", help="write the plan (wetbed.plan/1 JSON)")
     parser.add_argument("--plot", metavar="ROUTE.png", help="draw the route figure")
+    parser.add_argument("--time-limit", type=_seconds, metavar="S",
+                        help="anytime planning: search for S seconds and print the best plan found by then "
+                             "(never a worse one with more time; the scenario's [planner] time_limit_s "
+                             "otherwise; without either, the search's iteration budget decides, the same "
+                             "plan every run)")
     parser.add_argument("--list-schemes", action="store_true",
                         help="list the built-in and installed schemes, with where each comes from (no "
                              "SCENARIO needed)")
@@ -61,6 +66,8 @@ def handle(args: argparse.Namespace) -> int:
     problem = scenario.problem()
     if args.seed is not None:
         problem = dataclasses.replace(problem, seed=args.seed)
+    if args.time_limit is not None:
+        problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, time_limit_s=args.time_limit))
     plan = plan_for(scenario, problem, args.scheme)
     print(summary(problem, plan))
     if args.out:
@@ -72,6 +79,17 @@ def handle(args: argparse.Namespace) -> int:
         plot_plan(problem, plan, args.plot, title=f"{scenario.name}: {plan.scheme}")
         print(f"route figure written to {args.plot}")
     return EXIT_OK
+
+
+def _seconds(text: str) -> float:
+    """A positive number of seconds; argparse makes anything else a usage error (exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
 
 
 def scheme_list() -> str:

@@ -331,7 +331,8 @@ class PlannerConfig:
     search_moves_per_pass: int = field(default=SearchBudget.moves_per_pass, metadata=spec(
         UNITLESS, "moves per pass of the joint local search", ge=1))
     time_limit_s: float | None = field(default=SearchBudget.time_limit_s, metadata=spec(
-        "s", "wall-clock limit of the search; absent: none (the seed alone fixes the plan)", gt=0.0))
+        "s", "anytime planning: search this long and keep the best plan found (more time never "
+        "gives a worse one); absent: the iteration budget decides (the seed alone fixes the plan)", gt=0.0))
     motion_model: str = field(default="straight", metadata=spec(
         UNITLESS, "straight: path length over speed (the paper's); kinematic: also the turns, speeding up "
         "and approach of the robot's drive", choices=MOTION_MODELS))
