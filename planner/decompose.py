@@ -28,14 +28,13 @@ import numpy as np
 from sklearn.cluster import KMeans
 
 from planner.anchors import dbscan_clusters, repair_anchor
-from planner.joint import finish, plan_joint
+from planner.joint import finish, plan_joint, sweep_drops
 from planner.models import motion_times
 from planner.plan import Plan
 from planner.problem import Problem
 from planner.route import solve_tour
 
-REGION_SIZE = 60  # harvesters per region, about
-DECOMPOSE_ABOVE = 150  # floors with more harvesters than this are planned by regions
+REGION_SIZE = 30  # harvesters per region, about: small enough for the search's densest start
 CLUSTER_EPS_M = 1.0  # the DBSCAN radius whose clusters a region never cuts
 
 
@@ -118,7 +117,12 @@ def plan_decomposed(problem: Problem, *, size: int = REGION_SIZE, workers: int |
         regions = [dataclasses.replace(r, budget=dataclasses.replace(r.budget, time_limit_s=share)) for r in regions]
     planned = plan_regions(regions, workers)
     # Each region's route runs from its entry door to its exit door: chained, they make one tour,
-    # which finish() improves (OR-Tools' descent from this order) under one dwell LP.
-    anchors = np.vstack([a for a, _ in planned if len(a)])
-    return finish(problem, "joint", anchors, t0=t0,
+    # which finish() improves (OR-Tools' descent from this order) under one dwell LP; then stops
+    # that a neighbour's power makes worth less than their travel are dropped.
+    stitched = finish(problem, "joint", np.vstack([a for a, _ in planned if len(a)]))
+    remaining = None if problem.budget.time_limit_s is None else max(
+        0.1, problem.budget.time_limit_s - (time.perf_counter() - t0))
+    kept = sweep_drops(dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, time_limit_s=remaining)),
+                       stitched.anchors)
+    return finish(problem, "joint", kept, t0=t0,
                   extra={"regions": len(regions), "region_stops": [len(a) for a, _ in planned]})

@@ -42,6 +42,9 @@ POOL_MIN = 200  # columns the LP pool may hold before it is rebuilt ...
 POOL_FACTOR = 2  # ... or this many times the columns of the LP at hand
 # A move must gain at least this fraction of the mission time to be taken.
 GAIN = 1e-4
+# Floors with more harvesters than this are planned by regions (planner/decompose.py): the search
+# in one piece slows steeply with size, and its regions' plans are no worse (BENCHMARKS.md).
+DECOMPOSE_ABOVE = 150
 
 
 class OutOfTime(Exception):
@@ -266,16 +269,31 @@ class _Search:
         moved = [p if good else repair_anchor(self.problem, p) for p, good in zip(points, ok, strict=True)]
         return None if any(q is None for q in moved) else np.array(moved)
 
-    def drops(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
-        """Anchors removed, most promising first (travel saved against dwell they carry)."""
+    def drop_order(self, s: _State) -> np.ndarray:
+        """Anchor indices, most promising to drop first (travel saved against dwell they carry)."""
         if len(s.points) <= 1:
-            return []
+            return np.zeros(0, dtype=int)
         times = self.times(s.points)
         path = [0, *range(1, len(s.points) + 1), 0]
         saved = [times[path[i], path[i + 1]] + times[path[i + 1], path[i + 2]] - times[path[i], path[i + 2]]
                  - s.dwell[i].sum() for i in range(len(s.points))]
+        return np.argsort(saved)[::-1]
+
+    def drops(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
+        """Anchors removed, most promising first."""
         floor = self.lp_floor(s)
-        return [(np.delete(s.points, i, axis=0), floor) for i in np.argsort(saved)[::-1][:limit]]
+        return [(np.delete(s.points, i, axis=0), floor) for i in self.drop_order(s)[:limit]]
+
+    def sweep_drops(self, s: _State) -> _State:
+        """One pass over every anchor, most promising first, dropping each whose removal gains."""
+        for key in [self._key(s.points[i]) for i in self.drop_order(s)]:
+            if len(s.points) <= 1:
+                break
+            i = next(j for j, p in enumerate(s.points) if self._key(p) == key)
+            cand = self.state(np.delete(s.points, i, axis=0))
+            if cand.cost < s.cost * (1 - GAIN):
+                s = cand
+        return s
 
     def additions(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
         """Candidates inserted where they cost least, ranked by insertion time + LP promise."""
@@ -385,6 +403,21 @@ class _Search:
         return pts
 
 
+def sweep_drops(problem: Problem, anchors: np.ndarray) -> np.ndarray:
+    """Anchors (in tour order) made elsewhere, each dropped in turn where the rest then charge its
+    harvesters for less than its travel and dwell; within the budget's time limit, if any."""
+    limit = problem.budget.time_limit_s
+    anchors = np.asarray(anchors, float).reshape(-1, 2)
+    search = _Search(problem, Candidates(anchors, ("given",) * len(anchors), ()), relocate=False,
+                     deadline=None if limit is None else time.monotonic() + limit)
+    try:
+        search.sweep_drops(search.state(anchors))
+    except OutOfTime:
+        pass
+    assert search.best is not None
+    return search.best.points
+
+
 def tour_matrix(problem: Problem, points: np.ndarray) -> np.ndarray:
     """Travel times between the start (node 0) and `points` (nodes 1..), where the leg into node 0
     is the leg to the problem's end: a closed tour through it costs the route start -> ... -> end."""
@@ -404,6 +437,10 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
     until the limit, then returns the best plan it has evaluated: more time never gives a worse one.
     `clock` measures the limit (tests inject one that counts evaluations).
     """
+    if candidates is None and len(problem.harvesters) > DECOMPOSE_ABOVE:
+        from planner.decompose import plan_decomposed  # it plans each region with this function
+
+        return plan_decomposed(problem)
     t0 = time.perf_counter()
     candidates = candidates or candidate_anchors(problem)
     limit = problem.budget.time_limit_s
