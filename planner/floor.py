@@ -31,6 +31,8 @@ _NODE_SLACK = 1e-6
 _TOL = 1e-9
 # Query points are tested against the graph's nodes in blocks of about this many segment-edge pairs.
 _BLOCK = 4_000_000
+# Path lengths are cached between at most this many distinct points (a matrix of their square).
+LENGTH_CACHE_POINTS = 4096
 KINDS = ("box", "cylinder", "polygon")
 
 
@@ -180,10 +182,13 @@ class FloorMap:
         self.obstacles = tuple(obstacles)
         self.margin_m = float(margin_m)
         self.wall_m = float(wall_m)
+        self._cores = _Cores(self.obstacles)
         self.nodes = self._nodes()
         self._node_distance = self.distance(self.nodes)
         self._cache: dict[Vec, tuple[np.ndarray, np.ndarray]] = {}
-        self._pairs: dict[tuple[Vec, Vec], float] = {}
+        # Lengths already computed, by point ids: a dense matrix (NaN unknown), grown as points come.
+        self._ids: dict[Vec, int] = {}
+        self._known = np.full((0, 0), np.nan)
         count = len(self.nodes)
         i, j = np.triu_indices(count, 1)
         seen = self._clear(self.nodes[i], self.nodes[j], self._node_distance[i], self._node_distance[j])
@@ -210,11 +215,7 @@ class FloorMap:
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance from each point (P, 2) to the nearest obstacle's surface (inf without obstacles)."""
-        pts = np.asarray(points, float).reshape(-1, 2)
-        out = np.full(len(pts), np.inf)
-        for ob in self.obstacles:
-            out = np.minimum(out, ob.distance(pts))
-        return out
+        return self._cores.distance(np.asarray(points, float).reshape(-1, 2))
 
     def free(self, points: np.ndarray) -> np.ndarray:
         """Whether each point keeps the margin from every obstacle."""
@@ -275,30 +276,43 @@ class FloorMap:
         direct = np.linalg.norm(a[:, None] - b[None], axis=-1)
         if not self.obstacles:
             return direct
-        # The search asks for the same points again and again: lengths are kept by pair.
-        ka = [(float(x), float(y)) for x, y in a]
-        kb = [(float(x), float(y)) for x, y in b]
-        out = np.empty(direct.shape)
-        todo = []
-        for i, p in enumerate(ka):
-            for j, q in enumerate(kb):
-                known = self._pairs.get((p, q))
-                if known is None:
-                    todo.append((i, j))
-                else:
-                    out[i, j] = known
-        if todo:
-            ii, jj = np.array(todo).T
-            seen = self.clear(a[ii], b[jj])
+        # The search asks for the same points again and again: lengths are kept by pair of point ids.
+        ia, ib = self._index(a), self._index(b)
+        out = np.full(direct.shape, np.nan)
+        ok_a, ok_b = ia >= 0, ib >= 0
+        if ok_a.any() and ok_b.any():
+            out[np.ix_(ok_a, ok_b)] = self._known[np.ix_(ia[ok_a], ib[ok_b])]
+        ii, jj = np.nonzero(np.isnan(out))
+        if len(ii):
+            seen = self._clear(a[ii], b[jj], self.distance(a)[ii], self.distance(b)[jj])
             got = np.where(seen, direct[ii, jj], np.inf)
             if len(self.nodes) and not seen.all():
                 _, reach = self._rows(a[ii[~seen]])
                 sight, _ = self._rows(b[jj[~seen]])
                 got[~seen] = np.min(reach + sight, axis=1)
             out[ii, jj] = got
-            for i, j, length in zip(ii, jj, got, strict=True):
-                self._pairs[(ka[i], kb[j])] = self._pairs[(kb[j], ka[i])] = float(length)
+            keep = (ia[ii] >= 0) & (ib[jj] >= 0)
+            self._known[ia[ii][keep], ib[jj][keep]] = got[keep]
+            self._known[ib[jj][keep], ia[ii][keep]] = got[keep]
         return out
+
+    def _index(self, points: np.ndarray) -> np.ndarray:
+        """Each point's id in the length cache (new points get one), -1 once the cache is full."""
+        ids = np.empty(len(points), dtype=np.int64)
+        for n, (x, y) in enumerate(points):
+            key = (float(x), float(y))
+            got = self._ids.get(key)
+            if got is None:
+                got = len(self._ids) if len(self._ids) < LENGTH_CACHE_POINTS else -1
+                if got >= 0:
+                    self._ids[key] = got
+            ids[n] = got
+        size = len(self._known)
+        if len(self._ids) > size:
+            grown = np.full((min(LENGTH_CACHE_POINTS, max(256, 2 * len(self._ids))),) * 2, np.nan)
+            grown[:size, :size] = self._known
+            self._known = grown
+        return ids
 
     def path(self, a: Vec | np.ndarray, b: Vec | np.ndarray) -> list[Vec]:
         """A shortest path from a to b as points, a first and b last; [a, b] if none exists."""
@@ -324,6 +338,39 @@ class FloorMap:
         if not self.obstacles:
             return a.copy()
         return np.array([self.path(p, q)[-2] for p, q in zip(a, b, strict=True)]).reshape(-1, 2)
+
+
+class _Cores:
+    """Every obstacle's core at once, for distances from many points in a few array operations."""
+
+    def __init__(self, obstacles: Sequence[Obstacle]):
+        polygons = [ob for ob in obstacles if len(ob.core) > 1]
+        discs = [ob for ob in obstacles if len(ob.core) == 1]
+        cores = [ob.core_array() for ob in polygons]
+        self.a = np.concatenate(cores) if cores else np.zeros((0, 2))
+        self.b = np.concatenate([np.roll(c, -1, axis=0) for c in cores]) if cores else np.zeros((0, 2))
+        self.first = np.cumsum([0] + [len(c) for c in cores[:-1]]).astype(np.intp)
+        self.polygon_radius = np.array([ob.radius_m for ob in polygons])
+        self.centres = np.array([ob.core[0] for ob in discs], float).reshape(-1, 2)
+        self.disc_radius = np.array([ob.radius_m for ob in discs])
+
+    def distance(self, pts: np.ndarray) -> np.ndarray:
+        """Distance from each point (P, 2) to the nearest body's surface, negative inside: (P,)."""
+        out = np.full(len(pts), np.inf)
+        rows = max(1, _BLOCK // max(1, len(self.a) + len(self.centres)))
+        for r in range(0, len(pts), rows):
+            p = pts[r:r + rows]
+            if len(self.a):
+                edge = np.minimum.reduceat(_point_segment(p[:, None, :], self.a[None], self.b[None]), self.first, axis=1)
+                d = self.b - self.a
+                cross = d[None, :, 0] * (p[:, None, 1] - self.a[None, :, 1]) - d[None, :, 1] * (p[:, None, 0] - self.a[None, :, 0])
+                inside = np.logical_and.reduceat(cross >= 0.0, self.first, axis=1)
+                signed = np.where(inside, -edge, edge) - self.polygon_radius[None, :]
+                out[r:r + rows] = np.minimum(out[r:r + rows], signed.min(axis=1))
+            if len(self.centres):
+                disc = np.linalg.norm(p[:, None, :] - self.centres[None], axis=-1) - self.disc_radius[None, :]
+                out[r:r + rows] = np.minimum(out[r:r + rows], disc.min(axis=1))
+        return out
 
 
 def _min_plus(left: np.ndarray, right: np.ndarray) -> np.ndarray:

@@ -112,3 +112,24 @@ def test_without_obstacles_lengths_are_straight():
     a, b = RNG.uniform(1, 9, (5, 2)), RNG.uniform(1, 9, (4, 2))
     np.testing.assert_allclose(fm.lengths(a, b), np.linalg.norm(a[:, None] - b[None], axis=-1))
     assert fm.path((1.0, 1.0), (2.0, 2.0)) == [(1.0, 1.0), (2.0, 2.0)]
+
+
+def test_the_floor_s_distance_and_cached_lengths_are_each_obstacle_s_and_fresh_ones(monkeypatch):
+    import planner.floor as floor
+
+    bodies = [box((3.0, 3.0), (2.0, 0.6), yaw_deg=30.0), cylinder((6.0, 2.0), 0.5),
+              convex_polygon([(5.0, 5.0), (7.0, 5.5), (6.0, 7.0)]), box((2.0, 7.0), (1.0, 3.0))]
+    size, margin, wall = (9.0, 9.0), 0.45, 0.3
+    pts = RNG.uniform(0.0, 9.0, (400, 2))
+    each = np.min([b.distance(pts) for b in bodies], axis=0)
+    assert np.array_equal(FloorMap(size, bodies, margin, wall).distance(pts), each)
+    free = FloorMap(size, bodies, margin, wall)
+    a, b = pts[:30][free.free(pts[:30])], pts[30:90][free.free(pts[30:90])]
+    # A small cache that fills: lengths asked in pieces and again agree with one fresh map's.
+    monkeypatch.setattr(floor, "LENGTH_CACHE_POINTS", 40)
+    cached = FloorMap(size, bodies, margin, wall)
+    first = cached.lengths(a[:10], b)
+    again = np.vstack([cached.lengths(a[:10], b), cached.lengths(a[10:], b)])
+    reference = FloorMap(size, bodies, margin, wall).lengths(a, b)
+    assert np.array_equal(again, reference) and np.array_equal(first, reference[:10])
+    np.testing.assert_allclose(cached.lengths(b, a), reference.T, rtol=1e-12)  # the way back: the same paths
