@@ -65,14 +65,13 @@ def floor(kind: str, k: int, seed: int) -> Problem:
     if kind == "central":
         rng = np.random.default_rng(seed)
         size = max(6.0, float(np.sqrt(k / HARVESTERS_PER_M2)))
-        angles = np.sort(rng.uniform(0.0, 2.0 * np.pi, k))
-        radius = rng.uniform(0.9, 1.6, k)
-        points = size / 2.0 + radius[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
-        # Kept 0.2 m apart along the ring: nudge the ones that crowd.
-        for i in range(1, k):
-            if np.linalg.norm(points[i] - points[i - 1]) < 0.2:
-                points[i] += 0.2 * (points[i] - size / 2.0) / np.linalg.norm(points[i] - size / 2.0)
-        return _from_points(f"central{k}-{seed}", points, size, seed)
+        placed: list[np.ndarray] = []
+        while len(placed) < k:  # on a ring 0.9-1.6 m (wider as it fills) round the middle, 0.2 m apart
+            angle, radius = rng.uniform(0.0, 2.0 * np.pi), rng.uniform(0.9, 1.6 + 0.02 * len(placed))
+            p = size / 2.0 + radius * np.array([np.cos(angle), np.sin(angle)])
+            if all(np.linalg.norm(p - q) >= 0.2 for q in placed):
+                placed.append(p)
+        return _from_points(f"central{k}-{seed}", np.array(placed), size, seed)
     layout = "warehouse" if seed % 2 else "office"
     return loads(generate(layout, k, seed=seed), file=f"<{layout} {k}>").problem()
 

@@ -11,9 +11,9 @@ closest harvesters and the previous region's) to the door it is left by, so that
 costs inside a region is what it costs in the whole tour. Stitching chains those routes, improves
 the tour (OR-Tools from the chained order), allocates dwell by one LP over every
 anchor (power across a seam now counts, so stops near seams need less), and drops the stops that
-LP leaves without work. Regions are independent: they are planned in parallel worker processes
-where there are several cores, with the same result as in one (each region's search has its own
-seed and budget)."""
+LP leaves without work. Regions are independent: they are planned in `SearchBudget.workers`
+processes side by side (the CLI uses every core), with the same result as in one (each region's
+search has its own seed and budget)."""
 
 from __future__ import annotations
 
@@ -78,9 +78,10 @@ def region_problems(problem: Problem, parts: list[np.ndarray]) -> list[Problem]:
     doors = [np.asarray(problem.start, float)]
     doors += [door(problem, parts[a], parts[b]) for a, b in zip(order[:-1], order[1:], strict=True)]
     doors.append(problem.home)
+    one = dataclasses.replace(problem.budget, workers=1)
     return [dataclasses.replace(problem, name=f"{problem.name}/region{n}", harvesters=problem.harvesters[parts[r]],
                                 requirement_j=np.asarray(problem.requirement_j)[parts[r]], start=doors[n],
-                                end=doors[n + 1], seed=problem.seed + n)
+                                end=doors[n + 1], seed=problem.seed + n, budget=one)
             for n, r in enumerate(order)]
 
 
@@ -89,16 +90,22 @@ def _plan_region(region: Problem) -> tuple[np.ndarray, np.ndarray]:
     return plan.anchors, plan.dwell_s
 
 
-def _workers(jobs: int) -> int:
-    """Worker processes for `jobs` independent regions: one per core, none inside a daemon (a Dask worker)."""
+def cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _workers(asked: int, jobs: int) -> int:
+    """Worker processes for `jobs` independent regions: as asked, at most one a job, none inside a
+    daemon process (a Dask worker's, which may not have children)."""
     if multiprocessing.current_process().daemon:
         return 1
-    return max(1, min(jobs, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+    return max(1, min(asked, jobs))
 
 
-def plan_regions(regions: list[Problem], workers: int | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each region's joint anchors and dwell, in region order, in parallel where there are cores."""
-    workers = _workers(len(regions)) if workers is None else workers
+def plan_regions(regions: list[Problem], workers: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each region's joint anchors and dwell, in region order, in `workers` processes side by side."""
+    workers = _workers(workers, len(regions))
     if workers <= 1:
         return [_plan_region(r) for r in regions]
     # Spawned, not forked: the caller may hold threads (a Zenoh session, a progress bar).
@@ -108,21 +115,26 @@ def plan_regions(regions: list[Problem], workers: int | None = None) -> list[tup
 
 def plan_decomposed(problem: Problem, *, size: int = REGION_SIZE, workers: int | None = None) -> Plan:
     """The joint plan of a large floor by regions of about `size` harvesters, stitched into one tour
-    and one dwell LP."""
+    and one dwell LP; in `workers` processes (default the budget's)."""
     t0 = time.perf_counter()
     regions = region_problems(problem, split_regions(problem, size))
+    workers = _workers(problem.budget.workers if workers is None else workers, len(regions))
     if problem.budget.time_limit_s is not None:
         # The time limit is the whole plan's: each region gets its share, and stitching the rest.
-        share = 0.8 * problem.budget.time_limit_s * max(1, _workers(len(regions))) / len(regions)
+        share = 0.8 * problem.budget.time_limit_s * workers / len(regions)
         regions = [dataclasses.replace(r, budget=dataclasses.replace(r.budget, time_limit_s=share)) for r in regions]
+    t1 = time.perf_counter()
     planned = plan_regions(regions, workers)
+    t2 = time.perf_counter()
     # Each region's route runs from its entry door to its exit door: chained, they make one tour,
     # which finish() improves (OR-Tools' descent from this order) under one dwell LP; then stops
-    # that a neighbour's power makes worth less than their travel are dropped.
+    # that a neighbour's power makes worth less than their travel are dropped, the order kept.
     stitched = finish(problem, "joint", np.vstack([a for a, _ in planned if len(a)]))
     remaining = None if problem.budget.time_limit_s is None else max(
         0.1, problem.budget.time_limit_s - (time.perf_counter() - t0))
     kept = sweep_drops(dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, time_limit_s=remaining)),
                        stitched.anchors)
-    return finish(problem, "joint", kept, t0=t0,
-                  extra={"regions": len(regions), "region_stops": [len(a) for a, _ in planned]})
+    t3 = time.perf_counter()
+    return finish(problem, "joint", kept, t0=t0, reorder=False,
+                  extra={"regions": len(regions), "region_stops": [len(a) for a, _ in planned], "workers": workers,
+                         "split_s": t1 - t0, "regions_s": t2 - t1, "stitch_s": t3 - t2})

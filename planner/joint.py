@@ -80,6 +80,7 @@ class _Search:
         self.cand_rate = self._truncate(rate)
         # Power columns of every point seen so far, candidates first.
         self.columns = {self._key(p): self.cand_rate[:, i, :] for i, p in enumerate(self.cands)}
+        self.covers = {key: column.max(axis=1) > 0 for key, column in self.columns.items()}
         self.start = np.asarray(problem.start, float)
         self.end = problem.home
         # Travel time is straight distance over speed unless rounds, obstacles or the kinematic model refine it.
@@ -102,29 +103,35 @@ class _Search:
     def _truncate(self, rate: np.ndarray) -> np.ndarray:
         return np.where(rate >= self.floor[:, None, None], rate, 0.0)
 
-    def rate_of(self, points: np.ndarray, keys: list[tuple] | None = None) -> np.ndarray:
-        """Normalised, truncated power table (K, S, N) for arbitrary anchor points."""
-        keys = keys or [self._key(p) for p in points]
+    def _ensure(self, points: np.ndarray, keys: list[tuple]) -> None:
+        """Compute and keep the normalised, truncated power columns of the points not seen yet."""
         new = [i for i, key in enumerate(keys) if key not in self.columns]
         if new:
             table = self.energy.power_table(self.problem.harvesters, points[new]) / self.req[:, None, None]
             table = self._truncate(table)
             for j, i in enumerate(new):
                 self.columns[keys[i]] = table[:, j, :]
+                self.covers[keys[i]] = table[:, j, :].max(axis=1) > 0
+
+    def rate_of(self, points: np.ndarray, keys: list[tuple] | None = None) -> np.ndarray:
+        """Normalised, truncated power table (K, S, N) for arbitrary anchor points."""
+        keys = keys or [self._key(p) for p in points]
+        self._ensure(points, keys)
         return np.stack([self.columns[key] for key in keys], axis=1)
 
-    def _pool_columns(self, keys: tuple, rate: np.ndarray) -> np.ndarray:
-        """The LP pool's columns for these anchors (keys and rate in the same order), added if new."""
-        if self.pool.columns > max(POOL_MIN, POOL_FACTOR * rate.shape[1] * rate.shape[2]):
+    def _pool_columns(self, keys: tuple) -> np.ndarray:
+        """The LP pool's columns for these anchors (their power columns known), added if new."""
+        n = self.problem.energy.codebook.size
+        if self.pool.columns > max(POOL_MIN, POOL_FACTOR * len(keys) * n):
             # The warm start pays for itself only while the pool stays small next to one LP.
             self.pool = DwellLp(len(self.req))
             self.pool_cols = {}
-        n = rate.shape[2]
-        new = [i for i, key in enumerate(keys) if key not in self.pool_cols]
+        new = [key for key in keys if key not in self.pool_cols]
         if new:
-            first = self.pool.add(rate[:, new, :].reshape(rate.shape[0], -1))[0]
-            for j, i in enumerate(new):
-                self.pool_cols[keys[i]] = np.arange(first + j * n, first + (j + 1) * n)
+            block = np.stack([self.columns[key] for key in new], axis=1)
+            first = self.pool.add(block.reshape(block.shape[0], -1))[0]
+            for j, key in enumerate(new):
+                self.pool_cols[key] = np.arange(first + j * n, first + (j + 1) * n)
         return np.concatenate([self.pool_cols[key] for key in keys])
 
     def set_key(self, points: np.ndarray) -> tuple:
@@ -151,12 +158,13 @@ class _Search:
         hit = self.lp_cache.get(key)
         if hit is None:
             self.evaluations += 1
-            rate = self.rate_of(points[order], list(key))
-            k, s, n = rate.shape
-            if np.any(rate.reshape(k, -1).max(axis=1, initial=0.0) <= 0):
+            self._ensure(points[order], list(key))
+            k, s, n = len(self.req), len(points), self.problem.energy.codebook.size
+            # Every harvester must get power from some anchor, or the LP has no solution.
+            if not s or not np.logical_or.reduce([self.covers[c] for c in key]).all():
                 hit = (float("inf"), np.zeros((s, n)), np.zeros(k))
             else:
-                columns = self._pool_columns(key, rate)  # may replace the pool: before the solve
+                columns = self._pool_columns(key)  # may replace the pool: before the solve
                 value, dwell, duals = self.pool.solve(columns)
                 hit = (value, dwell.reshape(s, n), duals)
             self.lp_cache[key] = hit
@@ -501,11 +509,13 @@ def _keep_kicking(search: _Search, best: _State) -> None:
 
 
 def finish(problem: Problem, scheme: str, anchors: np.ndarray, *, candidates: np.ndarray | None = None,
-           t0: float | None = None, extra: dict | None = None) -> Plan:
-    """Best order and exact (untruncated) dwell for a chosen anchor set, as a Plan."""
+           t0: float | None = None, extra: dict | None = None, reorder: bool = True) -> Plan:
+    """Best order (or, without `reorder`, the given one) and exact (untruncated) dwell for a chosen
+    anchor set, as a Plan."""
     anchors = np.asarray(anchors, float).reshape(-1, 2)
-    order, _ = solve_tour(tour_matrix(problem, anchors), list(range(1, len(anchors) + 1)))
-    anchors = anchors[np.array(order, dtype=int) - 1] if order else anchors
+    if reorder:
+        order, _ = solve_tour(tour_matrix(problem, anchors), list(range(1, len(anchors) + 1)))
+        anchors = anchors[np.array(order, dtype=int) - 1] if order else anchors
     table = problem.planning_energy.power_table(problem.harvesters, anchors)
     alloc = allocate(table, problem.requirement_j)
     # The LP meets requirements to its tolerance; stretch dwell so no harvester is a hair short.

@@ -17,6 +17,10 @@ class SearchBudget:
     kicks: int = 8
     moves_per_pass: int = 4
     time_limit_s: float | None = None
+    # Processes that plan a large floor's regions side by side (planner/decompose.py): the same plan
+    # with any number. 1 by default: worker processes re-import a script's __main__, so a library
+    # caller opts in (a script then needs its `if __name__ == "__main__":`); the CLI uses every core.
+    workers: int = 1
 
 
 @dataclass(frozen=True)

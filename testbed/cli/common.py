@@ -8,6 +8,7 @@ processes parse the same command line.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import textwrap
@@ -106,9 +107,11 @@ def check_scheme(name: str, *, testbed: bool) -> None:
 
 
 def plan_for(scenario: Scenario, problem: Problem, scheme: str) -> Plan:
-    """The plan of `scheme` for `problem`."""
+    """The plan of `scheme` for `problem`, a large floor's regions planned on every core."""
+    from planner.decompose import cores
     from planner.schemes import plan_scheme
 
+    problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=cores()))
     with planning_errors(scenario, scheme):
         return plan_scheme(scheme, problem, base_dir=Path.cwd())
 
