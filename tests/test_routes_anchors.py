@@ -88,3 +88,29 @@ def test_one_stop_start_is_the_centre_that_charges_quickest():
     (omni,) = [i for (i,) in singles if cands.kinds[i] == "chebyshev"]
     (beam,) = [i for (i,) in singles if cands.kinds[i] == "chebyshev-beam"]
     assert dwell(beam) < 0.8 * dwell(omni)
+
+
+def test_the_warm_started_lp_pool_gives_each_subset_the_cold_lp_s_optimum():
+    from planner.allocation import DwellLp, allocate_normalised
+
+    problem = random_scenario(20, 3).problem()
+    cands = candidate_anchors(problem).points
+    rate = problem.planning_energy.power_table(problem.harvesters, cands) / problem.requirement_j[:, None, None]
+    k, m, n = rate.shape
+    pool = DwellLp(k)
+    pool.add(rate.reshape(k, m * n))
+    rng = np.random.default_rng(5)
+    solved = 0
+    # Subsets one after another, each warm-started from the last basis: the same value as a fresh LP.
+    for _ in range(25):
+        chosen = np.sort(rng.choice(m, size=rng.integers(3, 12), replace=False))
+        cold = allocate_normalised(rate[:, chosen, :].reshape(k, -1), (len(chosen), n))
+        columns = (chosen[:, None] * n + np.arange(n)[None, :]).ravel()
+        value, dwell, duals = pool.solve(columns)
+        if not np.isfinite(cold.total_s):
+            assert not np.isfinite(value)
+            continue
+        solved += 1
+        assert value == pytest.approx(cold.total_s, rel=1e-7)
+        assert np.all(rate[:, chosen, :].reshape(k, -1) @ dwell >= 1.0 - 1e-7)
+    assert solved >= 5
