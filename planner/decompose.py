@@ -86,6 +86,9 @@ def region_problems(problem: Problem, parts: list[np.ndarray]) -> list[Problem]:
 
 
 def _plan_region(region: Problem) -> tuple[np.ndarray, np.ndarray]:
+    if region.motion.floor is not None:
+        # Fresh caches: the region's plan is then the same in any process, after any other region.
+        region = dataclasses.replace(region, motion=dataclasses.replace(region.motion, floor=region.motion.floor.fresh()))
     plan = plan_joint(region)
     return plan.anchors, plan.dwell_s
 

@@ -202,6 +202,19 @@ class FloorMap:
         else:
             self._between, self._previous = np.zeros((0, 0)), np.zeros((0, 0), int)
 
+    def __getstate__(self) -> dict:
+        # Sent to a worker process without what it has cached: the caches may be large, and rebuild.
+        state = dict(self.__dict__)
+        state.update(_cache={}, _ids={}, _known=np.full((0, 0), np.nan))
+        return state
+
+    def fresh(self) -> FloorMap:
+        """The same floor with empty caches (its graph shared): lengths then do not depend on what
+        was asked before, to the last bit."""
+        twin = object.__new__(FloorMap)
+        twin.__dict__.update(self.__getstate__())
+        return twin
+
     def _nodes(self) -> np.ndarray:
         """Corners of every grown outline that lie clear of the walls and of every other obstacle."""
         outlines = [ob.outline(self.margin_m * (1.0 + _NODE_SLACK) + _NODE_SLACK) for ob in self.obstacles]

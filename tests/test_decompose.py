@@ -16,7 +16,6 @@ from planner.plan import plan_from_json, plan_to_json
 from planner.route import held_karp, tour_cost
 from testbed.config.generate import random_scenario
 
-pytestmark = pytest.mark.unit
 
 
 def test_a_closed_tour_of_the_tour_matrix_costs_the_open_route_to_the_end():
@@ -61,6 +60,7 @@ def test_regions_partition_the_harvesters_without_cutting_a_cluster():
         assert np.allclose(a.home, b.start)
 
 
+@pytest.mark.process  # worker processes
 def test_a_decomposed_plan_is_feasible_and_the_same_in_one_process_or_two():
     problem = random_scenario(36, 4).problem()
     one = plan_decomposed(problem, size=12, workers=1)
@@ -70,4 +70,22 @@ def test_a_decomposed_plan_is_feasible_and_the_same_in_one_process_or_two():
     # Every stop the regions chose is in the plan unless the one LP over all of them left it idle.
     assert len(one.anchors) <= sum(one.extra["region_stops"])
     two = plan_decomposed(problem, size=12, workers=2)
+    assert np.array_equal(one.anchors, two.anchors) and np.array_equal(one.dwell_s, two.dwell_s)
+
+
+@pytest.mark.process  # worker processes
+def test_a_floor_with_obstacles_by_regions_is_feasible_clear_and_the_same_in_two_processes():
+    from testbed.config.layouts import generate
+    from testbed.config.scenario import loads
+
+    problem = loads(generate("warehouse", 24, seed=3), file="<warehouse 24>").problem()
+    one = plan_decomposed(problem, size=8, workers=1)
+    assert one.extra["regions"] >= 3
+    assert np.all(one.energy_j >= problem.requirement_j * (1 - 1e-9))
+    assert problem.anchor_is_allowed(one.anchors).all()
+    floor = problem.motion.floor
+    for leg in one.paths:  # every leg round the shelves, clear by the robot's radius
+        pts = np.asarray(leg)
+        assert floor.clear(pts[:-1], pts[1:]).all()
+    two = plan_decomposed(problem, size=8, workers=2)
     assert np.array_equal(one.anchors, two.anchors) and np.array_equal(one.dwell_s, two.dwell_s)
