@@ -1,19 +1,20 @@
 """Large floors planned by regions: cluster first, plan each region alone, stitch, improve globally.
 
 The joint search's cost grows steeply with the number of harvesters (its LPs have a row per
-harvester and its moves rank every candidate). A floor of thousands is therefore split: DBSCAN
-clusters (never cut) are grouped by weighted k-means into regions of about REGION_SIZE
-harvesters; each region is planned alone by the joint search, its tour closed at the region's own
-centre; the regions' anchors, taken together, already charge every harvester (each region's do
-its own, and a neighbour's power only adds). The regions are visited in the order of a tour over
-their centres, and each region's route runs from the door it is entered by (midway between its
-closest harvesters and the previous region's) to the door it is left by, so that what a stop
-costs inside a region is what it costs in the whole tour. Stitching chains those routes, improves
-the tour (OR-Tools from the chained order), allocates dwell by one LP over every
-anchor (power across a seam now counts, so stops near seams need less), and drops the stops that
-LP leaves without work. Regions are independent: they are planned in `SearchBudget.workers`
-processes side by side (the CLI uses every core), with the same result as in one (each region's
-search has its own seed and budget)."""
+harvester and its moves rank every candidate). A floor of hundreds or thousands is therefore
+split: DBSCAN clusters (never cut) are grouped by weighted k-means into regions of about
+REGION_SIZE harvesters, small enough for the search's densest start. The regions are visited in
+the order of a tour over their centres, and each region's route runs from the door it is entered
+by (midway between its closest harvesters and the previous region's) to the door it is left by, so
+that what a stop costs inside a region is what it costs in the whole tour. Each region is planned
+alone by the joint search; their stops together already charge every harvester (each region's its
+own, and a neighbour's power only adds). Stitching chains the regions' routes into one tour,
+improves it (OR-Tools' descent from the chained order, window by window on long tours), allocates
+dwell by one LP over every stop (power across a seam now counts, so stops near seams need less),
+and then tries dropping the most promising tenth of the stops one by one, keeping each drop that
+gains. Regions are independent: they are planned in `SearchBudget.workers` processes side by side
+(the CLI uses every core), with the same result as in one (each region's search has its own seed
+and budget, and a floor map with fresh caches)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,9 @@ from planner.route import solve_tour
 
 REGION_SIZE = 30  # harvesters per region, about: small enough for the search's densest start
 CLUSTER_EPS_M = 1.0  # the DBSCAN radius whose clusters a region never cuts
+# The stitched plan's stops whose drop is tried: the most promising tenth (at least 50). On 5,000
+# harvesters 11 of the 12 stops a sweep of all 1,671 drops were in its first 110 (BENCHMARKS.md).
+SWEEP_SHARE, SWEEP_MIN = 0.1, 50
 
 
 def split_regions(problem: Problem, size: int = REGION_SIZE) -> list[np.ndarray]:
@@ -136,7 +140,7 @@ def plan_decomposed(problem: Problem, *, size: int = REGION_SIZE, workers: int |
     remaining = None if problem.budget.time_limit_s is None else max(
         0.1, problem.budget.time_limit_s - (time.perf_counter() - t0))
     kept = sweep_drops(dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, time_limit_s=remaining)),
-                       stitched.anchors)
+                       stitched.anchors, max(SWEEP_MIN, math.ceil(SWEEP_SHARE * len(stitched.anchors))))
     t3 = time.perf_counter()
     return finish(problem, "joint", kept, t0=t0, reorder=False,
                   extra={"regions": len(regions), "region_stops": [len(a) for a, _ in planned], "workers": workers,

@@ -292,9 +292,10 @@ class _Search:
         floor = self.lp_floor(s)
         return [(np.delete(s.points, i, axis=0), floor) for i in self.drop_order(s)[:limit]]
 
-    def sweep_drops(self, s: _State) -> _State:
-        """One pass over every anchor, most promising first, dropping each whose removal gains."""
-        for key in [self._key(s.points[i]) for i in self.drop_order(s)]:
+    def sweep_drops(self, s: _State, tries: int | None = None) -> _State:
+        """One pass over the anchors (the `tries` most promising), most promising first, dropping each
+        whose removal gains."""
+        for key in [self._key(s.points[i]) for i in self.drop_order(s)[:tries]]:
             if len(s.points) <= 1:
                 break
             i = next(j for j, p in enumerate(s.points) if self._key(p) == key)
@@ -411,15 +412,15 @@ class _Search:
         return pts
 
 
-def sweep_drops(problem: Problem, anchors: np.ndarray) -> np.ndarray:
-    """Anchors (in tour order) made elsewhere, each dropped in turn where the rest then charge its
-    harvesters for less than its travel and dwell; within the budget's time limit, if any."""
+def sweep_drops(problem: Problem, anchors: np.ndarray, tries: int | None = None) -> np.ndarray:
+    """Anchors (in tour order) made elsewhere, each of the `tries` most promising dropped in turn where
+    the rest then charge its harvesters for less than its travel and dwell; within the budget's time limit."""
     limit = problem.budget.time_limit_s
     anchors = np.asarray(anchors, float).reshape(-1, 2)
     search = _Search(problem, Candidates(anchors, ("given",) * len(anchors), ()), relocate=False,
                      deadline=None if limit is None else time.monotonic() + limit)
     try:
-        search.sweep_drops(search.state(anchors))
+        search.sweep_drops(search.state(anchors), tries)
     except OutOfTime:
         pass
     assert search.best is not None

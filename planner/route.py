@@ -8,6 +8,9 @@ import numpy as np
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
 HELD_KARP_MAX = 12  # exact dynamic programming up to this many stops; OR-Tools beyond
+# Beyond this many stops OR-Tools' descent over the whole tour is slow (2 minutes at 1,700): the
+# tour is improved a window of this many stops at a time, each an open path between fixed ends.
+WINDOW = 300
 
 
 def tour_cost(times: np.ndarray, order: list[int]) -> float:
@@ -21,7 +24,53 @@ def solve_tour(times: np.ndarray, initial: list[int] | None = None) -> tuple[lis
     n = times.shape[0] - 1
     if n <= HELD_KARP_MAX:
         return held_karp(times)
+    if n > WINDOW and initial is not None:
+        order = windowed_tour(times, list(initial))
+        return order, tour_cost(times, order)
     return ortools_tour(times, initial)
+
+
+def windowed_tour(times: np.ndarray, order: list[int], window: int = WINDOW) -> list[int]:
+    """A long tour improved window by window (then again, the windows shifted by half): each window's
+    stops reordered by OR-Tools as an open path from the stop before it to the stop after it."""
+    order = list(order)
+    for offset in (0, window // 2):
+        for lo in range(offset, len(order), window):
+            hi = min(lo + window, len(order))
+            ends = (order[lo - 1] if lo > 0 else 0, order[hi] if hi < len(order) else 0)
+            order[lo:hi] = ortools_path(times, ends, order[lo:hi])
+    return order
+
+
+def ortools_path(times: np.ndarray, ends: tuple[int, int], middle: list[int]) -> list[int]:
+    """The nodes `middle` in the order OR-Tools' descent finds for the open path ends[0] -> ... -> ends[1],
+    starting from their given order (kept if nothing shorter is found)."""
+    nodes = [ends[0], *middle, ends[1]]
+    sub = np.asarray(times)[np.ix_(nodes, nodes)]
+    last = len(nodes) - 1
+    manager = pywrapcp.RoutingIndexManager(len(nodes), 1, [0], [last])
+    routing = pywrapcp.RoutingModel(manager)
+    ms = np.rint(sub * 1000.0).astype(np.int64).tolist()
+    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(ms))
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT
+    routing.CloseModelWithParameters(params)
+    start = routing.ReadAssignmentFromRoutes([list(range(1, last))], True)
+    solution = routing.SolveFromAssignmentWithParameters(start, params)
+    if solution is None:
+        return list(middle)
+    found, index = [], solution.Value(routing.NextVar(routing.Start(0)))
+    while not routing.IsEnd(index):
+        found.append(manager.IndexToNode(index))
+        index = solution.Value(routing.NextVar(index))
+
+    def cost(path: list[int]) -> float:
+        full = [0, *path, last]
+        return float(sub[full[:-1], full[1:]].sum())
+
+    given = list(range(1, last))
+    return [nodes[i] for i in (found if cost(found) < cost(given) else given)]
 
 
 @cache

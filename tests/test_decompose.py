@@ -17,7 +17,6 @@ from planner.route import held_karp, tour_cost
 from testbed.config.generate import random_scenario
 
 
-
 def test_a_closed_tour_of_the_tour_matrix_costs_the_open_route_to_the_end():
     problem = dataclasses.replace(random_scenario(8, 1).problem(), end=np.array([3.0, 0.5]))
     points = np.array([[1.0, 1.0], [2.5, 3.0], [0.8, 2.2], [3.1, 1.4]])

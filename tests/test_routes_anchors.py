@@ -114,3 +114,19 @@ def test_the_warm_started_lp_pool_gives_each_subset_the_cold_lp_s_optimum():
         assert value == pytest.approx(cold.total_s, rel=1e-7)
         assert np.all(rate[:, chosen, :].reshape(k, -1) @ dwell >= 1.0 - 1e-7)
     assert solved >= 5
+
+
+def test_a_long_tour_improved_window_by_window_keeps_every_stop_and_only_shortens():
+    from planner.route import windowed_tour
+
+    rng = np.random.default_rng(3)
+    # Stops along a line, each window's order scrambled: a good global shape, bad local order.
+    pts = np.vstack([[0.0, 0.0], np.column_stack([np.arange(1, 61) * 0.5, rng.uniform(-0.3, 0.3, 60)])])
+    times = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    given = [i for block in np.array_split(np.arange(1, 61), 6) for i in rng.permutation(block)]
+    better = windowed_tour(times, [int(i) for i in given], window=12)
+    assert sorted(better) == list(range(1, 61))
+    assert tour_cost(times, better) < 0.8 * tour_cost(times, given)
+    # From a good tour it never gets longer.
+    along = list(range(1, 61))
+    assert tour_cost(times, windowed_tour(times, along, window=12)) <= tour_cost(times, along)
