@@ -17,7 +17,7 @@ Run from the repository root:
 from __future__ import annotations
 
 import argparse
-import os
+import dataclasses
 import platform
 import time
 from pathlib import Path
@@ -26,6 +26,7 @@ import numpy as np
 
 from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.anchors import candidate_anchors
+from planner.decompose import cores
 from planner.joint import DECOMPOSE_ABOVE, plan_joint
 from planner.problem import Problem
 from testbed.config.generate import random_scenario
@@ -43,11 +44,13 @@ def problem_of(layout: str, harvesters: int, seed: int) -> Problem:
 def measure(layout: str, harvesters: int, seed: int, whole: bool) -> dict:
     """One row: the default joint plan, and the search in one piece if asked."""
     problem = problem_of(layout, harvesters, seed)
+    # As `wetbed plan` plans: a large floor's regions on every core.
+    problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=cores()))
     t0 = time.perf_counter()
     plan = plan_joint(problem)
     row = {"layout": layout, "harvesters": harvesters, "seed": seed, "obstacles": len(problem.obstacles),
            "regions": plan.extra.get("regions", 1), "stops": len(plan.anchors), "planned_s": plan.total_s,
-           "solve_s": time.perf_counter() - t0, "cores": len(os.sched_getaffinity(0))}
+           "solve_s": time.perf_counter() - t0, "cores": cores()}
     if whole and harvesters > DECOMPOSE_ABOVE:
         t0 = time.perf_counter()
         one = plan_joint(problem, candidate_anchors(problem))  # given candidates: never decomposed
@@ -115,7 +118,7 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=None, metavar="PNG", help="draw the log-log figure")
     add_rows_option(parser)
     args = parser.parse_args()
-    print(f"machine: {platform.machine()}, {len(os.sched_getaffinity(0))} cores, python {platform.python_version()}")
+    print(f"machine: {platform.machine()}, {cores()} cores, python {platform.python_version()}")
     rows = load_rows(args.rows)
     for layout in args.layouts:
         for k in args.sizes:
