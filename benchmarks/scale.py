@@ -110,7 +110,8 @@ def figure(rows: list[dict], path: Path) -> None:
 def main() -> None:
     """Run the sizes asked for (resuming from --rows), then print the table."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sizes", type=int, nargs="+", default=[20, 50, 100, 200, 500, 1000, 2000, 5000])
+    parser.add_argument("--sizes", type=int, nargs="*", default=[20, 50, 100, 200, 500, 1000, 2000, 5000],
+                        help="harvesters per floor (none: only the table and figure of --rows)")
     parser.add_argument("--layouts", nargs="+", default=["clustered", "warehouse"], choices=["clustered", "warehouse"])
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--whole-max", type=int, default=500,
