@@ -139,7 +139,7 @@ class _Search:
         return tuple(sorted(self._key(p) for p in points))
 
     def tour_time(self, points: np.ndarray) -> float:
-        """Time of the closed tour start -> points (in order) -> start."""
+        """Time of the route start -> points (in order) -> end (the start, unless the problem has an end)."""
         if not self.plain_motion:
             return tour_cost(self.times(points), list(range(1, len(points) + 1)))
         path = np.vstack([self.start, points, self.end])
