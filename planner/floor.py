@@ -362,6 +362,7 @@ class _Cores:
         cores = [ob.core_array() for ob in polygons]
         self.a = np.concatenate(cores) if cores else np.zeros((0, 2))
         self.b = np.concatenate([np.roll(c, -1, axis=0) for c in cores]) if cores else np.zeros((0, 2))
+        self.d = self.b - self.a
         self.first = np.cumsum([0] + [len(c) for c in cores[:-1]]).astype(np.intp)
         self.polygon_radius = np.array([ob.radius_m for ob in polygons])
         self.centres = np.array([ob.core[0] for ob in discs], float).reshape(-1, 2)
@@ -375,7 +376,7 @@ class _Cores:
             p = pts[r:r + rows]
             if len(self.a):
                 edge = np.minimum.reduceat(_point_segment(p[:, None, :], self.a[None], self.b[None]), self.first, axis=1)
-                d = self.b - self.a
+                d = self.d
                 cross = d[None, :, 0] * (p[:, None, 1] - self.a[None, :, 1]) - d[None, :, 1] * (p[:, None, 0] - self.a[None, :, 0])
                 inside = np.logical_and.reduceat(cross >= 0.0, self.first, axis=1)
                 signed = np.where(inside, -edge, edge) - self.polygon_radius[None, :]

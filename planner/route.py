@@ -48,29 +48,40 @@ def ortools_path(times: np.ndarray, ends: tuple[int, int], middle: list[int]) ->
     nodes = [ends[0], *middle, ends[1]]
     sub = np.asarray(times)[np.ix_(nodes, nodes)]
     last = len(nodes) - 1
-    manager = pywrapcp.RoutingIndexManager(len(nodes), 1, [0], [last])
-    routing = pywrapcp.RoutingModel(manager)
-    ms = np.rint(sub * 1000.0).astype(np.int64).tolist()
-    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(ms))
-    params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT
-    routing.CloseModelWithParameters(params)
-    start = routing.ReadAssignmentFromRoutes([list(range(1, last))], True)
-    solution = routing.SolveFromAssignmentWithParameters(start, params)
-    if solution is None:
-        return list(middle)
-    found, index = [], solution.Value(routing.NextVar(routing.Start(0)))
-    while not routing.IsEnd(index):
-        found.append(manager.IndexToNode(index))
-        index = solution.Value(routing.NextVar(index))
+    given = list(range(1, last))
+    found = _routing_descent(sub, 0, last, given)
 
     def cost(path: list[int]) -> float:
         full = [0, *path, last]
         return float(sub[full[:-1], full[1:]].sum())
 
-    given = list(range(1, last))
-    return [nodes[i] for i in (found if cost(found) < cost(given) else given)]
+    return [nodes[i] for i in (found if found is not None and cost(found) < cost(given) else given)]
+
+
+def _routing_descent(times: np.ndarray, start: int, end: int, initial: list[int] | None) -> list[int] | None:
+    """The nodes between `start` and `end` in the order of OR-Tools' routing solver (cheapest arc, then
+    greedy descent: deterministic), from `initial` if given; None if it finds no route."""
+    manager = pywrapcp.RoutingIndexManager(times.shape[0], 1, [start], [end])
+    routing = pywrapcp.RoutingModel(manager)
+    # Integer milliseconds: the routing solver works on integer arc costs.
+    ms = np.rint(np.asarray(times) * 1000.0).astype(np.int64).tolist()
+    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(ms))
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT
+    if initial is not None:
+        routing.CloseModelWithParameters(params)
+        solution = routing.SolveFromAssignmentWithParameters(routing.ReadAssignmentFromRoutes([list(initial)], True),
+                                                             params)
+    else:
+        solution = routing.SolveWithParameters(params)
+    if solution is None:
+        return None
+    order, index = [], solution.Value(routing.NextVar(routing.Start(0)))
+    while not routing.IsEnd(index):
+        order.append(manager.IndexToNode(index))
+        index = solution.Value(routing.NextVar(index))
+    return order
 
 
 @cache
@@ -114,28 +125,8 @@ def held_karp(times: np.ndarray) -> tuple[list[int], float]:
 
 def ortools_tour(times: np.ndarray, initial: list[int] | None = None) -> tuple[list[int], float]:
     """Closed tour by OR-Tools' routing solver: cheapest arc, then greedy descent (deterministic)."""
-    size = times.shape[0]
-    manager = pywrapcp.RoutingIndexManager(size, 1, 0)
-    routing = pywrapcp.RoutingModel(manager)
-    # Integer milliseconds: the routing solver works on integer arc costs.
-    ms = np.rint(np.asarray(times) * 1000.0).astype(np.int64).tolist()
-    callback = routing.RegisterTransitMatrix(ms)
-    routing.SetArcCostEvaluatorOfAllVehicles(callback)
-    params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT
-    if initial is not None:
-        routing.CloseModelWithParameters(params)
-        start = routing.ReadAssignmentFromRoutes([list(initial)], True)
-        solution = routing.SolveFromAssignmentWithParameters(start, params)
-    else:
-        solution = routing.SolveWithParameters(params)
-    index = routing.Start(0)
-    order = []
-    index = solution.Value(routing.NextVar(index))
-    while not routing.IsEnd(index):
-        order.append(manager.IndexToNode(index))
-        index = solution.Value(routing.NextVar(index))
+    order = _routing_descent(np.asarray(times), 0, 0, initial)
+    assert order is not None  # a complete graph always has a tour
     order_cost = tour_cost(times, order)
     if initial is not None and tour_cost(times, list(initial)) < order_cost:
         return list(initial), tour_cost(times, list(initial))
