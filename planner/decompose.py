@@ -11,7 +11,7 @@ alone by the joint search; their stops together already charge every harvester (
 own, and a neighbour's power only adds). Stitching chains the regions' routes into one tour,
 improves it (OR-Tools' descent from the chained order, window by window on long tours), allocates
 dwell by one LP over every stop (power across a seam now counts, so stops near seams need less),
-and then tries dropping the most promising tenth of the stops one by one, keeping each drop that
+and then tries dropping the most promising tenth of the stops (at least 200) one by one, keeping each drop that
 gains. Regions are independent: they are planned in `SearchBudget.workers` processes side by side
 (the CLI uses every core), with the same result as in one (each region's search has its own seed
 and budget, and a floor map with fresh caches)."""
@@ -37,9 +37,10 @@ from planner.route import solve_tour
 
 REGION_SIZE = 30  # harvesters per region, about: small enough for the search's densest start
 CLUSTER_EPS_M = 1.0  # the DBSCAN radius whose clusters a region never cuts
-# The stitched plan's stops whose drop is tried: the most promising tenth (at least 50). On 5,000
+# The stitched plan's stops whose drop is tried: the most promising tenth, at least 200 (all of them
+# on a floor of a few hundred harvesters: on `large`, 50 tries left 12 good drops undone). On 5,000
 # harvesters 11 of the 12 stops a sweep of all 1,671 drops were in its first 110 (BENCHMARKS.md).
-SWEEP_SHARE, SWEEP_MIN = 0.1, 50
+SWEEP_SHARE, SWEEP_MIN = 0.1, 200
 
 
 def split_regions(problem: Problem, size: int = REGION_SIZE) -> list[np.ndarray]:
