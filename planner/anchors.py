@@ -16,6 +16,8 @@ from planner.problem import Problem
 POLYGON_SIDES = 64
 EDGE_SLACK_DEG = 0.05
 MAX_GRID_POINTS = 1500
+# Rings round a point that cannot be an anchor are tested this many at a time (nearest first).
+RING_BLOCK = 8
 _DIRECTIONS = np.stack(
     [np.cos(np.linspace(0, 2 * np.pi, POLYGON_SIDES, endpoint=False)),
      np.sin(np.linspace(0, 2 * np.pi, POLYGON_SIDES, endpoint=False))], axis=1)
@@ -130,8 +132,9 @@ def repair_anchor(problem: Problem, point: np.ndarray, rounds: int = 12) -> np.n
     angles = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
     ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     origin = np.asarray(point, float)
-    for radius in np.arange(0.05, max(problem.area_m), 0.05):
-        around = origin + radius * ring
+    radii = np.arange(0.05, max(problem.area_m), 0.05)
+    for first in range(0, len(radii), RING_BLOCK):
+        around = (origin + radii[first:first + RING_BLOCK, None, None] * ring[None]).reshape(-1, 2)
         ok = problem.anchor_is_allowed(around)
         if ok.any():
             return around[np.argmax(ok)]

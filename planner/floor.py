@@ -145,10 +145,12 @@ def _unit_normal(edge: np.ndarray) -> np.ndarray:
 
 def _point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points p to segments a-b, broadcasting over leading axes."""
-    d = b - a
-    length2 = np.sum(d * d, axis=-1)
-    t = np.clip(np.sum((p - a) * d, axis=-1) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[..., None] * d), axis=-1)
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    px, py = p[..., 0] - a[..., 0], p[..., 1] - a[..., 1]
+    length2 = dx * dx + dy * dy
+    t = np.clip((px * dx + py * dy) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+    ex, ey = px - t * dx, py - t * dy
+    return np.sqrt(ex * ex + ey * ey)
 
 
 def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -189,6 +191,7 @@ class FloorMap:
         # Lengths already computed, by point ids: a dense matrix (NaN unknown), grown as points come.
         self._ids: dict[Vec, int] = {}
         self._known = np.full((0, 0), np.nan)
+        self._point_distance = np.full(0, np.nan)
         count = len(self.nodes)
         i, j = np.triu_indices(count, 1)
         seen = self._clear(self.nodes[i], self.nodes[j], self._node_distance[i], self._node_distance[j])
@@ -205,7 +208,7 @@ class FloorMap:
     def __getstate__(self) -> dict:
         # Sent to a worker process without what it has cached: the caches may be large, and rebuild.
         state = dict(self.__dict__)
-        state.update(_cache={}, _ids={}, _known=np.full((0, 0), np.nan))
+        state.update(_cache={}, _ids={}, _known=np.full((0, 0), np.nan), _point_distance=np.full(0, np.nan))
         return state
 
     def fresh(self) -> FloorMap:
@@ -237,17 +240,7 @@ class FloorMap:
     def _clear(self, a: np.ndarray, b: np.ndarray, da: np.ndarray, db: np.ndarray) -> np.ndarray:
         """Whether each segment a-b keeps clear (see the module's docstring); da, db: the ends' distances."""
         floor = np.minimum(self.margin_m, np.minimum(da, db)) - _TOL
-        ok = np.ones(len(a), bool)
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-        for ob in self.obstacles:
-            grow = ob.radius_m + self.margin_m
-            core = ob.core_array()
-            # Only segments whose box comes near the obstacle's box can come near the obstacle.
-            near = ok & np.all(lo <= core.max(axis=0) + grow, axis=1) & np.all(hi >= core.min(axis=0) - grow, axis=1)
-            if near.any():
-                idx = np.nonzero(near)[0]
-                ok[idx] = segment_distance(a[idx], b[idx], ob) - ob.radius_m >= floor[idx]
-        return ok
+        return self._cores.segment_clearance(a, b) >= floor
 
     def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Whether each straight segment a-b ((S, 2) each, or two points) keeps clear of the obstacles."""
@@ -297,7 +290,7 @@ class FloorMap:
             out[np.ix_(ok_a, ok_b)] = self._known[np.ix_(ia[ok_a], ib[ok_b])]
         ii, jj = np.nonzero(np.isnan(out))
         if len(ii):
-            seen = self._clear(a[ii], b[jj], self.distance(a)[ii], self.distance(b)[jj])
+            seen = self._clear(a[ii], b[jj], self._distances(a, ia)[ii], self._distances(b, ib)[jj])
             got = np.where(seen, direct[ii, jj], np.inf)
             if len(self.nodes) and not seen.all():
                 _, reach = self._rows(a[ii[~seen]])
@@ -307,6 +300,16 @@ class FloorMap:
             keep = (ia[ii] >= 0) & (ib[jj] >= 0)
             self._known[ia[ii][keep], ib[jj][keep]] = got[keep]
             self._known[ib[jj][keep], ia[ii][keep]] = got[keep]
+        return out
+
+    def _distances(self, points: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """distance(points), kept by point id (ids from _index; -1 computes)."""
+        out = self._point_distance[np.maximum(ids, 0)]
+        todo = (ids < 0) | np.isnan(out)
+        if todo.any():
+            out[todo] = self.distance(points[todo])
+            keep = todo & (ids >= 0)
+            self._point_distance[ids[keep]] = out[keep]
         return out
 
     def _index(self, points: np.ndarray) -> np.ndarray:
@@ -325,6 +328,7 @@ class FloorMap:
             grown = np.full((min(LENGTH_CACHE_POINTS, max(256, 2 * len(self._ids))),) * 2, np.nan)
             grown[:size, :size] = self._known
             self._known = grown
+            self._point_distance = np.concatenate([self._point_distance, np.full(len(grown) - size, np.nan)])
         return ids
 
     def path(self, a: Vec | np.ndarray, b: Vec | np.ndarray) -> list[Vec]:
@@ -348,9 +352,19 @@ class FloorMap:
         """For each pair (origins[i], targets[i]), the path's last point before its target: (P, 2)."""
         a = np.asarray(origins, float).reshape(-1, 2)
         b = np.asarray(targets, float).reshape(-1, 2)
-        if not self.obstacles:
-            return a.copy()
-        return np.array([self.path(p, q)[-2] for p, q in zip(a, b, strict=True)]).reshape(-1, 2)
+        out = a.copy()
+        if not self.obstacles or not len(self.nodes):
+            return out
+        blocked = np.nonzero(~self.clear(a, b))[0]
+        if len(blocked):
+            # The last turn is the node whose path from the origin plus its sight of the target is least.
+            _, reach = self._rows(a[blocked])
+            sight, _ = self._rows(b[blocked])
+            total = reach + sight
+            last = np.argmin(total, axis=1)
+            found = np.isfinite(total[np.arange(len(last)), last])
+            out[blocked[found]] = self.nodes[last[found]]
+        return out
 
 
 class _Cores:
@@ -367,6 +381,29 @@ class _Cores:
         self.polygon_radius = np.array([ob.radius_m for ob in polygons])
         self.centres = np.array([ob.core[0] for ob in discs], float).reshape(-1, 2)
         self.disc_radius = np.array([ob.radius_m for ob in discs])
+
+    def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Least distance from each segment a-b ((S, 2) each) to any body's surface (0 where a core is
+        touched, minus the radius): (S,)."""
+        out = np.full(len(a), np.inf)
+        rows = max(1, _BLOCK // max(1, 4 * (len(self.a) + len(self.centres))))
+        for r in range(0, len(a), rows):
+            sa, sb = a[r:r + rows, None, :], b[r:r + rows, None, :]
+            if len(self.a):
+                c, e = self.a[None], self.b[None]
+                # An edge's end is the next edge's start: three distances cover all four.
+                d = np.minimum(np.minimum(_point_segment(sa, c, e), _point_segment(sb, c, e)),
+                               _point_segment(c, sa, sb))
+                ca, cb = _cross(c, e, sa), _cross(c, e, sb)
+                crosses = (_cross(sa, sb, c) * _cross(sa, sb, e) < 0.0) & (ca * cb < 0.0)
+                inside = np.logical_and.reduceat(ca >= 0.0, self.first, axis=1)
+                touched = inside | np.logical_or.reduceat(crosses, self.first, axis=1)
+                gap = np.where(touched, 0.0, np.minimum.reduceat(d, self.first, axis=1)) - self.polygon_radius[None]
+                out[r:r + rows] = gap.min(axis=1)
+            if len(self.centres):
+                disc = _point_segment(self.centres[None], sa, sb) - self.disc_radius[None]
+                out[r:r + rows] = np.minimum(out[r:r + rows], disc.min(axis=1))
+        return out
 
     def distance(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point (P, 2) to the nearest body's surface, negative inside: (P,)."""
