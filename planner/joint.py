@@ -1,14 +1,15 @@
 """Joint anchor selection, route and dwell: iterated local search around route + allocation.
 
-Drop, add and swap moves over the candidate anchors, ranked by the LP's reduced costs and
-travel estimates so that only promising ones are solved (and skipped when the LP's dual bound
-shows they cannot gain), descend from several starts (each DBSCAN radius's K-Chebyshev
-anchors, one stop for all, a stop beside each harvester). The best local optima are then
-polished: kicks (shakes to nearby candidates, or drop-and-add) from the best make it an
-iterated local search; deep drops re-search without one anchor; finally relocation (L-BFGS-B
-on the gradient the LP's duals give) moves anchors off the candidate list to where motion and
-charging balance. Every random choice comes from the problem's seed and every budget is a
-count, so a seed fixes the plan."""
+Drop, add and swap moves over the candidate anchors, and splits (a second stop 10-25 cm beside a
+stop, whose beams' edges fall elsewhere), ranked by the LP's reduced costs and travel estimates so
+that only promising ones are solved (and skipped when the LP's dual bound shows they cannot gain),
+descend from several starts (each DBSCAN radius's K-Chebyshev anchors, one stop for all, a stop
+beside each harvester). The best local optima are then polished: kicks (shakes to nearby
+candidates, or drop-and-add) from the best make it an iterated local search; deep drops re-search
+the best without one anchor; relocation (L-BFGS-B on the gradient the LP's duals give) moves
+anchors off the candidate list to where motion and charging balance; last, a compass search steps
+each anchor across the beams' edges, which gradients do not see. Every random choice comes from
+the problem's seed and every budget is a count, so a seed fixes the plan."""
 
 from __future__ import annotations
 
@@ -45,6 +46,15 @@ GAIN = 1e-4
 # Floors with more harvesters than this are planned by regions (planner/decompose.py): the search
 # in one piece slows steeply with size, and its regions' plans are no worse (BENCHMARKS.md).
 DECOMPOSE_ABOVE = 150
+DEEP_ELITE = 1  # deep drops polish the best local optimum only (the second gained little for its LPs)
+# A split puts a second stop this far from a stop, in 8 directions: beams whose edges fall elsewhere,
+# which the candidates' spacing cannot offer (BENCHMARKS.md, the quality table).
+SPLIT_RADII_M = (0.1, 0.25)
+_ANGLES = np.arange(8) * np.pi / 4
+_DIRECTIONS = np.column_stack([np.cos(_ANGLES), np.sin(_ANGLES)])
+SPLIT_OFFSETS = np.concatenate([r * _DIRECTIONS for r in SPLIT_RADII_M])
+# The last polish steps each anchor this far in 8 directions, in turn, the steps halving.
+COMPASS_STEPS_M = (0.2, 0.1, 0.05)
 
 
 class OutOfTime(Exception):
@@ -270,6 +280,22 @@ class _Search:
                     break
         return s2 if s2.cost < s.cost * (1 - GAIN) else s
 
+    def compass(self, s: _State) -> _State:
+        """Pattern search: each anchor stepped in 8 directions, steps halving, while one gains; beam
+        edges make the cost a staircase that gradients do not see."""
+        for step in COMPASS_STEPS_M:
+            for i in range(len(s.points)):
+                for offset in step * _DIRECTIONS:
+                    pts = s.points.copy()
+                    q = pts[i] + offset
+                    if not self.problem.anchor_is_allowed(q)[0]:
+                        continue
+                    pts[i] = q
+                    cand = self.state(pts)
+                    if cand.cost < s.cost * (1 - GAIN):
+                        s = cand
+        return s
+
     def _projected(self, points: np.ndarray) -> np.ndarray | None:
         ok = self.problem.anchor_is_allowed(points)
         if ok.all():
@@ -322,6 +348,24 @@ class _Search:
         return [(np.insert(s.points, pos[j], self.cands[useful[j]], axis=0), self.lp_floor(s, rc[useful[j]]))
                 for j in best]
 
+    def splits(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
+        """A point just beside a stop inserted after it: the same place with other beam edges."""
+        pts = (s.points[:, None, :] + SPLIT_OFFSETS[None]).reshape(-1, 2)
+        owner = np.repeat(np.arange(len(s.points)), len(SPLIT_OFFSETS))
+        ok = self.problem.anchor_is_allowed(pts)
+        pts, owner = pts[ok], owner[ok]
+        if not len(pts):
+            return []
+        rate = self.rate_of(pts)
+        rc = 1.0 - np.einsum("kmn,k->mn", rate, s.duals).max(axis=1)
+        scale = s.dwell.sum() / max(1, np.count_nonzero(s.dwell > 0))
+        # The detour there and back, straight: dearer estimates (around obstacles, with the
+        # kinematic model's legs) ranked no better in the quality set and cost more LPs.
+        travel = 2.0 * np.linalg.norm(pts - s.points[owner], axis=1) / self.problem.motion.velocity_mps
+        score = travel + rc * scale
+        best = [j for j in np.argsort(score, kind="stable")[:limit] if rc[j] < -1e-9]
+        return [(np.insert(s.points, owner[j] + 1, pts[j], axis=0), self.lp_floor(s, rc[j])) for j in best]
+
     def swaps(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
         """An anchor replaced in place by a candidate, ranked by travel change + LP promise."""
         rc = self.reduced_costs(s)
@@ -332,7 +376,7 @@ class _Search:
         scored: tuple[list, list] = ([], [])
         for i in range(len(s.points)):
             here = self.times(nodes[i:i + 3])
-            travel = to_cand[i] + from_cand[:, i + 2] - here[0, 1] - here[1, 2]
+            travel = to_cand[i] + from_cand[:, i + 2] - here[1, 2] - here[2, 3]
             # Two estimates of the LP's change: the reduced cost times the dwell moved, and the
             # time the candidate needs to deliver what anchor i delivered (its best beam).
             delivered = rate[:, i, :] @ s.dwell[i]
@@ -372,7 +416,7 @@ class _Search:
     def _first_improvement(self, s: _State, limit: int) -> _State | None:
         # Moves are evaluated in the order they keep (drop, cheapest insertion, in place).
         threshold = s.cost * (1 - GAIN)
-        for kind in (self.drops, self.additions, self.swaps):
+        for kind in (self.drops, self.additions, self.splits, self.swaps):
             for pts, floor in kind(s, limit):
                 # A move whose tour plus LP lower bound cannot gain is not worth its LP.
                 tour = self.tour_time(pts)
@@ -479,9 +523,9 @@ def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State
     for s in starts[:STARTS]:
         s = search.descend(s, budget.moves_per_pass)
         optima.setdefault(search.set_key(s.points), s)
-    # Deep drops and relocation polish a few of the best local optima, not only the best:
+    # Relocation polishes a few of the best local optima, not only the best:
     # relocation gains more on some plans than on others, and so reorders them. Kicks, the
-    # dearest part, start from the best alone.
+    # dearest part, and deep drops start from the best alone.
     elite = sorted(optima.values(), key=lambda s: s.cost)[:ELITE]
     finals = []
     for rank, best in enumerate(elite):
@@ -491,13 +535,14 @@ def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State
                 best = s
         # Deep drops: an anchor removed and the rest searched again, which escapes optima where
         # one stop fewer only pays once the others have moved.
-        for pts, _ in search.drops(best, budget.moves_per_pass):
+        for pts, _ in search.drops(best, budget.moves_per_pass if rank < DEEP_ELITE else 0):
             s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass)
             if s.cost < best.cost - 1e-9:
                 best = s
         # Relocation is dear (an LP per step): it polishes the elite, not every selection.
         finals.append(search.descend(best, budget.moves_per_pass, relocate=True))
-    return min(finals, key=lambda s: s.cost)
+    # Last, the staircase the beams' edges make, which relocation's gradients do not see.
+    return search.compass(min(finals, key=lambda s: s.cost))
 
 
 def _keep_kicking(search: _Search, best: _State) -> None:
@@ -506,7 +551,7 @@ def _keep_kicking(search: _Search, best: _State) -> None:
     while True:
         s = search.descend(search.state(search.kick(best), reorder=True), moves)
         if s.cost < best.cost * (1 - GAIN):
-            best = search.descend(s, moves, relocate=True)
+            best = search.compass(search.descend(s, moves, relocate=True))
 
 
 def finish(problem: Problem, scheme: str, anchors: np.ndarray, *, candidates: np.ndarray | None = None,

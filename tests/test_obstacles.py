@@ -126,11 +126,12 @@ def test_every_scheme_routes_round_the_obstacles_and_prices_its_paths(scheme):
     assert blocked.any() or scheme != "visit-each"
 
 
-def test_a_wall_across_the_floor_makes_the_planned_tour_longer():
+def test_a_wall_across_the_floor_makes_the_planned_mission_longer():
     open_floor = scenario_from_dict(small_scenario("open", seed=1, noncooperative=0))
     walled_floor = scenario_from_dict(walled())
     free, blocked = (plan_scheme("joint", s.problem()) for s in (open_floor, walled_floor))
-    assert blocked.motion_s > free.motion_s
+    # Around the wall, or charging from where it does not stand in the way: either way it costs.
+    assert blocked.total_s > free.total_s
 
 
 def test_agents_know_the_obstacles_and_robots_start_off_them():
