@@ -36,6 +36,8 @@ from planner.problem import Problem
 from planner.route import solve_tour
 
 REGION_SIZE = 30  # harvesters per region, about: small enough for the search's densest start
+# A region plans around the obstacles that come within this of its harvesters and doors.
+OBSTACLE_REACH_M = 4.0
 CLUSTER_EPS_M = 1.0  # the DBSCAN radius whose clusters a region never cuts
 # The stitched plan's stops whose drop is tried: the most promising tenth, at least 200 (all of them
 # on a floor of a few hundred harvesters: on `large`, 50 tries left 12 good drops undone). On 5,000
@@ -91,11 +93,26 @@ def region_problems(problem: Problem, parts: list[np.ndarray]) -> list[Problem]:
 
 
 def _plan_region(region: Problem) -> tuple[np.ndarray, np.ndarray]:
-    if region.motion.floor is not None:
-        # Fresh caches: the region's plan is then the same in any process, after any other region.
-        region = dataclasses.replace(region, motion=dataclasses.replace(region.motion, floor=region.motion.floor.fresh()))
+    whole = region.motion.floor
+    if whole is not None:
+        # Only the obstacles near the region's harvesters and doors: paths there rarely go farther,
+        # and each obstacle more slows every path. A new map also has fresh caches, so the region's
+        # plan is the same in any process, after any other region.
+        ends = np.vstack([region.harvesters, region.start, region.home])
+        near = whole.near(ends.min(axis=0) - OBSTACLE_REACH_M, ends.max(axis=0) + OBSTACLE_REACH_M)
+        region = dataclasses.replace(region, obstacles=near.obstacles,
+                                     motion=dataclasses.replace(region.motion, floor=near))
     plan = plan_joint(region)
-    return plan.anchors, plan.dwell_s
+    anchors = plan.anchors
+    if whole is not None:
+        # An anchor the region's map allows may stand in an obstacle it left out.
+        full = dataclasses.replace(region, obstacles=whole.obstacles,
+                                   motion=dataclasses.replace(region.motion, floor=whole))
+        bad = ~full.anchor_is_allowed(anchors)
+        for i in np.nonzero(bad)[0]:
+            moved = repair_anchor(full, anchors[i])
+            anchors[i] = anchors[i] if moved is None else moved
+    return anchors, plan.dwell_s
 
 
 def cores() -> int:

@@ -218,6 +218,13 @@ class FloorMap:
         twin.__dict__.update(self.__getstate__())
         return twin
 
+    def near(self, lo: np.ndarray, hi: np.ndarray) -> FloorMap:
+        """The same floor with only the obstacles that come within the box lo-hi (for a part of a
+        large floor whose paths stay near it), with empty caches."""
+        kept = [ob for ob in self.obstacles
+                if np.all(ob.core_array().min(axis=0) - ob.radius_m <= hi) and np.all(ob.core_array().max(axis=0) + ob.radius_m >= lo)]
+        return FloorMap(self.size_m, kept, self.margin_m, self.wall_m)
+
     def _nodes(self) -> np.ndarray:
         """Corners of every grown outline that lie clear of the walls and of every other obstacle."""
         outlines = [ob.outline(self.margin_m * (1.0 + _NODE_SLACK) + _NODE_SLACK) for ob in self.obstacles]
@@ -290,17 +297,37 @@ class FloorMap:
             out[np.ix_(ok_a, ok_b)] = self._known[np.ix_(ia[ok_a], ib[ok_b])]
         ii, jj = np.nonzero(np.isnan(out))
         if len(ii):
-            seen = self._clear(a[ii], b[jj], self._distances(a, ia)[ii], self._distances(b, ib)[jj])
-            got = np.where(seen, direct[ii, jj], np.inf)
-            if len(self.nodes) and not seen.all():
-                _, reach = self._rows(a[ii[~seen]])
-                sight, _ = self._rows(b[jj[~seen]])
-                got[~seen] = np.min(reach + sight, axis=1)
-            out[ii, jj] = got
-            keep = (ia[ii] >= 0) & (ib[jj] >= 0)
-            self._known[ia[ii][keep], ib[jj][keep]] = got[keep]
-            self._known[ib[jj][keep], ia[ii][keep]] = got[keep]
+            out[ii, jj] = self._solve(a[ii], b[jj], ia[ii], ib[jj], direct[ii, jj])
         return out
+
+    def pair_lengths(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Shortest-path length from each origin (P, 2) to the target of the same row (P, 2): (P,)."""
+        a = np.asarray(origins, float).reshape(-1, 2)
+        b = np.asarray(targets, float).reshape(-1, 2)
+        direct = np.linalg.norm(a - b, axis=-1)
+        if not self.obstacles:
+            return direct
+        ia, ib = self._index(a), self._index(b)
+        out = np.full(direct.shape, np.nan)
+        ok = (ia >= 0) & (ib >= 0)
+        out[ok] = self._known[ia[ok], ib[ok]]
+        todo = np.nonzero(np.isnan(out))[0]
+        if len(todo):
+            out[todo] = self._solve(a[todo], b[todo], ia[todo], ib[todo], direct[todo])
+        return out
+
+    def _solve(self, a: np.ndarray, b: np.ndarray, ia: np.ndarray, ib: np.ndarray, direct: np.ndarray) -> np.ndarray:
+        """Path lengths of the pairs a[i]-b[i] (ids ia, ib; direct: their straight lengths), then kept."""
+        seen = self._clear(a, b, self._distances(a, ia), self._distances(b, ib))
+        got = np.where(seen, direct, np.inf)
+        if len(self.nodes) and not seen.all():
+            _, reach = self._rows(a[~seen])
+            sight, _ = self._rows(b[~seen])
+            got[~seen] = np.min(reach + sight, axis=1)
+        keep = (ia >= 0) & (ib >= 0)
+        self._known[ia[keep], ib[keep]] = got[keep]
+        self._known[ib[keep], ia[keep]] = got[keep]
+        return got
 
     def _distances(self, points: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """distance(points), kept by point id (ids from _index; -1 computes)."""

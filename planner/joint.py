@@ -22,10 +22,10 @@ from scipy.optimize import minimize
 
 from planner.allocation import DwellLp, allocate
 from planner.anchors import Candidates, candidate_anchors, repair_anchor
-from planner.models import motion_times
+from planner.models import leg_times, motion_times
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
-from planner.route import solve_tour, tour_cost
+from planner.route import solve_tour
 
 # During the search, power below this fraction of a harvester's best candidate power counts as
 # zero: the LP gets sparse and conservative; the final allocation uses the full table.
@@ -151,7 +151,8 @@ class _Search:
     def tour_time(self, points: np.ndarray) -> float:
         """Time of the route start -> points (in order) -> end (the start, unless the problem has an end)."""
         if not self.plain_motion:
-            return tour_cost(self.times(points), list(range(1, len(points) + 1)))
+            path = np.vstack([self.start, points, self.end])
+            return float(leg_times(self.problem.motion, path[:-1], path[1:]).sum())
         path = np.vstack([self.start, points, self.end])
         length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
         return float(length / self.problem.motion.velocity_mps * self.problem.motion.scale)

@@ -190,11 +190,7 @@ def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -
     times = d / model.velocity_mps * model.scale
     if model.pace is not None:
         times *= model.pace.mean_along(origins, targets)
-    if model.kinematics is not None:
-        times *= model.kinematics.cruise_factor(model.velocity_mps)
-        times += np.where(d > 1e-9, model.kinematics.expected_leg_s(model.velocity_mps), 0.0)
-    if model.overhead_s:
-        times += np.where(d > 1e-9, model.overhead_s, 0.0)
+    times = _leg_costs(model, d, times)
     if model.edges:
         origins = np.asarray(origins, float)
         targets = np.asarray(targets, float)
@@ -203,6 +199,27 @@ def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -
             cols = np.nonzero(np.all(np.abs(targets - end) < 1e-6, axis=1))[0]
             times[np.ix_(rows, cols)] = seconds
     return times
+
+
+def _leg_costs(model: MotionModel, d: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Times of legs of path length d driven at `times`, with the kinematic model's and the fixed
+    costs of a leg added."""
+    if model.kinematics is not None:
+        times = times * model.kinematics.cruise_factor(model.velocity_mps)
+        times += np.where(d > 1e-9, model.kinematics.expected_leg_s(model.velocity_mps), 0.0)
+    if model.overhead_s:
+        times = times + np.where(d > 1e-9, model.overhead_s, 0.0)
+    return times
+
+
+def leg_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Planned travel time from each origin (P, 2) to the target of the same row (P, 2): (P,)."""
+    a = np.asarray(origins, float).reshape(-1, 2)
+    b = np.asarray(targets, float).reshape(-1, 2)
+    if model.pace is not None or model.edges:
+        return np.array([motion_times(model, p[None], q[None])[0, 0] for p, q in zip(a, b, strict=True)])
+    d = model.floor.pair_lengths(a, b) if model.floor is not None else np.linalg.norm(a - b, axis=-1)
+    return _leg_costs(model, d, d / model.velocity_mps * model.scale)
 
 
 @dataclass(frozen=True)
