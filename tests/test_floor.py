@@ -133,3 +133,34 @@ def test_the_floor_s_distance_and_cached_lengths_are_each_obstacle_s_and_fresh_o
     reference = FloorMap(size, bodies, margin, wall).lengths(a, b)
     assert np.array_equal(again, reference) and np.array_equal(first, reference[:10])
     np.testing.assert_allclose(cached.lengths(b, a), reference.T, rtol=1e-12)  # the way back: the same paths
+
+
+def test_every_obstacle_s_clearance_at_once_is_each_obstacle_s():
+    bodies = [box((3.0, 3.0), (2.0, 0.6), yaw_deg=30.0), cylinder((6.0, 2.0), 0.5),
+              convex_polygon([(5.0, 5.0), (7.0, 5.5), (6.0, 7.0)]), box((2.0, 7.0), (1.0, 3.0))]
+    fm = FloorMap((9.0, 9.0), bodies, margin_m=0.45, wall_m=0.3)
+    a, b = RNG.uniform(0.0, 9.0, (300, 2)), RNG.uniform(0.0, 9.0, (300, 2))
+    each = np.min([segment_distance(a, b, body) - body.radius_m for body in bodies], axis=0)
+    np.testing.assert_allclose(fm._cores.segment_clearance(a, b), each, atol=1e-12)
+
+
+def test_pair_lengths_and_leg_times_are_the_matrices_diagonals():
+    from planner.models import MotionModel, leg_times, motion_times
+
+    bodies = [box((4.0, 4.0), (3.0, 0.5), 20.0), cylinder((7.0, 7.0), 0.6)]
+    pts = RNG.uniform(0.3, 9.7, (80, 2))
+    fm = FloorMap((10.0, 10.0), bodies, margin_m=0.45, wall_m=0.3)
+    a, b = pts[:40][fm.free(pts[:40])][:20], pts[40:][fm.free(pts[40:])][:20]
+    np.testing.assert_array_equal(fm.pair_lengths(a, b), np.diagonal(FloorMap(fm.size_m, bodies, 0.45, 0.3).lengths(a, b)))
+    model = MotionModel(velocity_mps=0.2, scale=1.1, overhead_s=0.7, floor=fm)
+    np.testing.assert_allclose(leg_times(model, a, b), np.diagonal(motion_times(model, a, b)), rtol=1e-12)
+
+
+def test_a_map_of_the_obstacles_near_a_box_keeps_those_and_their_paths():
+    far, near = box((15.0, 15.0), (2.0, 2.0)), box((3.0, 3.0), (3.0, 0.4))
+    whole = FloorMap((20.0, 20.0), [near, far], margin_m=0.4, wall_m=0.3)
+    part = whole.near(np.array([0.0, 0.0]), np.array([6.0, 6.0]))
+    assert part.obstacles == (near,)
+    a, b = np.array([[3.0, 1.5], [1.0, 5.0]]), np.array([[3.0, 4.5], [5.5, 1.0]])
+    np.testing.assert_array_equal(part.lengths(a, b), whole.lengths(a, b))
+    assert part.lengths(a, b)[0, 0] > 3.0  # round the wall, not through it
