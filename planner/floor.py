@@ -247,7 +247,7 @@ class FloorMap:
     def _clear(self, a: np.ndarray, b: np.ndarray, da: np.ndarray, db: np.ndarray) -> np.ndarray:
         """Whether each segment a-b keeps clear (see the module's docstring); da, db: the ends' distances."""
         floor = np.minimum(self.margin_m, np.minimum(da, db)) - _TOL
-        return self._cores.segment_clearance(a, b) >= floor
+        return self._cores.segment_clearance(a, b, self.margin_m) >= floor
 
     def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Whether each straight segment a-b ((S, 2) each, or two points) keeps clear of the obstacles."""
@@ -408,29 +408,46 @@ class _Cores:
         self.polygon_radius = np.array([ob.radius_m for ob in polygons])
         self.centres = np.array([ob.core[0] for ob in discs], float).reshape(-1, 2)
         self.disc_radius = np.array([ob.radius_m for ob in discs])
+        # The polygons' edges padded to one count with empty edges at the first corner (which change
+        # no distance, crossing or containment), and their boxes.
+        most = max((len(c) for c in cores), default=0)
+        pad = [np.repeat(c[:1], most - len(c), axis=0) for c in cores]
+        self.pa = np.array([np.vstack([c, p]) for c, p in zip(cores, pad, strict=True)]).reshape(len(cores), most, 2)
+        self.pb = np.array([np.vstack([np.roll(c, -1, axis=0), p])
+                            for c, p in zip(cores, pad, strict=True)]).reshape(len(cores), most, 2)
+        self.box_lo = np.array([c.min(axis=0) for c in cores]).reshape(-1, 2)
+        self.box_hi = np.array([c.max(axis=0) for c in cores]).reshape(-1, 2)
 
-    def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def segment_clearance(self, a: np.ndarray, b: np.ndarray, reach: float = math.inf) -> np.ndarray:
         """Least distance from each segment a-b ((S, 2) each) to any body's surface (0 where a core is
-        touched, minus the radius): (S,)."""
+        touched, minus the radius), or inf where every body is farther than `reach`: (S,)."""
         out = np.full(len(a), np.inf)
-        rows = max(1, _BLOCK // max(1, 4 * (len(self.a) + len(self.centres))))
-        for r in range(0, len(a), rows):
-            sa, sb = a[r:r + rows, None, :], b[r:r + rows, None, :]
-            if len(self.a):
-                c, e = self.a[None], self.b[None]
-                # An edge's end is the next edge's start: three distances cover all four.
-                d = np.minimum(np.minimum(_point_segment(sa, c, e), _point_segment(sb, c, e)),
-                               _point_segment(c, sa, sb))
-                ca, cb = _cross(c, e, sa), _cross(c, e, sb)
-                crosses = (_cross(sa, sb, c) * _cross(sa, sb, e) < 0.0) & (ca * cb < 0.0)
-                inside = np.logical_and.reduceat(ca >= 0.0, self.first, axis=1)
-                touched = inside | np.logical_or.reduceat(crosses, self.first, axis=1)
-                gap = np.where(touched, 0.0, np.minimum.reduceat(d, self.first, axis=1)) - self.polygon_radius[None]
-                out[r:r + rows] = gap.min(axis=1)
-            if len(self.centres):
-                disc = _point_segment(self.centres[None], sa, sb) - self.disc_radius[None]
-                out[r:r + rows] = np.minimum(out[r:r + rows], disc.min(axis=1))
+        if len(self.pa):
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            grow = (self.polygon_radius + reach)[None, :, None]
+            rows = max(1, _BLOCK // max(1, 8 * len(self.pa)))
+            for r in range(0, len(a), rows):
+                # Only the pairs whose boxes come within reach are measured.
+                near = (np.all(lo[r:r + rows, None] <= self.box_hi[None] + grow, axis=2)
+                        & np.all(hi[r:r + rows, None] >= self.box_lo[None] - grow, axis=2))
+                seg, ob = np.nonzero(near)
+                if len(seg):
+                    gap = self._polygon_gaps(a[r + seg], b[r + seg], ob)
+                    np.minimum.at(out, r + seg, gap)
+        if len(self.centres):
+            disc = _point_segment(self.centres[None], a[:, None, :], b[:, None, :]) - self.disc_radius[None]
+            out = np.minimum(out, disc.min(axis=1))
         return out
+
+    def _polygon_gaps(self, a: np.ndarray, b: np.ndarray, ob: np.ndarray) -> np.ndarray:
+        """Distance from each segment a[i]-b[i] to polygon ob[i]'s surface (0 where it touches the core)."""
+        sa, sb, c, e = a[:, None, :], b[:, None, :], self.pa[ob], self.pb[ob]
+        # An edge's end is the next edge's start: three distances cover all four.
+        d = np.minimum(np.minimum(_point_segment(sa, c, e), _point_segment(sb, c, e)), _point_segment(c, sa, sb))
+        ca, cb = _cross(c, e, sa), _cross(c, e, sb)
+        crosses = np.any((_cross(sa, sb, c) * _cross(sa, sb, e) < 0.0) & (ca * cb < 0.0), axis=1)
+        inside = np.all(ca >= 0.0, axis=1)
+        return np.where(inside | crosses, 0.0, d.min(axis=1)) - self.polygon_radius[ob]
 
     def distance(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point (P, 2) to the nearest body's surface, negative inside: (P,)."""

@@ -172,7 +172,8 @@ def _place(plan: Floor, count: int, rng: np.random.Generator) -> np.ndarray:
             anchors = p + reach
             inside = np.all((anchors >= fmap.wall_m) & (anchors <= np.array([w, h]) - fmap.wall_m), axis=1)
             anchors = anchors[inside & fmap.free(anchors)]
-            if len(anchors) and np.isfinite(fmap.lengths(start, anchors)).any():
+            # One reachable anchor is enough: asked a few at a time (each new point's paths cost).
+            if any(np.isfinite(fmap.lengths(start, anchors[i:i + 4])).any() for i in range(0, len(anchors), 4)):
                 placed.append(p)
                 break
         else:
