@@ -271,7 +271,7 @@ class FloorMap:
 
     def _rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per point, cached: the nodes it sees (sight, (P, V)) and its path length to every node (reach)."""
-        keys = [(float(x), float(y)) for x, y in points]
+        keys = list(map(tuple, np.asarray(points, float).tolist()))
         fresh = list(dict.fromkeys(k for k in keys if k not in self._cache))
         if fresh:
             sight = self._sight(np.array(fresh, float))
@@ -341,15 +341,18 @@ class FloorMap:
 
     def _index(self, points: np.ndarray) -> np.ndarray:
         """Each point's id in the length cache (new points get one), -1 once the cache is full."""
-        ids = np.empty(len(points), dtype=np.int64)
-        for n, (x, y) in enumerate(points):
-            key = (float(x), float(y))
-            got = self._ids.get(key)
-            if got is None:
-                got = len(self._ids) if len(self._ids) < LENGTH_CACHE_POINTS else -1
-                if got >= 0:
-                    self._ids[key] = got
-            ids[n] = got
+        keys = list(map(tuple, np.asarray(points, float).tolist()))
+        found = [self._ids.get(key) for key in keys]
+        if None in found:
+            for n, key in enumerate(keys):
+                if found[n] is None:
+                    got = self._ids.get(key)
+                    if got is None:
+                        got = len(self._ids) if len(self._ids) < LENGTH_CACHE_POINTS else -1
+                        if got >= 0:
+                            self._ids[key] = got
+                    found[n] = got
+        ids = np.array(found, dtype=np.int64)
         size = len(self._known)
         if len(self._ids) > size:
             grown = np.full((min(LENGTH_CACHE_POINTS, max(256, 2 * len(self._ids))),) * 2, np.nan)

@@ -339,7 +339,7 @@ class _Search:
             return []
         scale = s.dwell.sum() / max(1, np.count_nonzero(s.dwell > 0))
         path = np.vstack([self.start, s.points, self.end])
-        legs = np.diagonal(motion_times(self.problem.motion, path[:-1], path[1:]))
+        legs = leg_times(self.problem.motion, path[:-1], path[1:])
         # added[c, i]: the detour through candidate c on leg i, for every candidate at once.
         added = (motion_times(self.problem.motion, path[:-1], self.cands[useful]).T
                  + motion_times(self.problem.motion, self.cands[useful], path[1:]) - legs[None, :])
@@ -376,8 +376,8 @@ class _Search:
         rate = self.rate_of(s.points)
         scored: tuple[list, list] = ([], [])
         for i in range(len(s.points)):
-            here = self.times(nodes[i:i + 3])
-            travel = to_cand[i] + from_cand[:, i + 2] - here[1, 2] - here[2, 3]
+            here = leg_times(self.problem.motion, nodes[i:i + 2], nodes[i + 1:i + 3])
+            travel = to_cand[i] + from_cand[:, i + 2] - here.sum()
             # Two estimates of the LP's change: the reduced cost times the dwell moved, and the
             # time the candidate needs to deliver what anchor i delivered (its best beam).
             delivered = rate[:, i, :] @ s.dwell[i]
