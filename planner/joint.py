@@ -150,10 +150,9 @@ class _Search:
 
     def tour_time(self, points: np.ndarray) -> float:
         """Time of the route start -> points (in order) -> end (the start, unless the problem has an end)."""
-        if not self.plain_motion:
-            path = np.vstack([self.start, points, self.end])
-            return float(leg_times(self.problem.motion, path[:-1], path[1:]).sum())
         path = np.vstack([self.start, points, self.end])
+        if not self.plain_motion:
+            return float(leg_times(self.problem.motion, path[:-1], path[1:]).sum())
         length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
         return float(length / self.problem.motion.velocity_mps * self.problem.motion.scale)
 
