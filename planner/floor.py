@@ -320,10 +320,17 @@ class FloorMap:
         """Path lengths of the pairs a[i]-b[i] (ids ia, ib; direct: their straight lengths), then kept."""
         seen = self._clear(a, b, self._distances(a, ia), self._distances(b, ib))
         got = np.where(seen, direct, np.inf)
-        if len(self.nodes) and not seen.all():
-            _, reach = self._rows(a[~seen])
-            sight, _ = self._rows(b[~seen])
-            got[~seen] = np.min(reach + sight, axis=1)
+        blocked = np.nonzero(~seen)[0]
+        if len(self.nodes) and len(blocked):
+            # Each distinct point's rows once; the pairs in blocks (a long tour has millions of them).
+            ua, from_a = np.unique(a[blocked], axis=0, return_inverse=True)
+            ub, to_b = np.unique(b[blocked], axis=0, return_inverse=True)
+            from_a, to_b = from_a.reshape(-1), to_b.reshape(-1)
+            _, reach = self._rows(ua)
+            sight, _ = self._rows(ub)
+            step = max(1, _BLOCK // len(self.nodes))
+            for r in range(0, len(blocked), step):
+                got[blocked[r:r + step]] = np.min(reach[from_a[r:r + step]] + sight[to_b[r:r + step]], axis=1)
         keep = (ia >= 0) & (ib >= 0)
         self._known[ia[keep], ib[keep]] = got[keep]
         self._known[ib[keep], ia[keep]] = got[keep]

@@ -164,3 +164,15 @@ def test_a_map_of_the_obstacles_near_a_box_keeps_those_and_their_paths():
     a, b = np.array([[3.0, 1.5], [1.0, 5.0]]), np.array([[3.0, 4.5], [5.5, 1.0]])
     np.testing.assert_array_equal(part.lengths(a, b), whole.lengths(a, b))
     assert part.lengths(a, b)[0, 0] > 3.0  # round the wall, not through it
+
+
+def test_many_blocked_pairs_are_measured_in_blocks_with_the_same_lengths(monkeypatch):
+    import planner.floor as floor
+
+    bodies = [box((5.0, 5.0), (6.0, 0.4)), cylinder((2.0, 2.0), 0.5)]
+    pts = RNG.uniform(0.3, 9.7, (80, 2))
+    whole = FloorMap((10.0, 10.0), bodies, margin_m=0.45, wall_m=0.3)
+    pts = pts[whole.free(pts)]
+    reference = whole.lengths(pts, pts)
+    monkeypatch.setattr(floor, "_BLOCK", 50)  # a few pairs a block
+    np.testing.assert_array_equal(FloorMap((10.0, 10.0), bodies, 0.45, 0.3).lengths(pts, pts), reference)

@@ -14,7 +14,8 @@ TINY = {
     "seed": 1,
     "area": {"size_m": [4.0, 4.0]},
     "wet_robot": {"start": [0.5, 0.5]},
-    "harvesters": {"positions": [[1.6, 2.4], [1.9, 2.7], [3.2, 1.2]]},
+    # Far enough from the start that the plan drives (samples at many distances to refit from).
+    "harvesters": {"positions": [[2.6, 2.4], [2.9, 2.7], [3.2, 1.2]]},
     "noncooperative": {"count": 1},
     "planner": {"search_kicks": 1},
 }
