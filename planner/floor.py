@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
@@ -187,9 +188,9 @@ class FloorMap:
         self._cores = _Cores(self.obstacles)
         self.nodes = self._nodes()
         self._node_distance = self.distance(self.nodes)
-        self._cache: dict[Vec, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         # Lengths already computed, by point ids: a dense matrix (NaN unknown), grown as points come.
-        self._ids: dict[Vec, int] = {}
+        self._ids: dict[bytes, int] = {}
         self._known = np.full((0, 0), np.nan)
         self._point_distance = np.full(0, np.nan)
         count = len(self.nodes)
@@ -271,10 +272,14 @@ class FloorMap:
 
     def _rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per point, cached: the nodes it sees (sight, (P, V)) and its path length to every node (reach)."""
-        keys = list(map(tuple, np.asarray(points, float).tolist()))
-        fresh = list(dict.fromkeys(k for k in keys if k not in self._cache))
+        points = np.asarray(points, float).reshape(-1, 2)
+        keys = _keys(points)
+        fresh: dict[bytes, int] = {}
+        for n, k in enumerate(keys):
+            if k not in self._cache:
+                fresh.setdefault(k, n)
         if fresh:
-            sight = self._sight(np.array(fresh, float))
+            sight = self._sight(points[list(fresh.values())])
             reach = _min_plus(sight, self._between)
             for k, s_row, r_row in zip(fresh, sight, reach, strict=True):
                 self._cache[k] = (s_row, r_row)
@@ -348,8 +353,8 @@ class FloorMap:
 
     def _index(self, points: np.ndarray) -> np.ndarray:
         """Each point's id in the length cache (new points get one), -1 once the cache is full."""
-        keys = list(map(tuple, np.asarray(points, float).tolist()))
-        found = [self._ids.get(key) for key in keys]
+        keys = _keys(points)
+        found = list(map(self._ids.get, keys))
         if None in found:
             for n, key in enumerate(keys):
                 if found[n] is None:
@@ -476,6 +481,12 @@ class _Cores:
                 disc = np.linalg.norm(p[:, None, :] - self.centres[None], axis=-1) - self.disc_radius[None, :]
                 out[r:r + rows] = np.minimum(out[r:r + rows], disc.min(axis=1))
         return out
+
+
+def _keys(points: np.ndarray) -> list[bytes]:
+    """Each point's exact coordinates as a hashable key (its 16 bytes)."""
+    rows = np.ascontiguousarray(np.asarray(points, float).reshape(-1, 2)).view(np.dtype((np.void, 16))).ravel()
+    return cast(list[bytes], rows.tolist())
 
 
 def _min_plus(left: np.ndarray, right: np.ndarray) -> np.ndarray:

@@ -19,10 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+from sklearn.cluster import KMeans
 
 from planner.allocation import DwellLp, allocate
 from planner.anchors import Candidates, candidate_anchors, repair_anchor
-from planner.models import leg_times, motion_times
+from planner.models import leg_times, motion_bounds, motion_times
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
 from planner.route import solve_tour
@@ -46,6 +47,7 @@ GAIN = 1e-4
 # Floors with more harvesters than this are planned by regions (planner/decompose.py): the search
 # in one piece slows steeply with size, and its regions' plans are no worse (BENCHMARKS.md).
 DECOMPOSE_ABOVE = 150
+FEW_STOPS = (2, 3, 4)  # k-means groups of the few-stop starts
 DEEP_ELITE = 1  # deep drops polish the best local optimum only (the second gained little for its LPs)
 # A split puts a second stop this far from a stop, in 8 directions: beams whose edges fall elsewhere,
 # which the candidates' spacing cannot offer (BENCHMARKS.md, the quality table).
@@ -303,20 +305,26 @@ class _Search:
         moved = [p if good else repair_anchor(self.problem, p) for p, good in zip(points, ok, strict=True)]
         return None if any(q is None for q in moved) else np.array(moved)
 
+    def shortcuts(self, s: _State) -> np.ndarray:
+        """The tour's change when each anchor is dropped (its two legs replaced by one): (S,)."""
+        times = self.times(s.points)
+        path = np.r_[0, np.arange(1, len(s.points) + 1), 0]
+        before, here, after = path[:-2], path[1:-1], path[2:]
+        return times[before, after] - times[before, here] - times[here, after]
+
     def drop_order(self, s: _State) -> np.ndarray:
         """Anchor indices, most promising to drop first (travel saved against dwell they carry)."""
         if len(s.points) <= 1:
             return np.zeros(0, dtype=int)
-        times = self.times(s.points)
-        path = [0, *range(1, len(s.points) + 1), 0]
-        saved = [times[path[i], path[i + 1]] + times[path[i + 1], path[i + 2]] - times[path[i], path[i + 2]]
-                 - s.dwell[i].sum() for i in range(len(s.points))]
-        return np.argsort(saved)[::-1]
+        return np.argsort(-self.shortcuts(s) - s.dwell.sum(axis=1))[::-1]
 
-    def drops(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
-        """Anchors removed, most promising first."""
-        floor = self.lp_floor(s)
-        return [(np.delete(s.points, i, axis=0), floor) for i in self.drop_order(s)[:limit]]
+    def drops(self, s: _State, limit: int) -> list[tuple[np.ndarray, float, float]]:
+        """Anchors removed, most promising first: (points, LP bound, tour time) each."""
+        if len(s.points) <= 1:
+            return []
+        floor, shortcut = self.lp_floor(s), self.shortcuts(s)
+        order = np.argsort(-shortcut - s.dwell.sum(axis=1))[::-1]
+        return [(np.delete(s.points, i, axis=0), floor, s.tour_s + shortcut[i]) for i in order[:limit]]
 
     def sweep_drops(self, s: _State, tries: int | None = None) -> _State:
         """One pass over the anchors (the `tries` most promising), most promising first, dropping each
@@ -330,7 +338,7 @@ class _Search:
                 s = cand
         return s
 
-    def additions(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
+    def additions(self, s: _State, limit: int) -> list[tuple[np.ndarray, float, float]]:
         """Candidates inserted where they cost least, ranked by insertion time + LP promise."""
         rc = self.reduced_costs(s)
         useful = np.nonzero(rc < -1e-9)[0]
@@ -339,16 +347,31 @@ class _Search:
         scale = s.dwell.sum() / max(1, np.count_nonzero(s.dwell > 0))
         path = np.vstack([self.start, s.points, self.end])
         legs = leg_times(self.problem.motion, path[:-1], path[1:])
-        # added[c, i]: the detour through candidate c on leg i, for every candidate at once.
-        added = (motion_times(self.problem.motion, path[:-1], self.cands[useful]).T
-                 + motion_times(self.problem.motion, self.cands[useful], path[1:]) - legs[None, :])
-        pos = np.argmin(added, axis=1)
-        score = added[np.arange(len(useful)), pos] + rc[useful] * scale
-        best = np.argsort(score, kind="stable")[:limit]
-        return [(np.insert(s.points, pos[j], self.cands[useful[j]], axis=0), self.lp_floor(s, rc[useful[j]]))
-                for j in best]
+        # detour[i * C + c]: the detour through candidate c on leg i.
+        lower, detour = self._detours(path[:-1], path[1:], legs)
+        flat = np.arange(len(legs))[None, :] * len(self.cands) + useful[:, None]  # (U, legs)
+        promise = rc[useful] * scale
+        pos, added_s = np.zeros(len(useful), dtype=int), np.zeros(len(useful))
+        bound = lower[flat]
 
-    def splits(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
+        def exact(u: np.ndarray) -> np.ndarray:
+            # Each candidate's best leg by its bound first; then only the legs whose bound is below
+            # the detour found can hold a shorter one.
+            first = np.argmin(bound[u], axis=1)
+            found = detour(flat[u, first])
+            rows, cols = np.nonzero(bound[u] <= found[:, None])
+            added = np.full((len(u), flat.shape[1]), np.inf)
+            added[np.arange(len(u)), first] = found
+            added[rows, cols] = detour(flat[u[rows], cols])
+            pos[u] = np.argmin(added, axis=1)
+            added_s[u] = added.min(axis=1)
+            return added_s[u] + promise[u]
+
+        best = _smallest(bound.min(axis=1) + promise, exact, limit)
+        return [(np.insert(s.points, pos[j], self.cands[useful[j]], axis=0), self.lp_floor(s, float(rc[useful[j]])),
+                 float(s.tour_s + added_s[j])) for j in best]
+
+    def splits(self, s: _State, limit: int) -> list[tuple[np.ndarray, float, float]]:
         """A point just beside a stop inserted after it: the same place with other beam edges."""
         pts = (s.points[:, None, :] + SPLIT_OFFSETS[None]).reshape(-1, 2)
         owner = np.repeat(np.arange(len(s.points)), len(SPLIT_OFFSETS))
@@ -363,37 +386,73 @@ class _Search:
         # kinematic model's legs) ranked no better in the quality set and cost more LPs.
         travel = 2.0 * np.linalg.norm(pts - s.points[owner], axis=1) / self.problem.motion.velocity_mps
         score = travel + rc * scale
-        best = [j for j in np.argsort(score, kind="stable")[:limit] if rc[j] < -1e-9]
-        return [(np.insert(s.points, owner[j] + 1, pts[j], axis=0), self.lp_floor(s, rc[j])) for j in best]
+        best = np.array([j for j in np.argsort(score, kind="stable")[:limit] if rc[j] < -1e-9], dtype=int)
+        if not len(best):
+            return []
+        motion, path = self.problem.motion, np.vstack([self.start, s.points, self.end])
+        o = owner[best]
+        legs = leg_times(motion, np.vstack([path[o + 1], pts[best], path[o + 1]]),
+                         np.vstack([pts[best], path[o + 2], path[o + 2]])).reshape(3, -1)
+        tours = s.tour_s + legs[0] + legs[1] - legs[2]
+        return [(np.insert(s.points, owner[j] + 1, pts[j], axis=0), self.lp_floor(s, rc[j]), tour)
+                for j, tour in zip(best, tours, strict=True)]
 
-    def swaps(self, s: _State, limit: int) -> list[tuple[np.ndarray, float]]:
+    def swaps(self, s: _State, limit: int) -> list[tuple[np.ndarray, float, float]]:
         """An anchor replaced in place by a candidate, ranked by travel change + LP promise."""
+        motion, cands = self.problem.motion, self.cands
         rc = self.reduced_costs(s)
         nodes = np.vstack([self.start, s.points, self.end])
-        to_cand = motion_times(self.problem.motion, nodes, self.cands)
-        from_cand = motion_times(self.problem.motion, self.cands, nodes)
+        legs = leg_times(motion, nodes[:-1], nodes[1:])
+        here = legs[:-1] + legs[1:]
+        # travel[i * C + c]: the travel anchor i's replacement by candidate c adds.
+        lower, travel = self._detours(nodes[:-2], nodes[2:], here)
         rate = self.rate_of(s.points)
-        scored: tuple[list, list] = ([], [])
+        # Two estimates of the LP's change, (S, C): the reduced cost times the dwell moved, and the
+        # time the candidate needs to deliver what anchor i delivered (its best beam).
+        replace = np.empty((len(s.points), len(cands)))
         for i in range(len(s.points)):
-            here = leg_times(self.problem.motion, nodes[i:i + 2], nodes[i + 1:i + 3])
-            travel = to_cand[i] + from_cand[:, i + 2] - here.sum()
-            # Two estimates of the LP's change: the reduced cost times the dwell moved, and the
-            # time the candidate needs to deliver what anchor i delivered (its best beam).
             delivered = rate[:, i, :] @ s.dwell[i]
             served = delivered > 0.05 * delivered.max(initial=0.0)
             need = delivered[served][:, None, None] / np.maximum(self.cand_rate[served], 1e-12)
-            replace = need.max(axis=0, initial=0.0).min(axis=1) - s.dwell[i].sum()
-            for ranked, estimate in zip(scored, (travel + rc * s.dwell[i].sum(), travel + replace), strict=True):
-                ranked.extend((estimate[c], i, c) for c in np.argsort(estimate)[:limit])
+            replace[i] = need.max(axis=0, initial=0.0).min(axis=1) - s.dwell[i].sum()
         moves, seen = [], set()
-        for ranked in scored:
-            for _, i, c in sorted(ranked)[:limit]:
+        for extra in ((rc[None, :] * s.dwell.sum(axis=1)[:, None]).ravel(), replace.ravel()):
+            def estimate(f: np.ndarray, extra: np.ndarray = extra) -> np.ndarray:
+                return travel(f) + extra[f]
+
+            for flat in _smallest(lower + extra, estimate, limit):
+                i, c = divmod(int(flat), len(cands))
                 if (i, c) not in seen:
                     seen.add((i, c))
                     pts = s.points.copy()
-                    pts[i] = self.cands[c]
-                    moves.append((pts, self.lp_floor(s, rc[c])))
+                    pts[i] = cands[c]
+                    moves.append((pts, self.lp_floor(s, rc[c]), s.tour_s + float(travel(np.array([flat]))[0])))
         return moves
+
+    def _detours(self, before: np.ndarray, after: np.ndarray, base: np.ndarray
+                 ) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+        """Times before[i] -> candidate c -> after[i] less base[i], flattened (i * C + c): a lower
+        bound on each (straight lengths), and a function giving the exact ones asked for, computed
+        only when asked where paths round obstacles make them dear."""
+        motion, n = self.problem.motion, len(before)
+        bound = motion_bounds(motion, np.vstack([before, after]), self.cands)
+        if bound is None or motion.floor is None:
+            if bound is None:
+                bound = np.vstack([motion_times(motion, before, self.cands), motion_times(motion, self.cands, after).T])
+            known = (bound[:n] + bound[n:] - base[:, None]).ravel()
+            return known, known.__getitem__
+        lower = (bound[:n] + bound[n:] - base[:, None]).ravel()
+        exact = np.full(lower.size, np.nan)
+
+        def detour(flat: np.ndarray) -> np.ndarray:
+            todo = flat[np.isnan(exact[flat])]
+            i, c = np.divmod(todo, len(self.cands))
+            # Both legs in one call: the floor's cost is per call as much as per pair.
+            both = leg_times(motion, np.vstack([before[i], self.cands[c]]), np.vstack([self.cands[c], after[i]]))
+            exact[todo] = both[:len(todo)] + both[len(todo):] - base[i]
+            return exact[flat]
+
+        return lower, detour
 
     def descend(self, s: _State, limit: int, relocate: bool = False) -> _State:
         """Local search: drop, add or swap while one improves; then (if asked) relocate, and again."""
@@ -417,9 +476,8 @@ class _Search:
         # Moves are evaluated in the order they keep (drop, cheapest insertion, in place).
         threshold = s.cost * (1 - GAIN)
         for kind in (self.drops, self.additions, self.splits, self.swaps):
-            for pts, floor in kind(s, limit):
+            for pts, floor, tour in kind(s, limit):
                 # A move whose tour plus LP lower bound cannot gain is not worth its LP.
-                tour = self.tour_time(pts)
                 if tour + floor >= threshold:
                     continue
                 cand = self.state(pts, tour=tour)
@@ -454,6 +512,26 @@ class _Search:
             near = np.argsort(d)[1:3 * SHAKE_NEAR + 1]
             pts = np.vstack([pts, self.cands[self.rng.choice(near)]])
         return pts
+
+
+def _smallest(lower: np.ndarray, exact: Callable[[np.ndarray], np.ndarray], k: int) -> np.ndarray:
+    """Indices of the k smallest `exact` values (ties by index), in order, computing `exact` (of an
+    index array) only where `lower`, a lower bound on it, could still make the cut."""
+    head = np.arange(len(lower))
+    if len(lower) > 4 * k:
+        # Every index whose bound is among the 4k smallest (ties included), and then those whose
+        # bound is below the k-th value found: no other can be among the k.
+        cut = np.partition(lower, 4 * k - 1)[4 * k - 1]
+        head = np.nonzero(lower <= cut)[0]
+    values = np.full(len(lower), np.inf)
+    values[head] = exact(head)
+    if len(head) < len(lower):
+        kth = np.partition(values[head], k - 1)[k - 1] if len(head) >= k else np.inf
+        more = np.nonzero((lower > cut) & (lower <= kth))[0]
+        if len(more):
+            values[more] = exact(more)
+            head = np.union1d(head, more)
+    return head[np.lexsort((head, values[head]))][:k]
 
 
 def sweep_drops(problem: Problem, anchors: np.ndarray, tries: int | None = None) -> np.ndarray:
@@ -518,9 +596,12 @@ def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State
         d = np.linalg.norm(problem.harvesters[:, None, :] - candidates.points[None, :, :], axis=-1)
         inits.add(tuple(sorted({int(i) for i in np.argmin(d, axis=1)})))
     starts = sorted((search.state(candidates.points[list(init)], reorder=True) for init in sorted(inits)),
-                    key=lambda s: s.cost)
+                    key=lambda s: s.cost)[:STARTS]
+    # Also descend from a few stops, whatever their start costs: the basin their costs hide.
+    starts += [search.state(candidates.points[list(init)], reorder=True)
+               for init in sorted(few_stop_starts(problem, candidates.points) - inits)]
     optima: dict[tuple, _State] = {}
-    for s in starts[:STARTS]:
+    for s in starts:
         s = search.descend(s, budget.moves_per_pass)
         optima.setdefault(search.set_key(s.points), s)
     # Relocation polishes a few of the best local optima, not only the best:
@@ -535,7 +616,7 @@ def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State
                 best = s
         # Deep drops: an anchor removed and the rest searched again, which escapes optima where
         # one stop fewer only pays once the others have moved.
-        for pts, _ in search.drops(best, budget.moves_per_pass if rank < DEEP_ELITE else 0):
+        for pts, _, _ in search.drops(best, budget.moves_per_pass if rank < DEEP_ELITE else 0):
             s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass)
             if s.cost < best.cost - 1e-9:
                 best = s
@@ -543,6 +624,18 @@ def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State
         finals.append(search.descend(best, budget.moves_per_pass, relocate=True))
     # Last, the staircase the beams' edges make, which relocation's gradients do not see.
     return search.compass(min(finals, key=lambda s: s.cost))
+
+
+def few_stop_starts(problem: Problem, points: np.ndarray) -> set[tuple[int, ...]]:
+    """Starts of a few stops: the harvesters in k-means groups (FEW_STOPS), the candidate nearest
+    each group's centre; where wide beams from a few stops serve a floor, as on a ring."""
+    starts = set()
+    for groups in FEW_STOPS:
+        if groups < len(problem.harvesters):
+            centres = KMeans(groups, n_init=4, random_state=problem.seed).fit(problem.harvesters).cluster_centers_
+            d = np.linalg.norm(centres[:, None, :] - points[None, :, :], axis=-1)
+            starts.add(tuple(sorted({int(i) for i in np.argmin(d, axis=1)})))
+    return starts
 
 
 def _keep_kicking(search: _Search, best: _State) -> None:

@@ -201,6 +201,15 @@ def motion_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -
     return times
 
 
+def motion_bounds(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -> np.ndarray | None:
+    """Lower bounds on motion_times from straight lengths (no path is shorter), or None where a pace
+    or fixed edges allow none: (P, Q), exact without obstacles."""
+    if model.pace is not None or model.edges:
+        return None
+    d = distances(origins, targets)
+    return _leg_costs(model, d, d / model.velocity_mps * model.scale)
+
+
 def _leg_costs(model: MotionModel, d: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Times of legs of path length d driven at `times`, with the kinematic model's and the fixed
     costs of a leg added."""

@@ -1,0 +1,100 @@
+"""The joint search's move machinery: lazy rankings, straight-line bounds, incremental tours, starts."""
+
+
+import numpy as np
+import pytest
+
+from planner.anchors import candidate_anchors
+from planner.joint import _Search, _smallest, few_stop_starts, plan_joint
+from planner.models import motion_bounds, motion_times
+from testbed.config.generate import random_scenario
+from testbed.config.layouts import generate
+from testbed.config.scenario import loads
+
+
+def warehouse(k: int = 12, seed: int = 3):
+    """A small warehouse problem: shelves the paths must go round."""
+    return loads(generate("warehouse", k, size_m=(10.0, 8.6), seed=seed), "<warehouse>").problem()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_lazy_ranking_picks_what_ranking_everything_picks(seed):
+    rng = np.random.default_rng(seed)
+    exact = np.round(rng.uniform(0.0, 10.0, 400), 1)  # rounded: ties, broken by index
+    lower = exact - rng.uniform(0.0, 3.0, 400) * (rng.random(400) < 0.8)
+    asked: list[int] = []
+
+    def compute(idx: np.ndarray) -> np.ndarray:
+        asked.extend(idx.tolist())
+        return exact[idx]
+
+    for k in (1, 4, 9):
+        asked.clear()
+        got = _smallest(lower, compute, k)
+        assert got.tolist() == np.argsort(exact, kind="stable")[:k].tolist()
+        assert len(asked) < len(exact)  # the point: most entries are never computed
+        assert len(set(asked)) == len(asked)
+
+
+def test_straight_line_bounds_never_exceed_the_paths_round_obstacles():
+    problem = warehouse()
+    motion = problem.motion
+    assert motion.floor is not None
+    pts = candidate_anchors(problem).points[:40]
+    bound = motion_bounds(motion, pts, pts)
+    exact = motion_times(motion, pts, pts)
+    assert bound is not None and np.all(bound <= exact + 1e-9)
+    assert np.any(bound < exact - 1e-3)  # some pairs do go round a shelf
+    open_floor = random_scenario(8, 1).problem()
+    q = candidate_anchors(open_floor).points[:20]
+    np.testing.assert_allclose(motion_bounds(open_floor.motion, q, q), motion_times(open_floor.motion, q, q))
+
+
+@pytest.mark.parametrize("which", ["warehouse", "open"])
+def test_every_move_carries_the_tour_time_of_its_points(which):
+    problem = warehouse() if which == "warehouse" else random_scenario(12, 2).problem()
+    candidates = candidate_anchors(problem)
+    search = _Search(problem, candidates)
+    s = search.state(candidates.points[list(candidates.initial[0])], reorder=True)
+    s = search.descend(s, 4)
+    moves = 0
+    for kind in (search.drops, search.additions, search.splits, search.swaps):
+        for pts, floor, tour in kind(s, 4):
+            assert tour == pytest.approx(search.tour_time(pts), rel=1e-9)
+            assert floor <= search.state(pts, tour=tour).cost - tour + 1e-6  # the LP bound holds
+            moves += 1
+    assert moves >= 6
+
+
+def ring_floor(k: int, seed: int):
+    """Harvesters on a ring round the floor's middle (benchmarks/quality.py's `central` class), where
+    one or two stops with wide beams serve everyone and many stops are a deep local optimum."""
+    from testbed.config.generate import HARVESTERS_PER_M2
+    from testbed.config.scenario import scenario_from_dict
+
+    rng = np.random.default_rng(seed)
+    size = max(6.0, float(np.sqrt(k / HARVESTERS_PER_M2)))
+    placed: list[np.ndarray] = []
+    while len(placed) < k:
+        angle, radius = rng.uniform(0.0, 2.0 * np.pi), rng.uniform(0.9, 1.6 + 0.02 * len(placed))
+        p = size / 2.0 + radius * np.array([np.cos(angle), np.sin(angle)])
+        if all(np.linalg.norm(p - q) >= 0.2 for q in placed):
+            placed.append(p)
+    return scenario_from_dict({"name": "ring", "seed": seed, "area": {"size_m": [size, size]},
+                               "wet_robot": {"start": [0.5, 0.5]},
+                               "harvesters": {"positions": np.round(placed, 3).tolist()}}).problem()
+
+
+def test_few_stop_starts_are_a_few_candidates_and_find_the_ring_s_few_stops(monkeypatch):
+    import planner.joint
+
+    problem = ring_floor(50, 5)
+    points = candidate_anchors(problem).points
+    starts = few_stop_starts(problem, points)
+    assert {len(s) for s in starts} <= {1, 2, 3, 4} and len(starts) >= 2
+    assert all(0 <= i < len(points) for s in starts for i in s)
+    with_them = plan_joint(problem)
+    monkeypatch.setattr(planner.joint, "FEW_STOPS", ())
+    without = plan_joint(problem)
+    assert with_them.total_s < without.total_s * 0.995
+    assert len(with_them.anchors) < len(without.anchors)
