@@ -16,8 +16,8 @@ import dataclasses
 import time
 from pathlib import Path
 
-from planner.decompose import cores
 from planner.joint import plan_joint
+from planner.parallel import cores
 from testbed.config.generate import random_scenario
 
 

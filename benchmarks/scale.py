@@ -26,8 +26,8 @@ import numpy as np
 
 from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.anchors import candidate_anchors
-from planner.decompose import cores
 from planner.joint import DECOMPOSE_ABOVE, plan_joint
+from planner.parallel import cores
 from planner.problem import Problem
 from testbed.config.generate import random_scenario
 from testbed.config.layouts import generate

@@ -20,10 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from sklearn.cluster import KMeans
@@ -31,6 +28,7 @@ from sklearn.cluster import KMeans
 from planner.anchors import dbscan_clusters, repair_anchor
 from planner.joint import finish, plan_joint, sweep_drops
 from planner.models import motion_times
+from planner.parallel import map_parts, usable_workers
 from planner.plan import Plan
 from planner.problem import Problem
 from planner.route import solve_tour
@@ -115,27 +113,9 @@ def _plan_region(region: Problem) -> tuple[np.ndarray, np.ndarray]:
     return anchors, plan.dwell_s
 
 
-def cores() -> int:
-    """The cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def _workers(asked: int, jobs: int) -> int:
-    """Worker processes for `jobs` independent regions: as asked, at most one a job, none inside a
-    daemon process (a Dask worker's, which may not have children)."""
-    if multiprocessing.current_process().daemon:
-        return 1
-    return max(1, min(asked, jobs))
-
-
 def plan_regions(regions: list[Problem], workers: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
     """Each region's joint anchors and dwell, in region order, in `workers` processes side by side."""
-    workers = _workers(workers, len(regions))
-    if workers <= 1:
-        return [_plan_region(r) for r in regions]
-    # Spawned, not forked: the caller may hold threads (a Zenoh session, a progress bar).
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(_plan_region, regions))
+    return map_parts(_plan_region, regions, workers)
 
 
 def plan_decomposed(problem: Problem, *, size: int = REGION_SIZE, workers: int | None = None) -> Plan:
@@ -143,7 +123,7 @@ def plan_decomposed(problem: Problem, *, size: int = REGION_SIZE, workers: int |
     and one dwell LP; in `workers` processes (default the budget's)."""
     t0 = time.perf_counter()
     regions = region_problems(problem, split_regions(problem, size))
-    workers = _workers(problem.budget.workers if workers is None else workers, len(regions))
+    workers = usable_workers(problem.budget.workers if workers is None else workers, len(regions))
     if problem.budget.time_limit_s is not None:
         # The time limit is the whole plan's: each region gets its share, and stitching the rest.
         share = 0.8 * problem.budget.time_limit_s * workers / len(regions)

@@ -24,6 +24,7 @@ from sklearn.cluster import KMeans
 from planner.allocation import DwellLp, allocate
 from planner.anchors import Candidates, candidate_anchors, repair_anchor
 from planner.models import leg_times, motion_bounds, motion_times
+from planner.parallel import map_parts
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
 from planner.route import solve_tour
@@ -185,13 +186,18 @@ class _Search:
         dwell[order] = dwell_sorted
         return total, dwell, duals
 
-    def state(self, points: np.ndarray, *, reorder: bool = False, tour: float | None = None) -> _State:
-        """Evaluate anchors in the given order (or in the best order, with `reorder`); `tour`,
-        if given, is the time of that order."""
+    def check_time(self) -> None:
+        """OutOfTime past the deadline (once a plan is evaluated): a longer limit runs the same
+        search further."""
         if self.deadline is not None and self.best is not None and self.clock() >= self.deadline:
-            # Nothing is evaluated past the deadline (but one plan always is): a longer limit runs
-            # the same search further.
             raise OutOfTime
+
+    def state(self, points: np.ndarray, *, reorder: bool = False, tour: float | None = None,
+              timed: bool = True) -> _State:
+        """Evaluate anchors in the given order (or in the best order, with `reorder`); `tour`,
+        if given, is the time of that order; past the deadline, OutOfTime unless not `timed`."""
+        if timed:
+            self.check_time()
         points = np.asarray(points, float).reshape(-1, 2)
         if reorder and len(points) > 1:
             # The best tour depends on the set alone: solved once per set, in sorted order.
@@ -566,7 +572,8 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
     Without `relocate`, anchors stay on the candidate list (a pure selection search). With the
     budget's `time_limit_s`, the search runs the same course as without it and goes on kicking
     until the limit, then returns the best plan it has evaluated: more time never gives a worse one.
-    `clock` measures the limit (tests inject one that counts evaluations).
+    `clock` measures the limit (tests inject one that counts evaluations). The budget's `workers`
+    descend from the starts side by side (forked processes), with the same plan as one.
     """
     if candidates is None and len(problem.harvesters) > DECOMPOSE_ABOVE:
         from planner.decompose import plan_decomposed  # it plans each region with this function
@@ -575,19 +582,57 @@ def plan_joint(problem: Problem, candidates: Candidates | None = None, *, reloca
     t0 = time.perf_counter()
     candidates = candidates or candidate_anchors(problem)
     limit = problem.budget.time_limit_s
-    search = _Search(problem, candidates, relocate, None if limit is None else clock() + limit, clock)
+    deadline = None if limit is None else clock() + limit
+    search = _Search(problem, candidates, relocate, deadline, clock)
+    # An injected clock stays in this process.
+    workers = problem.budget.workers if clock is time.monotonic else 1
+    descents = _Descents(problem, candidates, relocate, deadline, clock, workers)
     try:
-        best = _search(problem, candidates, search)
+        best = _search(problem, candidates, search, descents)
         if limit is not None:
             _keep_kicking(search, best)
     except OutOfTime:
         pass
     assert search.best is not None  # the first start is always evaluated
     return finish(problem, "joint", search.best.points, candidates=candidates.points, t0=t0,
-                  extra={"evaluations": search.evaluations})
+                  extra={"evaluations": search.evaluations + descents.evaluations})
 
 
-def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State:
+@dataclass
+class _Descents:
+    """Descents from given points, each in a search of its own (so the same in any process), in
+    `workers` processes side by side."""
+
+    problem: Problem
+    candidates: Candidates
+    relocate: bool
+    deadline: float | None
+    clock: Callable[[], float]
+    workers: int
+    evaluations: int = 0
+
+    def __call__(self, starts: list[np.ndarray]) -> list[np.ndarray]:
+        """Each start's local optimum (or, past the deadline, the best its descent reached)."""
+        jobs = [(self.problem, self.candidates, self.relocate, self.deadline, self.clock, p) for p in starts]
+        done = map_parts(_descend_alone, jobs, self.workers, fork=True)
+        self.evaluations += sum(n for _, n in done)
+        return [points for points, _ in done]
+
+
+def _descend_alone(job: tuple[Problem, Candidates, bool, float | None, Callable[[], float], np.ndarray]
+                   ) -> tuple[np.ndarray, int]:
+    """One descent in a search of its own: its optimum's points and the LPs it solved."""
+    problem, candidates, relocate, deadline, clock, points = job
+    search = _Search(problem, candidates, relocate, deadline, clock)
+    try:
+        optimum = search.descend(search.state(points, reorder=True), problem.budget.moves_per_pass)
+    except OutOfTime:
+        assert search.best is not None
+        optimum = search.best
+    return optimum.points, search.evaluations
+
+
+def _search(problem: Problem, candidates: Candidates, search: _Search, descents: _Descents) -> _State:
     """The search a seed fixes: descents from several starts, then the best optima polished."""
     budget = problem.budget
     inits = {init for init in candidates.initial if init}
@@ -598,12 +643,13 @@ def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State
     starts = sorted((search.state(candidates.points[list(init)], reorder=True) for init in sorted(inits)),
                     key=lambda s: s.cost)[:STARTS]
     # Also descend from a few stops, whatever their start costs: the basin their costs hide.
-    starts += [search.state(candidates.points[list(init)], reorder=True)
-               for init in sorted(few_stop_starts(problem, candidates.points) - inits)]
+    points = [s.points for s in starts] + [candidates.points[list(init)]
+                                           for init in sorted(few_stop_starts(problem, candidates.points) - inits)]
     optima: dict[tuple, _State] = {}
-    for s in starts:
-        s = search.descend(s, budget.moves_per_pass)
+    for pts in descents(points):
+        s = search.state(pts, timed=False)
         optima.setdefault(search.set_key(s.points), s)
+    search.check_time()
     # Relocation polishes a few of the best local optima, not only the best:
     # relocation gains more on some plans than on others, and so reorders them. Kicks, the
     # dearest part, and deep drops start from the best alone.
@@ -616,10 +662,12 @@ def _search(problem: Problem, candidates: Candidates, search: _Search) -> _State
                 best = s
         # Deep drops: an anchor removed and the rest searched again, which escapes optima where
         # one stop fewer only pays once the others have moved.
-        for pts, _, _ in search.drops(best, budget.moves_per_pass if rank < DEEP_ELITE else 0):
-            s = search.descend(search.state(pts, reorder=True), budget.moves_per_pass)
+        drops = [pts for pts, _, _ in search.drops(best, budget.moves_per_pass if rank < DEEP_ELITE else 0)]
+        for pts in descents(drops):
+            s = search.state(pts, timed=False)
             if s.cost < best.cost - 1e-9:
                 best = s
+        search.check_time()
         # Relocation is dear (an LP per step): it polishes the elite, not every selection.
         finals.append(search.descend(best, budget.moves_per_pass, relocate=True))
     # Last, the staircase the beams' edges make, which relocation's gradients do not see.

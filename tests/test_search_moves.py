@@ -1,6 +1,8 @@
 """The joint search's move machinery: lazy rankings, straight-line bounds, incremental tours, starts."""
 
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -98,3 +100,12 @@ def test_few_stop_starts_are_a_few_candidates_and_find_the_ring_s_few_stops(monk
     without = plan_joint(problem)
     assert with_them.total_s < without.total_s * 0.995
     assert len(with_them.anchors) < len(without.anchors)
+
+
+def test_descents_side_by_side_in_two_processes_give_the_plan_of_one():
+    problem = random_scenario(14, 6).problem()
+    one = plan_joint(problem)
+    two = plan_joint(dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=2)))
+    np.testing.assert_array_equal(one.anchors, two.anchors)
+    np.testing.assert_array_equal(one.dwell_s, two.dwell_s)
+    assert one.extra["evaluations"] == two.extra["evaluations"]

@@ -108,7 +108,7 @@ def check_scheme(name: str, *, testbed: bool) -> None:
 
 def plan_for(scenario: Scenario, problem: Problem, scheme: str) -> Plan:
     """The plan of `scheme` for `problem`, a large floor's regions planned on every core."""
-    from planner.decompose import cores
+    from planner.parallel import cores
     from planner.schemes import plan_scheme
 
     problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=cores()))
