@@ -50,9 +50,9 @@ def _round(scenario: Scenario, plan, mode: str, seed: int, tmp: Path, label: str
             "wet": int(record.collisions["wet_robot"]), "wall_s": time.perf_counter() - t0}
 
 
-def library(rows: list[dict], path: Path | None, tmp: Path) -> None:
-    """One plan and one centralized round per library scenario."""
-    for name in LIBRARY:
+def library(rows: list[dict], path: Path | None, tmp: Path, names: tuple[str, ...] = LIBRARY) -> None:
+    """One plan and one centralized round per library scenario named."""
+    for name in names:
         if any(r["part"] == "library" and r["scenario"] == name for r in rows):
             continue
         scenario = _scenario(name)
@@ -180,13 +180,15 @@ def main() -> None:
                         help="the models part's rounds to run (default both; distributed rounds want the machine alone)")
     parser.add_argument("--models", nargs="+", default=["straight", "kinematic"], choices=["straight", "kinematic"],
                         help="the motion models the models part plans with (default both)")
+    parser.add_argument("--library", nargs="+", default=list(LIBRARY), choices=LIBRARY,
+                        help="the library part's scenarios (default all; `large` takes a quarter of an hour)")
     add_rows_option(parser)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
     rows = load_rows(args.rows)
     tmp = Path(tempfile.mkdtemp(prefix="wetbed-environments-"))
     if "library" in args.parts:
-        library(rows, args.rows, tmp)
+        library(rows, args.rows, tmp, tuple(args.library))
     if "models" in args.parts:
         models(rows, args.rows, tmp, args.seeds, args.modes, tuple(args.models))
     if "solve" in args.parts:

@@ -17,7 +17,8 @@ K-Chebyshev candidates (`--exact-limit` s; compared only where it closes its gap
 per floor and a table per class (mean and worst of joint against reference).
 
 Run from the repository root:
-    .venv/bin/python -m benchmarks.quality [--per-class 8] [--exact-max 12] [--rows FILE]
+    .venv/bin/python -m benchmarks.quality [--per-class 8] [--exact-max 12] [--rows FILE] [--jobs 2]
+        [--exact-from OLD_ROWS]
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import argparse
 import platform
 import statistics
 import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
@@ -76,8 +79,9 @@ def floor(kind: str, k: int, seed: int) -> Problem:
     return loads(generate(layout, k, seed=seed), file=f"<{layout} {k}>").problem()
 
 
-def measure(kind: str, k: int, seed: int, exact_max: int, exact_limit: float) -> dict:
-    """Joint, reference and (small floors) the MILP on one floor."""
+def measure(kind: str, k: int, seed: int, exact_max: int, exact_limit: float, known: dict | None = None) -> dict:
+    """Joint, reference and (small floors) the MILP on one floor; the MILP's columns taken from
+    `known` (an earlier row of the floor) where given."""
     problem = floor(kind, k, seed)
     t0 = time.perf_counter()
     joint = plan_joint(problem)
@@ -86,7 +90,9 @@ def measure(kind: str, k: int, seed: int, exact_max: int, exact_limit: float) ->
     t2 = time.perf_counter()
     row = {"class": kind, "harvesters": k, "seed": seed, "joint_s": joint.total_s, "joint_solve_s": t1 - t0,
            "reference_s": reference.total_s, "reference_solve_s": t2 - t1}
-    if k <= exact_max:
+    if known is not None and "exact_s" in known:
+        row |= {key: known[key] for key in ("exact_s", "exact_optimal")}
+    elif k <= exact_max:
         exact = solve_exact(problem, exact_candidates(candidate_anchors(problem)), time_limit_s=exact_limit)
         row |= {"exact_s": exact.total_s, "exact_optimal": bool(exact.extra.get("optimal"))}
     return row
@@ -107,10 +113,10 @@ def table(rows: list[dict]) -> None:
         if not cell:
             continue
         gaps = [r["joint_s"] / r["reference_s"] - 1 for r in cell]
-        milp = [r["joint_s"] / r["exact_s"] - 1 for r in cell if r.get("exact_optimal")]
+        to_milp = [r["joint_s"] / r["exact_s"] - 1 for r in cell if r.get("exact_optimal")]
         print(f"{kind:>10} {len(cell):6d} {statistics.mean(gaps):+14.2%} {max(gaps):+7.2%} "
               f"{sum(g > 1e-6 for g in gaps):>9d} of {len(cell):<2d} "
-              + (f"{max(milp):+13.2%}" if milp else f"{'-':>13}"))
+              + (f"{max(to_milp):+13.2%}" if to_milp else f"{'-':>13}"))
 
 
 def main() -> None:
@@ -120,16 +126,20 @@ def main() -> None:
     parser.add_argument("--classes", nargs="+", default=list(CLASSES), choices=CLASSES)
     parser.add_argument("--exact-max", type=int, default=12, help="largest floor to solve the MILP on")
     parser.add_argument("--exact-limit", type=float, default=60.0, help="MILP time limit, s")
+    parser.add_argument("--exact-from", metavar="FILE", type=Path, default=None,
+                        help="take the MILP's results from these earlier rows (the MILP does not depend on the search)")
+    parser.add_argument("--jobs", type=int, default=1, help="floors measured side by side (default 1: timings alone)")
     add_rows_option(parser)
     args = parser.parse_args()
-    print(f"machine: {platform.machine()}, python {platform.python_version()}")
+    print(f"machine: {platform.machine()}, python {platform.python_version()}, {args.jobs} floors at a time")
     rows = load_rows(args.rows)
-    for kind in args.classes:
-        for n in range(args.per_class):
-            k, seed = SIZES[n % len(SIZES)], n + 1
-            if any((r["class"], r["harvesters"], r["seed"]) == (kind, k, seed) for r in rows):
-                continue
-            row = measure(kind, k, seed, args.exact_max, args.exact_limit)
+    earlier = {(r["class"], r["harvesters"], r["seed"]): r for r in load_rows(args.exact_from)} if args.exact_from else {}
+    todo = [(kind, SIZES[n % len(SIZES)], n + 1) for kind in args.classes for n in range(args.per_class)]
+    todo = [f for f in todo if not any((r["class"], r["harvesters"], r["seed"]) == f for r in rows)]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        futures = [pool.submit(measure, *f, args.exact_max, args.exact_limit, earlier.get(f)) for f in todo]
+        for (kind, k, seed), future in zip(todo, futures, strict=True):
+            row = future.result()
             rows.append(row)
             save_rows(args.rows, rows)
             print(f"{kind:>10} {k:3d} seed {seed}: joint {row['joint_s']:.2f} s, reference {row['reference_s']:.2f} s "
