@@ -3,12 +3,16 @@ with the same result in any number of them: each part is planned from its own in
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
+import signal
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import TypeVar
 
+PR_SET_PDEATHSIG = 1  # prctl(2): the signal a process gets when its parent ends
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -36,5 +40,15 @@ def map_parts(fn: Callable[[T], R], parts: Sequence[T], workers: int, *, fork: b
     if workers <= 1:
         return [fn(p) for p in parts]
     method = "fork" if fork and "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method)) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method), initializer=_die_with,
+                             initargs=(os.getpid(),)) as pool:
         return list(pool.map(fn, parts))
+
+
+def _die_with(parent: int) -> None:
+    """In a worker: end when the planning process does, however it ends (no orphan plans on)."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:  # it ended before the signal was armed
+        os._exit(1)

@@ -2,9 +2,14 @@
 
 
 import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import wait_until
 
 from planner.anchors import candidate_anchors
 from planner.joint import _Search, _smallest, few_stop_starts, plan_joint
@@ -109,3 +114,48 @@ def test_descents_side_by_side_in_two_processes_give_the_plan_of_one():
     np.testing.assert_array_equal(one.anchors, two.anchors)
     np.testing.assert_array_equal(one.dwell_s, two.dwell_s)
     assert one.extra["evaluations"] == two.extra["evaluations"]
+
+
+def _state(pid: int) -> tuple[str, int] | None:
+    """A process's state letter and parent pid (from /proc), None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return fields[0], int(fields[1])
+
+
+def children_of(pid: int) -> set[int]:
+    """The live processes whose parent is `pid`."""
+    return {int(e) for e in os.listdir("/proc") if e.isdigit() and (st := _state(int(e))) and st[1] == pid
+            and st[0] != "Z"}
+
+
+def alive(pids: set[int]) -> set[int]:
+    """Those of `pids` still running (not gone, not zombies)."""
+    return {p for p in pids if (st := _state(p)) is not None and st[0] != "Z"}
+
+
+@pytest.mark.process
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the death signal is Linux's prctl")
+def test_the_planner_s_workers_end_with_a_killed_planning_process():
+    # Two regions of about 200 harvesters: each takes its worker a quarter of a minute, far longer than
+    # the workers may outlive the planner.
+    script = ("from planner.decompose import plan_decomposed\n"
+              "from testbed.config.generate import random_scenario\n"
+              "if __name__ == '__main__':\n"
+              "    p = random_scenario(400, 1).problem()\n"
+              "    print('planning', flush=True)\n"
+              "    plan_decomposed(p, size=200, workers=2)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).resolve().parents[1])
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "planning"
+        workers = wait_until(lambda: children_of(proc.pid) if len(children_of(proc.pid)) >= 2 else set(), 60)
+        assert len(workers) >= 2
+    finally:
+        proc.kill()  # SIGKILL: no handler of the planner's runs
+        proc.wait()
+    wait_until(lambda: not alive(workers), 5.0)
+    assert not alive(workers)
