@@ -230,14 +230,15 @@ def test_combine_concatenates_rounds():
 
 @pytest.fixture(scope="module")
 def rounds():
-    """Round 1 planned with the ideal models, executed in the synthetic world, refitted, replanned."""
+    """Round 1 planned with the ideal models, executed in the synthetic world, refitted, replanned
+    as HIL replans (from last round's plan among the refined candidates)."""
     rng = np.random.default_rng(10)
     problem = six_problem("clusters")
     candidates = candidate_anchors(problem)
     first = plan_joint(problem, candidates)
     m = round_measurements(problem, first, rng)
     refined = refit(problem, m)
-    second = plan_joint(refined, candidates)
+    second = plan_joint(refined, refine_candidates(refined, first, m, candidates))
     return problem, candidates, first, m, refined, second
 
 
