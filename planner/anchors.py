@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
-from sklearn.cluster import DBSCAN
+from sklearn.cluster import DBSCAN, KMeans
+from threadpoolctl import ThreadpoolController
 
 from planner.highs import INF, solve_dense_lp
 from planner.problem import Problem
@@ -32,9 +34,29 @@ class Candidates:
     initial: tuple[tuple[int, ...], ...]  # per clustering: indices of its cluster anchors
 
 
+def one_thread() -> AbstractContextManager[object]:
+    """scikit-learn's OpenMP held to one thread while in this context. A process whose OpenMP has
+    started its thread team and that then forks (a process pool's workers) leaves its children
+    waiting on that team for good; planning's clusterings are too small to gain from threads."""
+    if not _THREADPOOLS:
+        _THREADPOOLS.append(ThreadpoolController())  # it reads the loaded libraries: once
+    return _THREADPOOLS[0].limit(limits=1, user_api="openmp")
+
+
+_THREADPOOLS: list[ThreadpoolController] = []
+
+
+def kmeans(points: np.ndarray, groups: int, seed: int, *, n_init: int = 4,
+           weights: np.ndarray | None = None) -> KMeans:
+    """scikit-learn's k-means, fitted on one thread (one_thread)."""
+    with one_thread():
+        return KMeans(n_clusters=groups, n_init=n_init, random_state=seed).fit(points, sample_weight=weights)
+
+
 def dbscan_clusters(points: np.ndarray, eps_m: float, min_samples: int = 2) -> list[np.ndarray]:
-    """DBSCAN clusters as index arrays; outliers become singleton clusters."""
-    labels = DBSCAN(eps=eps_m, min_samples=min_samples).fit(points).labels_
+    """DBSCAN clusters as index arrays (found on one thread: one_thread); outliers become singleton clusters."""
+    with one_thread():
+        labels = DBSCAN(eps=eps_m, min_samples=min_samples).fit(points).labels_
     clusters = [np.nonzero(labels == label)[0] for label in sorted(set(labels) - {-1})]
     return clusters + [np.array([i]) for i in np.nonzero(labels == -1)[0]]
 

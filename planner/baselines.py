@@ -6,10 +6,9 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from sklearn.cluster import KMeans
 
 from planner.allocation import UnreachableHarvesterError
-from planner.anchors import dbscan_clusters, repair_anchor
+from planner.anchors import dbscan_clusters, kmeans, repair_anchor
 from planner.joint import finish
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
@@ -37,7 +36,7 @@ def plan_sequential(problem: Problem) -> Plan:
     """The conventional four steps: k-means anchors, visit all of them, route, then dwell."""
     t0 = time.perf_counter()
     k = min(sequential_clusters(problem), len(problem.harvesters))
-    km = KMeans(n_clusters=k, n_init=10, random_state=problem.seed).fit(problem.harvesters)
+    km = kmeans(problem.harvesters, k, problem.seed, n_init=10)
     repaired = [repair_anchor(problem, c) for c in km.cluster_centers_]
     anchors = np.array([a for a in repaired if a is not None])
     return finish(problem, "sequential", anchors, t0=t0, extra={"clusters": k})

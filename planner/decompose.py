@@ -23,9 +23,8 @@ import math
 import time
 
 import numpy as np
-from sklearn.cluster import KMeans
 
-from planner.anchors import dbscan_clusters, repair_anchor
+from planner.anchors import dbscan_clusters, kmeans, repair_anchor
 from planner.joint import finish, plan_joint, sweep_drops
 from planner.models import motion_times
 from planner.parallel import map_parts, usable_workers
@@ -51,8 +50,7 @@ def split_regions(problem: Problem, size: int = REGION_SIZE) -> list[np.ndarray]
         return [np.sort(c) for c in clusters] if count > 1 else [np.arange(len(problem.harvesters))]
     centres = np.array([problem.harvesters[c].mean(axis=0) for c in clusters])
     weights = np.array([len(c) for c in clusters], float)
-    labels = KMeans(n_clusters=count, n_init=4, random_state=problem.seed).fit(
-        centres, sample_weight=weights).labels_
+    labels = kmeans(centres, count, problem.seed, weights=weights).labels_
     regions = [np.sort(np.concatenate([clusters[i] for i in np.nonzero(labels == r)[0]]))
                for r in range(count)]
     return [r for r in regions if len(r)]

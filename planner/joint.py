@@ -19,10 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
-from sklearn.cluster import KMeans
 
 from planner.allocation import DwellLp, allocate
-from planner.anchors import Candidates, candidate_anchors, repair_anchor
+from planner.anchors import Candidates, candidate_anchors, kmeans, repair_anchor
 from planner.models import leg_times, motion_bounds, motion_times
 from planner.parallel import map_parts
 from planner.plan import Plan, make_plan
@@ -680,7 +679,7 @@ def few_stop_starts(problem: Problem, points: np.ndarray) -> set[tuple[int, ...]
     starts = set()
     for groups in FEW_STOPS:
         if groups < len(problem.harvesters):
-            centres = KMeans(groups, n_init=4, random_state=problem.seed).fit(problem.harvesters).cluster_centers_
+            centres = kmeans(problem.harvesters, groups, problem.seed).cluster_centers_
             d = np.linalg.norm(centres[:, None, :] - points[None, :, :], axis=-1)
             starts.add(tuple(sorted({int(i) for i in np.argmin(d, axis=1)})))
     return starts

@@ -159,3 +159,24 @@ def test_the_planner_s_workers_end_with_a_killed_planning_process():
         proc.wait()
     wait_until(lambda: not alive(workers), 5.0)
     assert not alive(workers)
+
+
+@pytest.mark.process
+def test_a_process_that_planned_can_fork_workers_that_plan():
+    # The compare command's pool forks after the parent has planned (k-means included): were
+    # k-means to start OpenMP's thread team, the forked workers' k-means would wait on it for good.
+    script = ("import multiprocessing\n"
+              "from concurrent.futures import ProcessPoolExecutor\n"
+              "from planner.joint import plan_joint\n"
+              "from testbed.config.generate import random_scenario\n"
+              "def total(seed):\n"
+              "    return plan_joint(random_scenario(10, seed).problem()).total_s\n"
+              "if __name__ == '__main__':\n"
+              "    here = total(1)\n"
+              "    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('fork')) as pool:\n"
+              "        there = pool.submit(total, 1).result(timeout=120)\n"
+              "    print(here == there)\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=180,
+                          cwd=Path(__file__).resolve().parents[1], start_new_session=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "True"
