@@ -1,8 +1,10 @@
 """The joint search's move machinery: lazy rankings, straight-line bounds, incremental tours, starts."""
 
 
+import contextlib
 import dataclasses
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -176,7 +178,13 @@ def test_a_process_that_planned_can_fork_workers_that_plan():
               "    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('fork')) as pool:\n"
               "        there = pool.submit(total, 1).result(timeout=120)\n"
               "    print(here == there)\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=180,
-                          cwd=Path(__file__).resolve().parents[1], start_new_session=True)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip() == "True"
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=Path(__file__).resolve().parents[1], start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=180)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # the worker too, should it hang
+        proc.wait()
+    assert proc.returncode == 0, err[-2000:]
+    assert out.strip() == "True"
