@@ -317,19 +317,21 @@ class _Search:
         before, here, after = path[:-2], path[1:-1], path[2:]
         return times[before, after] - times[before, here] - times[here, after]
 
-    def drop_order(self, s: _State) -> np.ndarray:
-        """Anchor indices, most promising to drop first (travel saved against dwell they carry)."""
+    def drop_order(self, s: _State, shortcut: np.ndarray | None = None) -> np.ndarray:
+        """Anchor indices, most promising to drop first (travel saved against dwell they carry);
+        `shortcut`: the state's shortcuts, where known."""
         if len(s.points) <= 1:
             return np.zeros(0, dtype=int)
-        return np.argsort(-self.shortcuts(s) - s.dwell.sum(axis=1))[::-1]
+        shortcut = self.shortcuts(s) if shortcut is None else shortcut
+        return np.argsort(-shortcut - s.dwell.sum(axis=1))[::-1]
 
     def drops(self, s: _State, limit: int) -> list[tuple[np.ndarray, float, float]]:
         """Anchors removed, most promising first: (points, LP bound, tour time) each."""
         if len(s.points) <= 1:
             return []
         floor, shortcut = self.lp_floor(s), self.shortcuts(s)
-        order = np.argsort(-shortcut - s.dwell.sum(axis=1))[::-1]
-        return [(np.delete(s.points, i, axis=0), floor, s.tour_s + shortcut[i]) for i in order[:limit]]
+        return [(np.delete(s.points, i, axis=0), floor, s.tour_s + shortcut[i])
+                for i in self.drop_order(s, shortcut)[:limit]]
 
     def sweep_drops(self, s: _State, tries: int | None = None) -> _State:
         """One pass over the anchors (the `tries` most promising), most promising first, dropping each
