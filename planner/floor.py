@@ -415,6 +415,9 @@ class _Cores:
     def __init__(self, obstacles: Sequence[Obstacle]):
         polygons = [ob for ob in obstacles if len(ob.core) > 1]
         discs = [ob for ob in obstacles if len(ob.core) == 1]
+        # Each polygon's and disc's index among the obstacles given.
+        self.polygon_of = np.array([i for i, ob in enumerate(obstacles) if len(ob.core) > 1], dtype=np.intp)
+        self.disc_of = np.array([i for i, ob in enumerate(obstacles) if len(ob.core) == 1], dtype=np.intp)
         cores = [ob.core_array() for ob in polygons]
         self.a = np.concatenate(cores) if cores else np.zeros((0, 2))
         self.b = np.concatenate([np.roll(c, -1, axis=0) for c in cores]) if cores else np.zeros((0, 2))
@@ -454,6 +457,31 @@ class _Cores:
             out = np.minimum(out, disc.min(axis=1))
         return out
 
+    def crossed(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every (segment, obstacle) pair where segment a[i]-b[i] touches the obstacle's body (its core
+        grown by its radius): two index arrays, obstacles in the order given."""
+        segs, obs = [], []
+        if len(self.pa):
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            grow = self.polygon_radius[None, :, None]
+            rows = max(1, _BLOCK // max(1, 8 * len(self.pa)))
+            for r in range(0, len(a), rows):
+                near = (np.all(lo[r:r + rows, None] <= self.box_hi[None] + grow, axis=2)
+                        & np.all(hi[r:r + rows, None] >= self.box_lo[None] - grow, axis=2))
+                seg, ob = np.nonzero(near)
+                if len(seg):
+                    hit = self._polygon_gaps(a[r + seg], b[r + seg], ob) <= 0.0
+                    segs.append(r + seg[hit])
+                    obs.append(self.polygon_of[ob[hit]])
+        if len(self.centres):
+            disc = _point_segment(self.centres[None], a[:, None, :], b[:, None, :]) - self.disc_radius[None]
+            seg, ob = np.nonzero(disc <= 0.0)
+            segs.append(seg)
+            obs.append(self.disc_of[ob])
+        if not segs:
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        return np.concatenate(segs).astype(np.intp), np.concatenate(obs).astype(np.intp)
+
     def _polygon_gaps(self, a: np.ndarray, b: np.ndarray, ob: np.ndarray) -> np.ndarray:
         """Distance from each segment a[i]-b[i] to polygon ob[i]'s surface (0 where it touches the core)."""
         sa, sb, c, e = a[:, None, :], b[:, None, :], self.pa[ob], self.pb[ob]
@@ -481,6 +509,28 @@ class _Cores:
                 disc = np.linalg.norm(p[:, None, :] - self.centres[None], axis=-1) - self.disc_radius[None, :]
                 out[r:r + rows] = np.minimum(out[r:r + rows], disc.min(axis=1))
         return out
+
+
+def crossings(a: np.ndarray, b: np.ndarray, obstacles: Sequence[Obstacle]) -> tuple[np.ndarray, np.ndarray]:
+    """Every (segment, obstacle) pair where segment a[i]-b[i] ((S, 2) each) touches the obstacle's
+    body: two index arrays, obstacles indexed as given."""
+    a = np.asarray(a, float).reshape(-1, 2)
+    b = np.asarray(b, float).reshape(-1, 2)
+    return footprints(obstacles).crossed(a, b)
+
+
+_FOOTPRINTS: dict[tuple[Obstacle, ...], _Cores] = {}
+
+
+def footprints(obstacles: Sequence[Obstacle]) -> _Cores:
+    """The obstacles' cores in arrays, built once per set of obstacles (a few sets per process)."""
+    key = tuple(obstacles)
+    cores = _FOOTPRINTS.get(key)
+    if cores is None:
+        if len(_FOOTPRINTS) >= 16:
+            _FOOTPRINTS.clear()
+        cores = _FOOTPRINTS[key] = _Cores(key)
+    return cores
 
 
 def _keys(points: np.ndarray) -> list[bytes]:

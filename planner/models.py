@@ -10,6 +10,7 @@ from scipy.spatial.distance import cdist
 
 from planner.floor import FloorMap
 from planner.kinematic import Kinematics
+from planner.radio import Blockage
 
 # Distances are clipped here so that a transmitter on top of a harvester saturates it
 # instead of dividing by zero.
@@ -233,36 +234,60 @@ def leg_times(model: MotionModel, origins: np.ndarray, targets: np.ndarray) -> n
 
 @dataclass(frozen=True)
 class EnergyModel:
-    """Everything that turns a transmitter pose and a dwell into harvested power."""
+    """Everything that turns a transmitter pose and a dwell into harvested power.
+
+    With `blockage`, a link through a static obstacle follows the NLOS line (where it lies above the
+    channel's) plus the obstacles' penetration losses; `fade_margin_db` is taken off every link (planning
+    against fading)."""
 
     power_w: float
     channel: Channel
     curve: HarvesterCurve
     codebook: Codebook
+    blockage: Blockage | None = None
+    fade_margin_db: float = 0.0
+
+    def received_w(self, harvesters: np.ndarray, anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """RF power at each harvester from each anchor inside the beam, (K, M), and the pathloss
+        exponent that holds there (the NLOS line's where it is the one that counts)."""
+        d = np.maximum(distances(harvesters, anchors), MIN_DISTANCE_M)
+        ch = self.channel
+        pl = pathloss_db(ch, d)
+        exponent = np.full(d.shape, ch.exponent)
+        if self.blockage is not None and self.blockage.obstacles:
+            b = self.blockage
+            loss = b.losses_db(harvesters, anchors)
+            blocked = ~np.isnan(loss)
+            nlos = b.nlos_pathloss_1m_db + 10.0 * b.nlos_exponent * np.log10(d)
+            steeper = blocked & (nlos > pl)
+            exponent = np.where(steeper, b.nlos_exponent, exponent)
+            pl = np.where(blocked, np.maximum(pl, nlos) + np.nan_to_num(loss), pl)
+        p = self.power_w * 10.0 ** ((ch.rx_gain_dbi - self.fade_margin_db - pl) / 10.0)
+        return p, exponent
+
+    def _beams(self, harvesters: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        """Whether each harvester lies in each anchor's beams: (K, M, N)."""
+        bearing = bearings_deg(anchors, harvesters)
+        return np.stack([in_sector(bearing, lo, hi) for lo, hi in self.codebook.sectors_deg], axis=-1)
 
     def power_table(self, harvesters: np.ndarray, anchors: np.ndarray) -> np.ndarray:
         """Harvested DC power at each harvester from each anchor and beam: shape (K, M, N)."""
         harvesters = np.asarray(harvesters, float).reshape(-1, 2)
         anchors = np.asarray(anchors, float).reshape(-1, 2)
-        d = distances(harvesters, anchors)
-        y = harvested_power_w(self.curve, received_power_w(self.power_w, self.channel, d))
-        bearing = bearings_deg(anchors, harvesters)
-        inside = np.stack([in_sector(bearing, lo, hi) for lo, hi in self.codebook.sectors_deg], axis=-1)
-        return y[:, :, None] * inside
+        y = harvested_power_w(self.curve, self.received_w(harvesters, anchors)[0])
+        return y[:, :, None] * self._beams(harvesters, anchors)
 
     def power_gradient(self, harvesters: np.ndarray, anchors: np.ndarray) -> np.ndarray:
-        """d(harvested power)/d(anchor position) per anchor, beams held fixed: shape (K, M, N, 2)."""
+        """d(harvested power)/d(anchor position) per anchor, beams and blockage held fixed: (K, M, N, 2)."""
         harvesters = np.asarray(harvesters, float).reshape(-1, 2)
         anchors = np.asarray(anchors, float).reshape(-1, 2)
         diff = anchors[None, :, :] - harvesters[:, None, :]  # (K, M, 2)
         d = np.maximum(np.linalg.norm(diff, axis=-1), MIN_DISTANCE_M)
-        p = received_power_w(self.power_w, self.channel, d)
+        p, exponent = self.received_w(harvesters, anchors)
         # P = c * d^-n, so dP/dd = -n P / d.
-        dp_dd = -self.channel.exponent * p / d
+        dp_dd = -exponent * p / d
         dy_da = (harvested_power_slope(self.curve, p) * dp_dd / d)[..., None] * diff
-        bearing = bearings_deg(anchors, harvesters)
-        inside = np.stack([in_sector(bearing, lo, hi) for lo, hi in self.codebook.sectors_deg], axis=-1)
-        return inside[..., None] * dy_da[:, :, None, :]
+        return self._beams(harvesters, anchors)[..., None] * dy_da[:, :, None, :]
 
 
 def harvested_energy_j(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -62,7 +62,7 @@ class Problem:
     def planning_energy(self) -> EnergyModel:
         """The energy model with beams narrowed by the margin: what every plan is made with."""
         e = self.energy
-        return EnergyModel(e.power_w, e.channel, e.curve, e.codebook.narrowed(self.beam_margin_deg))
+        return replace(e, codebook=e.codebook.narrowed(self.beam_margin_deg))
 
     def anchor_is_allowed(self, points: np.ndarray) -> np.ndarray:
         """Whether each point is inside the walls' clearance and far enough from every harvester."""

@@ -36,12 +36,26 @@ from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, Motio
 from planner.plan import Plan, plan_from_json
 from planner.plugins import PluginError, split_reference
 from planner.problem import Problem, SearchBudget
+from planner.radio import (
+    LOS_EXPONENT,
+    MATERIALS,
+    NLOS_EXPONENT,
+    SHADOWING_SIGMA_DB,
+    Blockage,
+    los_pathloss_1m_db,
+    material_loss_db,
+    nlos_pathloss_1m_db,
+)
 from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
 from testbed.config.starts import START_GAP_M, NoRoom, noncooperative_starts
 
 Point = tuple[float, float]
 
 BEHAVIOURS = ("reciprocal", "oblivious")
+RF_MODELS = ("ideal", "3gpp-inh")
+BLOCKERS = ("obstacles", "robots")
+SMALL_SCALE = ("none", "rician")
+CHARGING = ("open-loop", "closed-loop")
 MOTION_MODELS = ("straight", "kinematic")
 
 # The unit of a key that has none (counts, ratios, names, seeds).
@@ -273,6 +287,10 @@ class WetRobot:
     max_speed_mps: float = field(default=0.2, metadata=spec("m/s", "top speed", gt=0.0))
     motion_power_w: float = field(default=9.3, metadata=spec("W", "power drawn while moving", gt=0.0))
     agent: str | None = field(default=None, metadata=spec(UNITLESS, _AGENT_DOC, check=_plugin_class))
+    charging: str = field(default="open-loop", metadata=spec(
+        UNITLESS, "open-loop: dwell the planned seconds; closed-loop: dwell until the harvesters in the beam "
+        "report their requirement (at most a cap), skip stops whose harvesters are full, re-plan for what is "
+        "still missing", choices=CHARGING))
 
 
 @dataclass(frozen=True)
@@ -288,6 +306,18 @@ class Transmitter:
 
 
 @dataclass(frozen=True)
+class Feedback:
+    """Harvesters' reports of their stored energy to the WET robot, over their own radio."""
+
+    period_s: float = field(default=1.0, metadata=spec("s", "time between two reports of one harvester", gt=0.0))
+    bits: int = field(default=8, metadata=spec(
+        UNITLESS, "a report's resolution: energy quantised down over [0, 2 x requirement_j]", ge=1, le=32))
+    drop_probability: float = field(default=0.05, metadata=spec(
+        UNITLESS, "probability that a report is lost", ge=0.0, lt=1.0))
+    latency_ms: float = field(default=50.0, metadata=spec("ms", "a report's delay, reading to arrival", ge=0.0))
+
+
+@dataclass(frozen=True)
 class Harvesters:
     """Where the harvesters are, what each must receive and their harvesting curve."""
 
@@ -296,6 +326,7 @@ class Harvesters:
     requirement_j: float = field(default=0.02, metadata=spec(
         "J", "energy each harvester must harvest", gt=0.0))
     model: HarvesterCurve = field(default_factory=HarvesterCurve)
+    feedback: Feedback = field(default_factory=Feedback)
 
 
 @dataclass(frozen=True)
@@ -336,6 +367,8 @@ class PlannerConfig:
     motion_model: str = field(default="straight", metadata=spec(
         UNITLESS, "straight: path length over speed (the paper's); kinematic: also the turns, speeding up "
         "and approach of the robot's drive", choices=MOTION_MODELS))
+    fade_margin_db: float = field(default=0.0, metadata=spec(
+        "dB", "plan every link this much weaker than the channel model says (against fading)", ge=0.0))
 
 
 @dataclass(frozen=True)
@@ -390,12 +423,37 @@ class NetworkConfig:
 
 
 @dataclass(frozen=True)
+class RfConfig:
+    """The world's radio: today's ideal channel, or TR 38.901 InH-office with blockage and fading."""
+
+    model: str = field(default="ideal", metadata=spec(
+        UNITLESS, "ideal: the [world] (else [channel]) log-distance line on every link; 3gpp-inh: TR 38.901 "
+        "InH-office LOS/NLOS per link by ray tests, penetration losses, shadow and small-scale fading",
+        choices=RF_MODELS))
+    blockers: tuple[str, ...] = field(default=BLOCKERS, metadata=spec(
+        UNITLESS, "bodies that block a link (ray tests from the antenna to the harvester)", choices=BLOCKERS))
+    shadowing_sigma_db: Point = field(default=SHADOWING_SIGMA_DB, metadata=spec(
+        "dB", "log-normal shadow fading's spread [LOS, NLOS]; [0.0, 0.0] for none", ge=0.0))
+    decorrelation_m: Point = field(default=(10.0, 6.0), metadata=spec(
+        "m", "shadow fading's correlation distance [LOS, NLOS]", gt=0.0))
+    robot_loss_db: float = field(default=10.0, metadata=spec(
+        "dB", "loss through a robot's body (a judgement, not the standard's)", ge=0.0))
+    small_scale: str = field(default="none", metadata=spec(
+        UNITLESS, "none, or rician: Rician with k_factor_db on LOS links, Rayleigh on NLOS links",
+        choices=SMALL_SCALE))
+    k_factor_db: float = field(default=7.0, metadata=spec("dB", "Rician K-factor of LOS links"))
+    coherence_s: float = field(default=0.7, metadata=spec(
+        "s", "how often a link's small-scale fade is redrawn", gt=0.0))
+
+
+@dataclass(frozen=True)
 class WorldConfig:
     """What the physics really does where it differs from the planner's models (None: the same)."""
 
     channel: Channel | None = field(default=None, metadata=table_spec(same_as="channel"))
     harvester_model: HarvesterCurve | None = field(default=None, metadata=table_spec(
         same_as="harvesters.model"))
+    rf: RfConfig = field(default_factory=RfConfig)
 
 
 @dataclass(frozen=True)
@@ -423,6 +481,15 @@ class ObstacleTable:
     points: tuple[Point, ...] | None = field(default=None, metadata=spec(
         "m", "polygon: its corners [[x, y], ...], convex, in either orientation"))
     height_m: float = field(default=1.0, metadata=spec("m", "height", gt=0.0))
+    material: str | None = field(default=None, metadata=spec(
+        UNITLESS, "what a radio link through it loses (TR 38.901 Table 7.4.3-1); absent: concrete",
+        choices=tuple(MATERIALS)))
+    loss_db: float | None = field(default=None, metadata=spec(
+        "dB", "a link's loss through it, instead of its material's", ge=0.0))
+
+    def penetration_loss_db(self, frequency_hz: float) -> float:
+        """What a link through this obstacle loses at this frequency, dB."""
+        return self.loss_db if self.loss_db is not None else material_loss_db(self.material or "concrete", frequency_hz)
 
     def body(self) -> floor.Obstacle:
         """The obstacle as the planner, the agents and the physics see it."""
@@ -439,6 +506,8 @@ class ObstacleTable:
 def _obstacle_shape(item: ObstacleTable, tables: Mapping[str, Any]) -> tuple[str, str, object] | None:
     """The keys its kind needs, no others, a convex polygon, and a body inside the area."""
     wanted = _SHAPE_KEYS[item.kind]
+    if item.material is not None and item.loss_db is not None:
+        return "loss_db", "either material or loss_db, not both (loss_db replaces the material's loss)", item.loss_db
     for key in ("center", "size_m", "yaw_deg", "radius_m", "points"):
         value = getattr(item, key)
         if key not in wanted and value is not None:
@@ -533,14 +602,29 @@ class Scenario:
         return np.array(self.harvesters.positions, dtype=float).reshape(-1, 2)
 
     def energy(self) -> EnergyModel:
-        """The energy model the planner believes (full beams)."""
+        """The energy model the planner believes (full beams): [channel] on open links, and under the
+        3gpp-inh radio, through a static obstacle, the NLOS line plus its penetration loss."""
         t = self.transmitter
-        return EnergyModel(t.power_w, self.channel, self.harvesters.model, t.codebook)
+        return EnergyModel(t.power_w, self.channel, self.harvesters.model, t.codebook, self.blockage(),
+                           self.planner.fade_margin_db)
+
+    def blockage(self) -> Blockage | None:
+        """The static obstacles as the planner's radio sees them, where the world's radio has them block."""
+        rf = self.world.rf
+        if rf.model != "3gpp-inh" or "obstacles" not in rf.blockers or not self.obstacles:
+            return None
+        f = self.transmitter.frequency_hz
+        return Blockage(self.obstacle_bodies(), tuple(o.penetration_loss_db(f) for o in self.obstacles),
+                        nlos_pathloss_1m_db(f), NLOS_EXPONENT,
+                        tuple("loss_db" if o.loss_db is not None else o.material or "concrete" for o in self.obstacles))
 
     def world_energy(self) -> EnergyModel:
-        """The energy model the physics uses: [world] channel and curve where given, else the planner's."""
+        """The energy model the physics uses on open links: [world] channel and curve where given, else the
+        planner's; under the 3gpp-inh radio, its LOS line (testbed.sim.radio adds the rest)."""
         t = self.transmitter
         channel = self.world.channel or self.channel
+        if self.world.rf.model == "3gpp-inh":
+            channel = Channel(los_pathloss_1m_db(t.frequency_hz), LOS_EXPONENT, self.channel.rx_gain_dbi)
         curve = self.world.harvester_model or self.harvesters.model
         return EnergyModel(t.power_w, channel, curve, t.codebook)
 
@@ -892,6 +976,14 @@ def _start_off_obstacles(s: Scenario) -> Conflict | None:
     return None
 
 
+def _one_world_channel(s: Scenario) -> Conflict | None:
+    """The 3gpp-inh radio brings its own channel: no [world] channel beside it."""
+    if s.world.rf.model != "3gpp-inh" or s.world.channel is None:
+        return None
+    return Conflict("world.channel", 'no [world] channel with world.rf.model = "3gpp-inh" (the radio model '
+                    "gives the world's channel)", "a [world] channel table")
+
+
 def _harvesters_off_obstacles(s: Scenario) -> Conflict | None:
     """No harvester inside an obstacle (one may stand against its face)."""
     points = s.harvester_array()
@@ -906,7 +998,7 @@ def _harvesters_off_obstacles(s: Scenario) -> Conflict | None:
 
 RULES: tuple[Callable[[Scenario], Conflict | None], ...] = (
     _harvesters_apart, _control_in_physics_steps, _stall_beyond_a_tick, _start_off_obstacles,
-    _harvesters_off_obstacles)
+    _harvesters_off_obstacles, _one_world_channel)
 
 
 def _check_rules(scenario: Scenario, file: str) -> None:

@@ -241,15 +241,16 @@ class HarvesterPower:
 
     p_in_w: tuple[float, ...]
     p_dc_w: tuple[float, ...]
+    los: tuple[bool, ...] = ()  # line of sight per harvester; empty in logs from before the radio model
 
     def to_json(self) -> Json:
         """The message as a JSON object."""
-        return {"p_in_w": list(self.p_in_w), "p_dc_w": list(self.p_dc_w)}
+        return {"p_in_w": list(self.p_in_w), "p_dc_w": list(self.p_dc_w), "los": list(self.los)}
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> Self:
         """The message from a JSON object."""
-        return cls(tuple(data["p_in_w"]), tuple(data["p_dc_w"]))
+        return cls(tuple(data["p_in_w"]), tuple(data["p_dc_w"]), tuple(data.get("los", ())))
 
 
 @dataclass(frozen=True, slots=True)

@@ -280,9 +280,12 @@ class Recorder:
         """Energy harvested so far, scenario order -> /harvesters/energy."""
         self.record(t_s, HarvesterEnergy.TOPIC, HarvesterEnergy(tuple(_floats(energy_j))))
 
-    def harvester_power(self, t_s: float, p_in_w: Iterable[float], p_dc_w: Iterable[float]) -> None:
-        """Received RF and harvested DC power, scenario order -> /harvesters/power."""
-        self.record(t_s, HarvesterPower.TOPIC, HarvesterPower(tuple(_floats(p_in_w)), tuple(_floats(p_dc_w))))
+    def harvester_power(self, t_s: float, p_in_w: Iterable[float], p_dc_w: Iterable[float],
+                        los: Iterable[bool] | None = None) -> None:
+        """Received RF and harvested DC power and line of sight, scenario order -> /harvesters/power."""
+        p_in = tuple(_floats(p_in_w))
+        sight = tuple(True for _ in p_in) if los is None else tuple(bool(x) for x in los)
+        self.record(t_s, HarvesterPower.TOPIC, HarvesterPower(p_in, tuple(_floats(p_dc_w)), sight))
 
     def plan(self, t_s: float, plan: dict) -> None:
         """The round's plan (wetbed.plan/1 JSON, as is) -> /plan."""

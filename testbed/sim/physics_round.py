@@ -46,7 +46,7 @@ class PhysicsRound:
         self.events: list[Event] = []
         self.log_path = log_path
         self.world = World(scenario, robot_starts(scenario, seed), physics_hz=physics_hz,
-                           solver_iterations=solver_iterations, gui=gui)
+                           solver_iterations=solver_iterations, gui=gui, seed=seed)
         try:
             writer = PipedRecorder if recorder_process else Recorder
             self.recorder = (writer(log_path, scenario_text=scenario.text, run=dict(run_meta or {}))
@@ -99,7 +99,7 @@ class PhysicsRound:
         for i in self.ids:
             r.pose(t, i, *w.pose(i))
         if force or steps % self._power_every == 0:
-            r.harvester_power(t, *w.power())
+            r.harvester_power(t, *w.links())
         if force or steps % self._energy_every == 0:
             r.harvester_energy(t, w.energy_j)
             self._summary(t, completed=False, fault=None)

@@ -28,6 +28,7 @@ from planner.floor import Obstacle
 from planner.models import MIN_DISTANCE_M, EnergyModel, harvested_power_w
 from testbed.config.bodies import WALL_HEIGHT_M, WALL_THICKNESS_M
 from testbed.config.scenario import Scenario
+from testbed.sim.radio import Radio, ray_height_m
 
 
 def _import_pybullet() -> ModuleType:
@@ -123,6 +124,7 @@ class World:
         gui: bool = False,
         contact_hz: int = CONTACT_HZ,
         solver_residual: float | None = None,
+        seed: int = 0,
     ) -> None:
         self.scenario = scenario
         self.physics_hz = int(physics_hz or scenario.testbed.physics_hz)
@@ -150,6 +152,9 @@ class World:
         # P_in = c d^-n inside the beam: the channel folded into two constants for the per-step path.
         self._p_1m = e.power_w * 10.0 ** ((e.channel.rx_gain_dbi - e.channel.pathloss_1m_db) / 10.0)
         self._half_exponent = -e.channel.exponent / 2.0
+        self.radio = self._make_radio(seed) if scenario.world.rf.model == "3gpp-inh" else None
+        self._links_at = -1
+        self._links: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.energy_every = max(1, self.physics_hz // ENERGY_HZ)
         self._p_dc = self.power()[1]
 
@@ -397,8 +402,21 @@ class World:
 
     def power(self) -> tuple[np.ndarray, np.ndarray]:
         """RF power in and DC power out at each harvester, from the WET robot's current true pose."""
+        p_in, p_dc, _ = self.links()
+        return p_in, p_dc
+
+    def links(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """RF power in, DC power out and line of sight at each harvester, from the WET robot's current
+        true pose; computed once per physics step."""
+        if self._links is None or self._links_at != self._steps:
+            self._links = self._compute_links()
+            self._links_at = self._steps
+        return self._links
+
+    def _compute_links(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        k = len(self._hx)
         if self.wet_body is None:
-            return np.zeros(len(self._hx)), np.zeros(len(self._hx))
+            return np.zeros(k), np.zeros(k), np.ones(k, dtype=bool)
         position, orientation = pb.getBasePositionAndOrientation(self.wet_body, physicsClientId=self.client_id)
         yaw = _yaw(orientation)
         # The transmitter is taken at the robot's centre, as the planner's anchors are.
@@ -408,9 +426,27 @@ class World:
         # In the beam when the angle between heading and bearing is at most half the beam's width:
         # heading . (dx, dy) >= d cos(half), edges included.
         inside = dx * math.cos(yaw) + dy * math.sin(yaw) >= d * self._cos_half - 1e-12
-        p_in = np.where(inside, self._p_1m * np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
-                        ** self._half_exponent, 0.0)
-        return p_in, harvested_power_w(self.energy_model.curve, p_in)
+        if self.radio is None:
+            p_in = np.where(inside, self._p_1m * np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
+                            ** self._half_exponent, 0.0)
+            los = np.ones(k, dtype=bool)
+        else:
+            links = self.radio.links(position[0], position[1], self.time_s, self.wet_body)
+            p_in, los = np.where(inside, links.p_w, 0.0), links.los
+        return p_in, harvested_power_w(self.energy_model.curve, p_in), los
+
+    def _make_radio(self, seed: int) -> Radio:
+        """The 3gpp-inh radio over this world's bodies: obstacles and robots as [world.rf] blockers says."""
+        s = self.scenario
+        rf = s.world.rf
+        f = s.transmitter.frequency_hz
+        obstacles = [(body, item.body(), item.penetration_loss_db(f))
+                     for body, item in zip(self.obstacle_bodies, s.obstacles, strict=True)] if "obstacles" in rf.blockers else []
+        robots = dict.fromkeys(self.bodies.values(), rf.robot_loss_db) if "robots" in rf.blockers else {}
+        return Radio(pb, self.client_id, rf, frequency_hz=f, power_w=s.transmitter.power_w,
+                     rx_gain_dbi=s.channel.rx_gain_dbi, harvesters=s.harvester_array(), area_m=s.area.size_m,
+                     robots=robots, obstacles=obstacles, seed=seed,
+                     ray_z_m=ray_height_m([o.height_m for o in s.obstacles]))
 
     @property
     def collisions(self) -> dict[str, int]:

@@ -1,0 +1,243 @@
+"""The world's radio under `[world.rf] model = "3gpp-inh"`: every link's line of sight by PyBullet ray
+tests, TR 38.901 InH-office LOS/NLOS pathloss with the penetration loss of each body crossed, spatially
+correlated log-normal shadow fading and optional Rician small-scale fading, all fixed by the seed.
+
+Geometry is the contract's: 2D distance from the transmitting robot's centre, no clamp below 1 m, a
+link blocked when the segment crosses a blocker's footprint. The rays run at one height through every
+blocker (RAY_Z_M, lower for a lower obstacle) and stop at the harvester's surface, so the harvester's own
+body is never a blocker; other harvesters are not blockers.
+
+Shadowing: per harvester and link state, a Gaussian field over the transmitter's position with the
+separable exponential correlation exp(-|dx|/d) exp(-|dy|/d) (d = decorrelation_m), made by a first-order
+filter along each axis of a grid of white noise and interpolated bilinearly: two positions closer than d
+see nearly the same fade. Small-scale fading is redrawn every coherence_s of simulated time, from the seed
+and the interval's number alone, so it does not depend on how often the power is asked for.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from types import ModuleType
+
+import numpy as np
+from scipy.signal import lfilter
+
+from planner.floor import Obstacle, footprints
+from planner.models import MIN_DISTANCE_M
+from planner.radio import los_pathloss_db, nlos_pathloss_db
+from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
+from testbed.config.scenario import RfConfig
+
+RAY_Z_M = 0.06  # through a robot's body (0.012-0.112 m above the floor) and any obstacle of 0.12 m or more
+# Only rays whose segment comes this close to a blocker's footprint are cast (a broadphase in 2D).
+RAY_MARGIN_M = 0.05
+# Blockers carry this bit in their collision filter group, and the rays test only such bodies. A
+# blocker's own mask is untouched; the bit is one that Bullet's default masks already accept, so no
+# contact changes (dynamic bodies default to group 1, mask all; static ones group 2, mask all but 2).
+BLOCKER_GROUP = 1 << 5
+# Links are ray-tested at this rate and hold their state between (robots move 2 cm in 0.1 s); power,
+# distance and fading are computed whenever asked.
+BLOCKAGE_HZ = 10.0
+MAX_HITS = 8  # bodies counted along one ray at most
+GRID_PER_DECORRELATION = 8  # shadowing grid points per correlation distance
+_SHADOW_STREAM, _FADE_STREAM = 17_401, 17_402
+
+
+@dataclass(frozen=True)
+class Links:
+    """One evaluation of every link: received power (in the beam or not), line of sight, loss crossed."""
+
+    p_w: np.ndarray  # (K,) RF power the transmitter would put at each harvester inside its beam
+    los: np.ndarray  # (K,) bool: no blocker crossed
+    loss_db: np.ndarray  # (K,) penetration loss summed over the bodies crossed
+
+
+@dataclass(frozen=True)
+class ShadowField:
+    """`count` unit-variance Gaussian fields on a grid over the area, exponentially correlated along
+    each axis; `at(x, y)` interpolates them bilinearly."""
+
+    values: np.ndarray  # (count, nx, ny)
+    step_m: tuple[float, float]
+
+    def at(self, x: float, y: float) -> np.ndarray:
+        """Every field's value at (x, y), (count,); the grid's edge value beyond it."""
+        _, nx, ny = self.values.shape
+        gx = min(max(x / self.step_m[0], 0.0), nx - 1.0)
+        gy = min(max(y / self.step_m[1], 0.0), ny - 1.0)
+        # Bilinear by hand: asked for at 50 Hz, where scipy's interpolators' per-call checks cost
+        # ten times the arithmetic (tests compare it with scipy.ndimage.map_coordinates).
+        i, j = min(int(gx), nx - 2), min(int(gy), ny - 2)
+        u, v = gx - i, gy - j
+        cell = self.values[:, i:i + 2, j:j + 2]
+        return ((1 - u) * (1 - v) * cell[:, 0, 0] + u * (1 - v) * cell[:, 1, 0]
+                + (1 - u) * v * cell[:, 0, 1] + u * v * cell[:, 1, 1])
+
+
+def shadow_field(area_m: tuple[float, float], decorrelation_m: float, count: int,
+                 rng: np.random.Generator) -> ShadowField:
+    """`count` independent fields over the area with correlation distance `decorrelation_m`."""
+    step = decorrelation_m / GRID_PER_DECORRELATION
+    cells = [max(1, math.ceil(side / step)) for side in area_m]
+    field = rng.standard_normal((count, cells[0] + 1, cells[1] + 1))
+    for axis, side, n in ((1, area_m[0], cells[0]), (2, area_m[1], cells[1])):
+        field = _ar1(field, math.exp(-side / n / decorrelation_m), axis)
+    return ShadowField(field, (area_m[0] / cells[0], area_m[1] / cells[1]))
+
+
+def _ar1(x: np.ndarray, rho: float, axis: int) -> np.ndarray:
+    """A stationary first-order autoregression along `axis` driven by x (unit variance in, unit out)."""
+    x = np.moveaxis(x, axis, 0)
+    out = np.empty_like(x)
+    out[0] = x[0]
+    out[1:], _ = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], x[1:], axis=0, zi=rho * x[:1])
+    return np.moveaxis(out, 0, axis)
+
+
+def small_scale_gain(k_factor_db: float, los: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Power gains of mean 1: Rician with the K-factor on LOS links, Rayleigh on the others."""
+    k = 10.0 ** (k_factor_db / 10.0)
+    scatter = (rng.standard_normal(len(los)) + 1j * rng.standard_normal(len(los))) / math.sqrt(2.0)
+    rician = math.sqrt(k / (k + 1.0)) + math.sqrt(1.0 / (k + 1.0)) * scatter
+    return np.where(los, np.abs(rician) ** 2, np.abs(scatter) ** 2)
+
+
+class Radio:
+    """Received power at every harvester from one transmitter pose, as the 3gpp-inh world has it."""
+
+    def __init__(self, pb: ModuleType, client_id: int, rf: RfConfig, *, frequency_hz: float, power_w: float,
+                 rx_gain_dbi: float, harvesters: np.ndarray, area_m: tuple[float, float],
+                 robots: Mapping[int, float], obstacles: Sequence[tuple[int, Obstacle, float]], seed: int,
+                 ray_z_m: float = RAY_Z_M):
+        # robots: body id -> loss (dB); obstacles: (body id, footprint, loss (dB)).
+        self.pb, self.client_id, self.rf = pb, client_id, rf
+        self.frequency_hz = frequency_hz
+        self.eirp_w = power_w * 10.0 ** (rx_gain_dbi / 10.0)
+        self.harvesters = np.asarray(harvesters, float).reshape(-1, 2)
+        self.robots = dict(robots)
+        self.blockers = self.robots | {body: loss for body, _, loss in obstacles}  # body id -> loss, dB
+        self._footprints = footprints([o for _, o, _ in obstacles]) if obstacles else None
+        self.ray_z_m = ray_z_m
+        for body in self.robots:
+            pb.setCollisionFilterGroupMask(body, -1, 1 | BLOCKER_GROUP, -1, physicsClientId=client_id)
+        for body, _, _ in obstacles:
+            pb.setCollisionFilterGroupMask(body, -1, 2 | BLOCKER_GROUP, ~2, physicsClientId=client_id)
+        self.seed = seed
+        k = len(self.harvesters)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, _SHADOW_STREAM]))
+        self._shadow = [shadow_field(area_m, rf.decorrelation_m[s], k, rng) if rf.shadowing_sigma_db[s] > 0 else None
+                        for s in (0, 1)]
+        self._fade_epoch = -1
+        self._blockage: tuple[np.ndarray, np.ndarray] | None = None
+        self._tested_s = 0.0
+        self._fade = {True: np.ones(k), False: np.ones(k)}
+
+    def links(self, x: float, y: float, t_s: float, transmitter_body: int | None = None) -> Links:
+        """Every link from a transmitter at (x, y), at simulated time t_s."""
+        dx, dy = self.harvesters[:, 0] - x, self.harvesters[:, 1] - y
+        d = np.maximum(np.hypot(dx, dy), MIN_DISTANCE_M)
+        if self._blockage is None or t_s < self._tested_s or t_s - self._tested_s >= 1.0 / BLOCKAGE_HZ - 1e-9:
+            self._blockage = self.crossings(x, y, dx, dy, d, transmitter_body)
+            self._tested_s = t_s
+        loss, crossed = self._blockage
+        los = ~crossed
+        f = self.frequency_hz
+        pl = np.where(los, los_pathloss_db(d, f), nlos_pathloss_db(d, f) + loss)
+        pl = pl - self.shadowing_db(x, y, los)
+        p = self.eirp_w * 10.0 ** (-pl / 10.0)
+        if self.rf.small_scale == "rician":
+            p = p * self.fades(t_s, los)
+        return Links(p, los, loss)
+
+    def crossings(self, x: float, y: float, dx: np.ndarray, dy: np.ndarray, d: np.ndarray,
+                  transmitter_body: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """Per link, the summed loss of the blockers its ray crosses and whether it crosses any."""
+        k = len(d)
+        loss, crossed = np.zeros(k), np.zeros(k, dtype=bool)
+        origin = np.array([x, y])
+        rays = np.nonzero(self._near_blocker(origin, self.harvesters, transmitter_body))[0]
+        # A ray runs from the transmitter's footprint to the harvester's surface (fractions of the link):
+        # neither body is a blocker.
+        own = ROBOT_RADIUS_M + 1e-3 if transmitter_body is not None else 0.0
+        lo = np.minimum(own / d[rays], 1.0)
+        hi = np.maximum(d[rays] - HARVESTER_RADIUS_M, 0.0) / d[rays]
+        rays, lo, hi = rays[hi > lo], lo[hi > lo], hi[hi > lo]
+        if not len(rays):
+            return loss, crossed
+        link = np.column_stack([dx[rays], dy[rays]])
+        height = np.full((len(rays), 1), self.ray_z_m)
+        starts = np.hstack([origin + link * lo[:, None], height])
+        stops = np.hstack([origin + link * hi[:, None], height])
+        seen: list[set[int]] = [set() for _ in rays]
+        todo = np.arange(len(rays))  # rays still worth asking for their next hit
+        for n in range(MAX_HITS):
+            hits = self.pb.rayTestBatch(starts[todo].tolist(), stops[todo].tolist(), reportHitNumber=n,
+                                        fractionEpsilon=1e-6, collisionFilterMask=BLOCKER_GROUP,
+                                        physicsClientId=self.client_id)
+            hit_again = []
+            for j, hit in zip(todo, hits, strict=True):
+                body = hit[0]
+                if body < 0:
+                    continue
+                hit_again.append(j)
+                if body != transmitter_body and body in self.blockers and body not in seen[j]:
+                    seen[j].add(body)
+                    loss[rays[j]] += self.blockers[body]
+                    crossed[rays[j]] = True
+            if not hit_again:
+                break
+            todo = np.array(hit_again)
+        return loss, crossed
+
+    def _near_blocker(self, origin: np.ndarray, ends: np.ndarray, transmitter_body: int | None) -> np.ndarray:
+        """Which segments origin -> ends[i] come within RAY_MARGIN_M of a blocker's footprint: only
+        those are worth a ray."""
+        near = np.zeros(len(ends), dtype=bool)
+        if self._footprints is not None:
+            starts = np.broadcast_to(origin, ends.shape)
+            near |= self._footprints.segment_clearance(starts, ends, RAY_MARGIN_M) <= RAY_MARGIN_M
+        others = [body for body in self.robots if body != transmitter_body]
+        if others:
+            centres = np.array([self.pb.getBasePositionAndOrientation(body, physicsClientId=self.client_id)[0][:2]
+                                for body in others])
+            gap = _point_segments(centres, origin, ends)
+            near |= np.any(gap <= ROBOT_RADIUS_M + RAY_MARGIN_M, axis=0)
+        return near
+
+    def shadowing_db(self, x: float, y: float, los: np.ndarray) -> np.ndarray:
+        """Each link's shadow fade in dB (a gain: positive is stronger) at a transmitter at (x, y)."""
+        out = np.zeros(len(los))
+        for state, field in enumerate(self._shadow):
+            if field is not None:
+                mask = los if state == 0 else ~los
+                if mask.any():
+                    out[mask] = self.rf.shadowing_sigma_db[state] * field.at(x, y)[mask]
+        return out
+
+    def fades(self, t_s: float, los: np.ndarray) -> np.ndarray:
+        """Each link's small-scale power gain in the coherence interval holding t_s."""
+        epoch = int(t_s // self.rf.coherence_s)
+        if epoch != self._fade_epoch:
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, _FADE_STREAM, epoch]))
+            every = np.ones(len(los), dtype=bool)
+            self._fade = {True: small_scale_gain(self.rf.k_factor_db, every, rng),
+                          False: small_scale_gain(self.rf.k_factor_db, ~every, rng)}
+            self._fade_epoch = epoch
+        return np.where(los, self._fade[True], self._fade[False])
+
+
+def _point_segments(points: np.ndarray, origin: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Distance from each point (P, 2) to each segment origin -> ends[i] (S, 2): (P, S)."""
+    seg = ends - origin
+    length2 = np.maximum(np.einsum("sc,sc->s", seg, seg), 1e-18)
+    rel = points - origin
+    t = np.clip(rel @ seg.T / length2, 0.0, 1.0)
+    closest = origin + t[..., None] * seg[None]
+    return np.linalg.norm(points[:, None, :] - closest, axis=-1)
+
+
+def ray_height_m(obstacle_heights: Sequence[float]) -> float:
+    """The rays' height: through a robot's body, and through the lowest obstacle too."""
+    return min([RAY_Z_M, *(h / 2.0 for h in obstacle_heights)])

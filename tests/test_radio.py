@@ -1,0 +1,184 @@
+"""The radio: TR 38.901 InH formulas, blockage in the world (ray tests) and in the planner, fading."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.ndimage import map_coordinates
+
+from planner.radio import los_pathloss_db, material_loss_db, nlos_pathloss_db
+from testbed.config.scenario import ScenarioError, loads
+from testbed.sim.radio import shadow_field, small_scale_gain
+from testbed.sim.world import World
+
+F = 915e6
+BASE = """
+name = "rf"
+[area]
+size_m = [8.0, 6.0]
+[wet_robot]
+start = [0.5, 0.5]
+[harvesters]
+positions = [[4.0, 3.0], [2.0, 5.0]]
+[noncooperative]
+count = 0
+"""
+RF = """
+[world.rf]
+model = "3gpp-inh"
+shadowing_sigma_db = [0.0, 0.0]
+"""
+WOOD = """
+[[obstacles]]
+kind = "box"
+center = [3.0, 3.0]
+size_m = [0.3, 1.0]
+material = "wood"
+"""
+
+
+def received(pl_db: float) -> float:
+    """3 W EIRP and the harvester's 6 dBi through a pathloss."""
+    return 3.0 * 10.0 ** ((6.0 - pl_db) / 10.0)
+
+
+def test_inh_formulas_against_hand_computed_values():
+    # LOS at 2 m: 32.4 + 17.3 log10(2) + 20 log10(0.915) = 32.4 + 5.2077 - 0.7716.
+    assert los_pathloss_db(2.0, F) == pytest.approx(36.8361, abs=1e-3)
+    # NLOS at 10 m: max(48.928, 17.3 + 38.3 - 0.9606) = 54.639 (the NLOS line is above LOS there) ...
+    assert nlos_pathloss_db(10.0, F) == pytest.approx(54.6394, abs=1e-3)
+    # ... and at 2 m the LOS value (the NLOS line, 27.87 dB, is below it): blockage is the bodies' loss.
+    assert nlos_pathloss_db(2.0, F) == pytest.approx(los_pathloss_db(2.0, F))
+    # No clamp below 1 m: extrapolated.
+    assert los_pathloss_db(0.5, F) == pytest.approx(32.4 - 5.2077 - 0.7716, abs=1e-3)
+    # TR 38.901 Table 7.4.3-1 at 915 MHz, as the contract lists them.
+    losses = [material_loss_db(m, F) for m in ("concrete", "wood", "glass", "irr-glass")]
+    assert losses == pytest.approx([8.66, 4.96, 2.18, 23.27], abs=0.005)
+
+
+def world_links(text: str, robots: dict) -> tuple[np.ndarray, np.ndarray]:
+    with World(loads(text), robots) as world:
+        p_in, _, los = world.links()
+    return p_in, los
+
+
+def test_a_box_between_transmitter_and_harvester_drops_it_to_the_nlos_value():
+    # The robot at (2, 3) faces +x: harvester 0 at (4, 3) is in its beam, 2 m away, behind a wooden box.
+    p_open, los_open = world_links(BASE + RF, {"wet0": (2.0, 3.0, 0.0)})
+    p_box, los_box = world_links(BASE + RF + WOOD, {"wet0": (2.0, 3.0, 0.0)})
+    assert p_open[0] == pytest.approx(received(los_pathloss_db(2.0, F)), rel=1e-9)
+    assert los_open[0] and not los_box[0]
+    assert p_box[0] == pytest.approx(received(nlos_pathloss_db(2.0, F) + material_loss_db("wood", F)), rel=1e-9)
+    # Harvester 1 (straight up) is outside the beam: no power, whatever the radio.
+    assert p_open[1] == p_box[1] == 0.0
+
+
+def test_a_robot_parked_in_the_beam_blocks_the_link():
+    robots = {"wet0": (2.0, 3.0, 0.0), "nc0": (3.0, 3.0, 0.0)}
+    p, los = world_links(BASE + RF, robots)
+    assert not los[0]
+    assert p[0] == pytest.approx(received(nlos_pathloss_db(2.0, F) + 10.0), rel=1e-9)  # robot_loss_db
+    # Not a blocker when [world.rf] blockers leaves robots out; the ideal radio has no blockage at all.
+    p2, los2 = world_links(BASE + RF + 'blockers = ["obstacles"]\n', robots)
+    assert los2[0] and p2[0] == pytest.approx(received(los_pathloss_db(2.0, F)), rel=1e-9)
+    p3, los3 = world_links(BASE + WOOD, robots)
+    assert los3.all() and p3[0] == pytest.approx(received(los_pathloss_db(2.0, F)), rel=1e-9)
+
+
+def test_a_robot_beside_the_link_does_not_block_it():
+    p, los = world_links(BASE + RF, {"wet0": (2.0, 3.0, 0.0), "nc0": (3.0, 3.5, 0.0)})  # 0.5 m off the line
+    assert los[0] and p[0] == pytest.approx(received(los_pathloss_db(2.0, F)), rel=1e-9)
+
+
+def fades(seed: int, small: str = "rician") -> np.ndarray:
+    text = BASE + f"""
+[world.rf]
+model = "3gpp-inh"
+small_scale = "{small}"
+"""
+    out = []
+    with World(loads(text), {"wet0": (2.0, 3.0, 0.0)}, seed=seed) as world:
+        for _ in range(3):
+            out.append(world.links()[0][0])
+            for _ in range(int(0.8 * world.physics_hz)):  # past the 0.7 s coherence time
+                world.step()
+    return np.array(out)
+
+
+def test_the_same_seed_gives_the_same_fades_and_another_seed_others():
+    a, b, c = fades(1), fades(1), fades(2)
+    assert np.array_equal(a, b)
+    assert not np.allclose(a, c)
+    assert len(set(a.tolist())) == 3  # redrawn every coherence interval
+    # Without small-scale fading the power stands (nearly: the robot settles on its wheels) still.
+    still = fades(1, "none")
+    assert np.ptp(still) < 1e-3 * still[0] < np.ptp(a)
+
+
+def test_shadowing_is_a_unit_field_correlated_over_its_distance():
+    field = shadow_field((40.0, 40.0), 6.0, 400, np.random.default_rng(3))
+    here, near, far = field.at(20.0, 20.0), field.at(20.3, 20.0), field.at(38.0, 2.0)
+    assert np.std(here) == pytest.approx(1.0, abs=0.15)
+    assert np.corrcoef(here, near)[0, 1] > 0.9  # exp(-0.3 / 6) = 0.95
+    assert abs(np.corrcoef(here, far)[0, 1]) < 0.2  # 36 m apart on both axes
+    # The hand-written bilinear lookup is scipy's order-1 interpolation.
+    _, nx, ny = field.values.shape
+    gx, gy = 13.37 / field.step_m[0], 7.7 / field.step_m[1]
+    coords = np.array([np.arange(400, dtype=float), np.full(400, gx), np.full(400, gy)])
+    assert np.allclose(field.at(13.37, 7.7), map_coordinates(field.values, coords, order=1))
+
+
+def test_small_scale_gains_have_mean_one_rician_on_los_rayleigh_else():
+    rng = np.random.default_rng(0)
+    los = small_scale_gain(7.0, np.ones(200_000, dtype=bool), rng)
+    nlos = small_scale_gain(7.0, np.zeros(200_000, dtype=bool), rng)
+    assert los.mean() == pytest.approx(1.0, abs=0.01) and nlos.mean() == pytest.approx(1.0, abs=0.01)
+    assert los.var() < nlos.var()  # Rician with K = 7 dB fades less than Rayleigh (variance 1)
+    assert nlos.var() == pytest.approx(1.0, abs=0.03)
+
+
+def test_the_planner_believes_the_obstacle_only_under_the_physical_radio():
+    harvester, anchors = np.array([[4.0, 3.0]]), np.array([[2.0, 3.0], [4.0, 1.0]])
+    blocked = loads(BASE + RF + WOOD).problem().energy.received_w(harvester, anchors)[0][0]
+    assert blocked[0] == pytest.approx(received(los_pathloss_db(2.0, F) + material_loss_db("wood", F)), rel=1e-6)
+    assert blocked[1] == pytest.approx(received(los_pathloss_db(2.0, F)), rel=1e-9)  # open: [channel]
+    ideal = loads(BASE + WOOD).problem().energy.received_w(harvester, anchors)[0][0]
+    assert ideal[0] == pytest.approx(ideal[1])
+    margin = loads(BASE + RF + WOOD + "[planner]\nfade_margin_db = 3.0\n").problem().energy
+    assert margin.received_w(harvester, anchors)[0][0] == pytest.approx(blocked * 10 ** -0.3, rel=1e-9)
+
+
+def test_the_planners_gradient_holds_through_a_long_blocked_link():
+    # 7 m through concrete: the NLOS line (3.83) is the one that counts, and the gradient knows it.
+    text = BASE.replace("[8.0, 6.0]", "[12.0, 6.0]").replace("[[4.0, 3.0], [2.0, 5.0]]", "[[9.5, 3.0]]") + RF + """
+[[obstacles]]
+kind = "box"
+center = [6.0, 3.0]
+size_m = [0.3, 1.0]
+"""
+    energy = loads(text).problem().energy
+    harvesters, anchor = np.array([[9.5, 3.0]]), np.array([[2.5, 3.1]])
+    p, exponent = energy.received_w(harvesters, anchor)
+    assert exponent[0, 0] == 3.83
+    grad = energy.power_gradient(harvesters, anchor)[0, 0, 0]
+    step = 1e-6
+    numeric = [(energy.power_table(harvesters, anchor + step * e)[0, 0, 0]
+                - energy.power_table(harvesters, anchor - step * e)[0, 0, 0]) / (2 * step) for e in np.eye(2)]
+    assert grad == pytest.approx(numeric, rel=1e-4)
+
+
+@pytest.mark.parametrize(("text", "key"), [
+    (BASE + RF + WOOD.replace('material = "wood"', 'material = "wood"\nloss_db = 3.0'), "obstacles[0].loss_db"),
+    (BASE + RF + "[world.channel]\nexponent = 2.0\n", "world.channel"),
+    (BASE + RF.replace('"3gpp-inh"', '"3gpp"'), "world.rf.model"),
+    (BASE + RF + 'blockers = ["walls"]\n', "world.rf.blockers"),
+    (BASE + WOOD.replace('"wood"', '"steel"'), "obstacles[0].material"),
+    (BASE + "[harvesters.feedback]\nbits = 0\n", "harvesters.feedback.bits"),
+    (BASE.replace("start = [0.5, 0.5]", 'start = [0.5, 0.5]\ncharging = "closed"'), "wet_robot.charging"),
+    (BASE + "[planner]\nfade_margin_db = -1.0\n", "planner.fade_margin_db"),
+])
+def test_bad_radio_keys_are_named(text, key):
+    with pytest.raises(ScenarioError) as raised:
+        loads(text, "rf.toml")
+    message = str(raised.value)
+    assert message.startswith("rf.toml: ") and key in message and "\n" not in message
