@@ -19,6 +19,15 @@ class Neighbour:
 
 
 @dataclass(frozen=True)
+class Report:
+    """A harvester's report of its stored energy, as it arrives: quantised, stamped when read."""
+
+    harvester: int  # index, scenario order
+    energy_j: float
+    stamp_s: float  # simulated time of the reading
+
+
+@dataclass(frozen=True)
 class Observation:
     """One control tick's view of the world from one robot.
 
@@ -26,7 +35,7 @@ class Observation:
     body (robot, harvester, wall) within its range, in the robot's own frame (x ahead, y left), exact in
     centralized mode and noisy in distributed mode; empty for robots that carry no such ring.
     `position_sigma_m` is the largest standard deviation of the robot's own position estimate (0 with
-    perfect state)."""
+    perfect state). `reports` are the harvesters' energy reports heard since the last tick."""
 
     position: Vec
     yaw_rad: float
@@ -34,6 +43,7 @@ class Observation:
     neighbours: tuple[Neighbour, ...] = ()
     proximity: tuple[Vec, ...] = ()
     position_sigma_m: float = 0.0
+    reports: tuple[Report, ...] = ()  # harvesters' reports arrived since the last tick (the WET robot's)
 
 
 @dataclass(frozen=True)

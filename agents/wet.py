@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from agents.drive import DriveLimits, turn_command, velocity_command, wrap_angle
-from agents.interface import AgentEvent, Command, Floor, Observation
+from agents.interface import AgentEvent, Command, Floor, Observation, Report
 from agents.orca import OrcaParams, orca_velocity
 from agents.paths import FloorPaths, Pursuit
 from agents.safety import (
@@ -28,11 +28,16 @@ Vec = tuple[float, float]
 
 @dataclass(frozen=True)
 class Dwell:
-    """One beam of one stop: the heading that realises it and how long to hold it."""
+    """One beam of one stop: the heading that realises it and how long to hold it. Under closed-loop
+    charging, `serves`: the harvesters it is planned to charge (it ends early once they report full and
+    is skipped if they already are); `finishes`: those it is their last planned charge for (it is held
+    past its seconds while one of them reports short)."""
 
     beam: int
     heading_rad: float
     seconds: float
+    serves: tuple[int, ...] = ()
+    finishes: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -66,17 +71,55 @@ class WetConfig:
     drive: DriveLimits = field(default_factory=DriveLimits)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     control_period_s: float = 0.1
+    # Closed-loop charging (WetAgent's `charging`): a dwell is held past its planned seconds by at most
+    # as many again plus this, while a harvester it finishes reports short ...
+    hold_extra_s: float = 10.0
+    # ... after the plan, the robot waits this long for the last dwells' reports before it decides ...
+    report_wait_s: float = 1.5
+    # ... and asks for at most this many new plans in a round.
+    max_replans: int = 3
 
 
-def stops_from_plan(plan: Plan, beams_deg: Sequence[Sequence[float]]) -> tuple[Stop, ...]:
+# A dwell "serves" a harvester it is planned to give at least this share of its requirement.
+SERVE_SHARE = 0.1
+
+
+@dataclass(frozen=True)
+class ReplanRequest:
+    """What the WET robot asks its round's planner for: a plan from here, for what is still missing."""
+
+    position: Vec
+    energy_j: tuple[float, ...]  # each harvester's latest report (0 where none arrived), scenario order
+
+
+def dwell_roles(contribution: np.ndarray, requirement_j: float) -> list[list[tuple[tuple[int, ...], tuple[int, ...]]]]:
+    """Per stop and dwelled beam, in plan order, (serves, finishes) from the planned energies
+    `contribution[k, m, n]` (harvester k from stop m on beam n) against the requirement."""
+    k, m, n = contribution.shape
+    significant = contribution >= SERVE_SHARE * requirement_j
+    order = [(i, b) for i in range(m) for b in range(n) if contribution[:, i, b].any()]
+    last = {h: max((pos for pos, (i, b) in enumerate(order) if significant[h, i, b]), default=-1) for h in range(k)}
+    roles: list[list[tuple[tuple[int, ...], tuple[int, ...]]]] = [[] for _ in range(m)]
+    for pos, (i, b) in enumerate(order):
+        serves = tuple(int(h) for h in np.nonzero(significant[:, i, b])[0])
+        roles[i].append((serves, tuple(h for h in serves if last[h] == pos)))
+    return roles
+
+
+def stops_from_plan(plan: Plan, beams_deg: Sequence[Sequence[float]],
+                    roles: Sequence[Sequence[tuple[tuple[int, ...], tuple[int, ...]]]] | None = None
+                    ) -> tuple[Stop, ...]:
     """The plan's stops with each beam turned into the heading that faces its middle, and each leg's
-    corners (the plan's paths, ends dropped)."""
+    corners (the plan's paths, ends dropped); `roles` (dwell_roles) for closed-loop charging."""
     middles = [math.radians((lo + hi) / 2.0) for lo, hi in beams_deg]
-    return tuple(
-        Stop((float(anchor[0]), float(anchor[1])),
-             tuple(Dwell(n, middles[n], float(s)) for n, s in enumerate(dwell) if s > 0),
-             tuple(plan.paths[i][1:-1]) if plan.paths else ())
-        for i, (anchor, dwell) in enumerate(zip(plan.anchors, plan.dwell_s, strict=True)))
+    stops = []
+    for i, (anchor, dwell) in enumerate(zip(plan.anchors, plan.dwell_s, strict=True)):
+        beams = [n for n, s in enumerate(dwell) if s > 0]
+        role = list(roles[i]) if roles is not None else [((), ())] * len(beams)
+        stops.append(Stop((float(anchor[0]), float(anchor[1])),
+                          tuple(Dwell(n, middles[n], float(dwell[n]), *role[j]) for j, n in enumerate(beams)),
+                          tuple(plan.paths[i][1:-1]) if plan.paths else ()))
+    return tuple(stops)
 
 
 def home_via(plan: Plan) -> tuple[Vec, ...]:
@@ -98,7 +141,8 @@ class WetAgent:
 
     def __init__(self, stops: Sequence[Stop], start: Vec, floor: Floor, config: WetConfig = WetConfig(),
                  responsibility: Mapping[str, float] | None = None, robot_id: str = "wet0", seed: int = 0,
-                 paths: FloorPaths | None = None, home_via: Sequence[Vec] = ()):
+                 paths: FloorPaths | None = None, home_via: Sequence[Vec] = (), charging: str = "open-loop",
+                 requirement_j: Sequence[float] = ()):
         self.id = robot_id
         self.pursuit = Pursuit(paths)
         self.home_via = tuple(home_via)
@@ -118,6 +162,36 @@ class WetAgent:
         self._side: Command | None = None  # the signs of the evasion's speed and turn so far, while it lasts
         self._events: list[AgentEvent] = []
         self._done = False
+        # Closed-loop charging: each harvester's latest report (energy, reading time).
+        self.closed_loop = charging == "closed-loop"
+        self.requirement_j = tuple(float(r) for r in requirement_j)
+        self.heard: dict[int, Report] = {}
+        self.replan_request: ReplanRequest | None = None
+        self.replans = 0
+        self._planned_ends: float | None = None  # local time the dwell held now was planned to end
+        self._plan_done_at: float | None = None  # local time the stops ran out
+
+    def replanned(self, stops: Sequence[Stop], home_via: Sequence[Vec]) -> None:
+        """The new plan asked for (ReplanRequest): its stops after the ones done, then home its way.
+        No stops (nothing to plan, or the planner failed): home."""
+        self.replan_request = None
+        self.stops = self.stops + tuple(stops)
+        self.home_via = tuple(home_via) if stops else self.home_via
+        self._via_leg = -1
+        self._plan_done_at = None
+
+    def _hear(self, reports: Sequence[Report]) -> None:
+        for r in reports:
+            known = self.heard.get(r.harvester)
+            if known is None or r.stamp_s >= known.stamp_s:
+                self.heard[r.harvester] = r
+
+    def _full(self, harvesters: Sequence[int]) -> bool:
+        """Whether every one of these harvesters has reported its requirement."""
+        return all(h in self.heard and self.heard[h].energy_j >= self.requirement_j[h] - 1e-12 for h in harvesters)
+
+    def _short(self) -> list[int]:
+        return [h for h in range(len(self.requirement_j)) if not self._full([h])]
 
     @property
     def done(self) -> bool:
@@ -133,11 +207,18 @@ class WetAgent:
         """One control tick."""
         if self._done:
             return Command()
+        self._hear(observation.reports)
+        if self.replan_request is not None:
+            return Command()  # holding still until the new plan comes
         # Every decision below sees the robots the ring senses where it senses them.
         located, gaps = locate(observation, self.floor, self.config.orca.radius_m, self.config.safety)
         observation = replace(observation, neighbours=located)
         if self._dwell >= 0:
             return self._serve(observation, gaps, local_time_s)
+        if self.closed_loop:
+            self._skip_full_stops()
+            if self._stop >= len(self.stops) and self._ask(observation, local_time_s):
+                return Command()
         goal = self.stops[self._stop].anchor if self._stop < len(self.stops) else self.start
         if math.dist(observation.position, goal) <= self.config.arrival_tolerance_m:
             self._via = []
@@ -149,6 +230,28 @@ class WetAgent:
             self._dwell = 0
             return self._serve(observation, gaps, local_time_s)
         return self._move(observation, goal, self._evading(observation, gaps, local_time_s))
+
+    def _skip_full_stops(self) -> None:
+        """Closed loop: pass over the stops ahead whose every dwell's harvesters already report full."""
+        while self._stop < len(self.stops) and all(d.serves and self._full(d.serves)
+                                                   for d in self.stops[self._stop].dwells):
+            self._stop += 1
+
+    def _ask(self, observation: Observation, local_time_s: float) -> bool:
+        """Closed loop, the stops done: whether to wait (for the last reports, or for a new plan asked
+        for now because a harvester reports short) instead of going home."""
+        if self.replans >= self.config.max_replans or not self._short():
+            return False
+        if self._plan_done_at is None:
+            self._plan_done_at = local_time_s
+        if local_time_s - self._plan_done_at < self.config.report_wait_s:
+            return True
+        if not self._short():
+            return False
+        self.replans += 1
+        energy = tuple(self.heard[h].energy_j if h in self.heard else 0.0 for h in range(len(self.requirement_j)))
+        self.replan_request = ReplanRequest(observation.position, energy)
+        return True
 
     def _corner(self, position: Vec, goal: Vec) -> Vec:
         """The next corner of the planned leg to the goal, or the goal once none is left ahead."""
@@ -228,22 +331,39 @@ class WetAgent:
     def _dwell_step(self, observation: Observation, local_time_s: float) -> Command:
         """Turn to the current dwell's heading, hold it for its seconds, then the next dwell or stop."""
         dwell = self.stops[self._stop].dwells[self._dwell]
+        full = self.closed_loop and bool(dwell.serves) and self._full(dwell.serves)
         error = abs(wrap_angle(dwell.heading_rad - observation.yaw_rad))
-        if self._dwell_ends is None:
+        if self._dwell_ends is None and not full:
             if error > self.config.heading_tolerance_rad:
                 return turn_command(dwell.heading_rad, observation.yaw_rad, self.config.drive)
             seconds = dwell.seconds if self._remaining is None else self._remaining
             self._remaining = None
             self._dwell_ends = local_time_s + seconds
+            self._planned_ends = self._dwell_ends
             self._events.append(AgentEvent("dwell_start", self._stop, f"beam {dwell.beam}"))
-        if local_time_s < self._dwell_ends:
+        if self._dwell_ends is not None and not full and self._hold(dwell, local_time_s):
             # Hold the heading: a push from another robot must not turn the beam away.
             return turn_command(dwell.heading_rad, observation.yaw_rad, self.config.drive)
-        self._events.append(AgentEvent("dwell_end", self._stop, f"beam {dwell.beam}"))
+        if self._dwell_ends is not None:
+            # Closed loop, its harvesters full before its time: ended early, as an interruption.
+            early = full and local_time_s < self._dwell_ends
+            self._events.append(AgentEvent("dwell_end", self._stop, "interrupted" if early else f"beam {dwell.beam}"))
         self._dwell_ends = None
+        self._remaining = None
         self._dwell += 1
         if self._dwell >= len(self.stops[self._stop].dwells):
             self._dwell = -1
             self._stop += 1
             return Command()
         return self._dwell_step(observation, local_time_s)
+
+    def _hold(self, dwell: Dwell, local_time_s: float) -> bool:
+        """Whether the dwell goes on: its seconds not yet up, or (closed loop) a harvester it finishes
+        still reports short and the hold's cap is not reached."""
+        assert self._dwell_ends is not None
+        if local_time_s < self._dwell_ends:
+            return True
+        if not self.closed_loop or self._full(dwell.finishes):
+            return False
+        planned = self._planned_ends if self._planned_ends is not None else self._dwell_ends
+        return local_time_s < planned + dwell.seconds + self.config.hold_extra_s

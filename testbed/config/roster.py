@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,7 @@ from agents.interface import Agent, Disc, Floor
 from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
 from agents.paths import FloorPaths
-from agents.wet import WetAgent, WetConfig, home_via, stops_from_plan
+from agents.wet import WetAgent, WetConfig, dwell_roles, home_via, stops_from_plan
 from planner.errors import BadInputError
 from planner.plan import Plan
 from planner.plugins import PluginError, load_reference
@@ -20,6 +21,8 @@ from testbed.config.scenario import Scenario
 from testbed.config.starts import noncooperative_starts
 
 WET_ID = "wet0"
+# Keyword arguments a WET agent gets only under closed-loop charging (so older plug-ins keep working).
+CLOSED_LOOP_KWARGS = ("charging", "requirement_j")
 
 
 def robot_ids(scenario: Scenario) -> list[str]:
@@ -69,11 +72,16 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> di
         share = 0.5 if scenario.noncooperative.behaviour == "reciprocal" else 1.0
         config = WetConfig(arrival_tolerance_m=scenario.testbed.arrival_tolerance_m,
                            orca=orca_params(scenario, robot_id), control_period_s=period)
-        return {"stops": stops_from_plan(plan, scenario.transmitter.codebook.sectors_deg),
-                "start": tuple(scenario.wet_robot.start), "floor": floor, "config": config,
-                "responsibility": dict.fromkeys(robot_ids(scenario)[1:], share), "robot_id": WET_ID,
-                "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
-                "home_via": home_via(plan)}
+        closed = scenario.wet_robot.charging == "closed-loop"
+        kwargs = {"stops": wet_stops(scenario, plan),
+                  "start": tuple(scenario.wet_robot.start), "floor": floor, "config": config,
+                  "responsibility": dict.fromkeys(robot_ids(scenario)[1:], share), "robot_id": WET_ID,
+                  "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
+                  "home_via": home_via(plan)}
+        if closed:
+            kwargs |= {"charging": "closed-loop",
+                       "requirement_j": (scenario.harvesters.requirement_j,) * len(scenario.harvesters.positions)}
+        return kwargs
     if robot_id not in robot_ids(scenario):
         raise BadInputError(f"no robot {robot_id!r} in scenario {scenario.name}")
     wander = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),
@@ -97,6 +105,8 @@ def agent_class(scenario: Scenario, robot_id: str) -> type:
     if not isinstance(cls, type):
         raise PluginError(f"agent plug-in {ref!r} is not a class")
     required = set(agent_kwargs_names(robot_id))
+    if robot_id == WET_ID and scenario.wet_robot.charging != "closed-loop":
+        required -= set(CLOSED_LOOP_KWARGS)
     try:
         inspect.signature(cls).bind(**dict.fromkeys(required))
     except TypeError as err:
@@ -117,6 +127,18 @@ def check_agent_classes(scenario: Scenario) -> None:
     """Resolve every agent plug-in the scenario names, so a bad one fails before anything starts."""
     for robot_id in robot_ids(scenario)[:2]:
         agent_class(scenario, robot_id)
+
+
+def wet_stops(scenario: Scenario, plan: Plan) -> tuple:
+    """The WET agent's stops for a plan; under closed-loop charging with each dwell's harvesters (the
+    planner's energy model: whom each dwell is planned to charge, and for whom it is the last)."""
+    beams = scenario.transmitter.codebook.sectors_deg
+    if scenario.wet_robot.charging != "closed-loop" or not len(plan.anchors):
+        return stops_from_plan(plan, beams)
+    energy = scenario.energy()
+    planning = replace(energy, codebook=energy.codebook.narrowed(scenario.planner.beam_margin_deg))
+    table = planning.power_table(scenario.harvester_array(), plan.anchors) * plan.dwell_s[None]
+    return stops_from_plan(plan, beams, dwell_roles(table, scenario.harvesters.requirement_j))
 
 
 def make_agent(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> Agent:

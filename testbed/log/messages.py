@@ -233,6 +233,27 @@ class HarvesterEnergy:
 
 
 @dataclass(frozen=True, slots=True)
+class HarvesterReport:
+    """A harvester's report of its stored energy, logged when it reaches the WET robot -> /harvesters/report."""
+
+    SCHEMA: ClassVar[str] = "wetbed.HarvesterReport"
+    TOPIC: ClassVar[str] = "/harvesters/report"
+
+    harvester: int
+    energy_j: float
+    stamp_s: float  # simulated time of the reading
+
+    def to_json(self) -> Json:
+        """The message as a JSON object."""
+        return {"harvester": self.harvester, "energy_j": self.energy_j, "stamp_s": self.stamp_s}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Self:
+        """The message from a JSON object."""
+        return cls(int(data["harvester"]), float(data["energy_j"]), float(data["stamp_s"]))
+
+
+@dataclass(frozen=True, slots=True)
 class HarvesterPower:
     """Received RF and harvested DC power, per harvester in scenario order, W -> /harvesters/power."""
 
@@ -325,20 +346,22 @@ class RoundSummary:
     sim_s: float
     wall_s: float
     processes: tuple[ProcessEntry, ...] = ()
+    replans: int | None = None  # new plans made under closed-loop charging; None under open-loop
 
     def to_json(self) -> Json:
         """The message as a JSON object."""
-        return {"round": self.round, "completed": self.completed, "fault": self.fault,
-                "collisions": self.collisions.to_json(), "min_clearance_m": self.min_clearance_m,
-                "requirement_j": list(self.requirement_j), "sim_s": self.sim_s, "wall_s": self.wall_s,
-                "processes": [p.to_json() for p in self.processes]}
+        out = {"round": self.round, "completed": self.completed, "fault": self.fault,
+               "collisions": self.collisions.to_json(), "min_clearance_m": self.min_clearance_m,
+               "requirement_j": list(self.requirement_j), "sim_s": self.sim_s, "wall_s": self.wall_s,
+               "processes": [p.to_json() for p in self.processes]}
+        return out if self.replans is None else out | {"replans": self.replans}
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> Self:
         """The message from a JSON object."""
         return cls(data["round"], data["completed"], data["fault"], Collisions.from_json(data["collisions"]),
                    data["min_clearance_m"], tuple(data["requirement_j"]), data["sim_s"], data["wall_s"],
-                   tuple(ProcessEntry.from_json(p) for p in data["processes"]))
+                   tuple(ProcessEntry.from_json(p) for p in data["processes"]), data.get("replans"))
 
 
 # -- the network's bookkeeping -------------------------------------------------------------------
@@ -370,5 +393,5 @@ class Envelope(Generic[M]):
         return cls(payload.from_json(data["msg"]), data["sent_sim_s"], data["latency_s"], data["lost"])
 
 
-LOGGED: tuple[type[TypedMessage], ...] = (UwbFix, Estimate, CmdVel, HarvesterEnergy, HarvesterPower, RoundEvent,
-                                     RoundSummary)
+LOGGED: tuple[type[TypedMessage], ...] = (UwbFix, Estimate, CmdVel, HarvesterEnergy, HarvesterPower, HarvesterReport,
+                                     RoundEvent, RoundSummary)

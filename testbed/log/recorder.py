@@ -24,6 +24,7 @@ from testbed.log.messages import (
     Estimate,
     HarvesterEnergy,
     HarvesterPower,
+    HarvesterReport,
     RoundEvent,
     TypedMessage,
     UwbFix,
@@ -39,6 +40,7 @@ SCHEMA_FILES: dict[str, str] = {
     "wetbed.CmdVel": "wetbed.CmdVel.json",
     "wetbed.HarvesterEnergy": "wetbed.HarvesterEnergy.json",
     "wetbed.HarvesterPower": "wetbed.HarvesterPower.json",
+    "wetbed.HarvesterReport": "wetbed.HarvesterReport.json",
     "wetbed.plan/1": "wetbed.plan.json",
     "wetbed.RoundEvent": "wetbed.RoundEvent.json",
     "wetbed.RoundSummary": "wetbed.RoundSummary.json",
@@ -286,6 +288,10 @@ class Recorder:
         p_in = tuple(_floats(p_in_w))
         sight = tuple(True for _ in p_in) if los is None else tuple(bool(x) for x in los)
         self.record(t_s, HarvesterPower.TOPIC, HarvesterPower(p_in, tuple(_floats(p_dc_w)), sight))
+
+    def harvester_report(self, t_s: float, harvester: int, energy_j: float, stamp_s: float) -> None:
+        """A harvester's energy report, at its arrival -> /harvesters/report."""
+        self.record(t_s, HarvesterReport.TOPIC, HarvesterReport(int(harvester), float(energy_j), float(stamp_s)))
 
     def plan(self, t_s: float, plan: dict) -> None:
         """The round's plan (wetbed.plan/1 JSON, as is) -> /plan."""

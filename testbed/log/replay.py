@@ -78,7 +78,7 @@ def record_from_log(log: Log) -> RoundRecord:
         requirement_j=np.asarray(summary.requirement_j, float), collisions=summary.collisions.to_json(),
         min_clearance_m=float(summary.min_clearance_m), sim_s=float(summary.sim_s), wall_s=float(summary.wall_s),
         completed=completed, fault=fault, processes=tuple((p.name, int(p.pid)) for p in summary.processes),
-        log=str(log.path), uwb_rmse_m=uwb_rmse(log))
+        log=str(log.path), uwb_rmse_m=uwb_rmse(log), replans=summary.replans)
 
 
 def _xy(point: Sequence[float]) -> tuple[float, float]:

@@ -40,6 +40,7 @@ class RoundRecord:
     processes: tuple[tuple[str, int], ...] = ()
     log: str | None = None
     uwb_rmse_m: Mapping[str, float] | None = field(default=None)
+    replans: int | None = None  # under closed-loop charging: the new plans the round made
 
     @property
     def mission_s(self) -> float:
@@ -154,6 +155,8 @@ def round_report(record: RoundRecord) -> dict:
     }
     if record.uwb_rmse_m is not None:
         entry["uwb_rmse_m"] = dict(record.uwb_rmse_m)
+    if record.replans is not None:
+        entry["replans"] = record.replans
     return entry
 
 
@@ -190,7 +193,8 @@ def record_to_json(record: RoundRecord) -> dict:
             "collisions": dict(record.collisions), "min_clearance_m": record.min_clearance_m,
             "sim_s": record.sim_s, "wall_s": record.wall_s, "completed": record.completed,
             "fault": record.fault, "processes": [list(p) for p in record.processes], "log": record.log,
-            "uwb_rmse_m": None if record.uwb_rmse_m is None else dict(record.uwb_rmse_m)}
+            "uwb_rmse_m": None if record.uwb_rmse_m is None else dict(record.uwb_rmse_m),
+            "replans": record.replans}
 
 
 def record_from_json(data: Mapping) -> RoundRecord:
@@ -203,4 +207,4 @@ def record_from_json(data: Mapping) -> RoundRecord:
         min_clearance_m=float(data["min_clearance_m"]), sim_s=float(data["sim_s"]),
         wall_s=float(data["wall_s"]), completed=bool(data["completed"]), fault=data["fault"],
         processes=tuple((str(n), int(p)) for n, p in data["processes"]), log=data["log"],
-        uwb_rmse_m=data["uwb_rmse_m"])
+        uwb_rmse_m=data["uwb_rmse_m"], replans=data.get("replans"))

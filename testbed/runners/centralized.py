@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 
+from agents.wet import home_via
 from planner.plan import Plan
-from testbed.config.roster import WET_ID, make_agent
+from testbed.config.roster import WET_ID, make_agent, wet_stops
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
+from testbed.runners.replanner import replan
 from testbed.sim.physics_round import PhysicsRound
 
 
@@ -31,9 +34,17 @@ def run_centralized(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
             if physics.world.steps % every == 0:
                 # One clock: every agent sees the same instant and acts on it before physics moves.
                 observations = physics.observe_all()
+                observations[WET_ID] = replace(observations[WET_ID], reports=tuple(physics.arrived_reports()))
                 for i, agent in agents.items():
                     physics.command(i, agent.step(observations[i], t))
                 physics.agent_events(wet.drain_events())
+                if (request := getattr(wet, "replan_request", None)) is not None:
+                    # Closed loop: the round's planner answers at once; simulated time waits for it.
+                    new = replan(scenario, request, seed + physics.replans + 1)
+                    if new is not None:
+                        physics.replanned(new)
+                    wet.replanned(wet_stops(scenario, new) if new is not None else (),  # type: ignore[attr-defined]
+                                  home_via(new) if new is not None else ())
                 if progress is not None:
                     progress(t)
                 if wet.done:

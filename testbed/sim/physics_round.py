@@ -8,13 +8,14 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from agents.interface import AgentEvent, Command, Neighbour, Observation
+from agents.interface import AgentEvent, Command, Neighbour, Observation, Report
 from planner.plan import Plan, plan_to_json
 from testbed.config.roster import WET_ID, orca_params, robot_ids, robot_starts
 from testbed.config.scenario import Scenario
 from testbed.log.recorder import Recorder
 from testbed.log.recorder_process import PipedRecorder
 from testbed.log.report import Event, RoundRecord
+from testbed.sim.feedback import Reporter
 from testbed.sim.sensors import PROXIMITY_RANGE_M
 from testbed.sim.stall import StallWatch
 from testbed.sim.world import World
@@ -62,6 +63,11 @@ class PhysicsRound:
         self._collisions_logged = 0
         self.stall = StallWatch([s["anchor"] for s in self.plan["stops"]], self.plan["start"],
                                 scenario.testbed.stall_s)
+        # Harvesters report their energy only where someone listens: under closed-loop charging.
+        self.reporter = Reporter(scenario.harvesters.feedback, scenario.harvesters.requirement_j,
+                                 len(scenario.harvesters.positions), seed) \
+            if scenario.wet_robot.charging == "closed-loop" else None
+        self.replans = 0
         self.processes: tuple[tuple[str, int], ...] = ()
         self._wall0 = time.monotonic()
         self._closed = False
@@ -115,7 +121,8 @@ class PhysicsRound:
             "min_clearance_m": float(clearance) if math.isfinite(clearance) else 0.0,
             "requirement_j": [self.scenario.harvesters.requirement_j] * len(self.scenario.harvesters.positions),
             "sim_s": t, "wall_s": time.monotonic() - self._wall0,
-            "processes": [{"name": n, "pid": int(pid)} for n, pid in self.processes]})
+            "processes": [{"name": n, "pid": int(pid)} for n, pid in self.processes]}
+            | ({} if self.reporter is None else {"replans": self.replans}))
 
     def agent_events(self, events: list[AgentEvent], t_s: float | None = None) -> None:
         """Record the WET robot's events at the current (or given) simulated time."""
@@ -145,6 +152,8 @@ class PhysicsRound:
         """One physics step, sampled into the log at the contract's rates."""
         w = self.world
         w.step()
+        if self.reporter is not None:
+            self.reporter.read(w.time_s, w.energy_j)
         if self.recorder is None:
             return
         self._sample()
@@ -152,6 +161,27 @@ class PhysicsRound:
             for t, a, b in w.collision_log[self._collisions_logged:]:
                 self.recorder.event(t, "WARNING", f"collision: {a} and {b}")
             self._collisions_logged = len(w.collision_log)
+
+    def arrived_reports(self) -> list[Report]:
+        """The harvesters' reports that have reached the WET robot by now, each once, logged."""
+        if self.reporter is None:
+            return []
+        reports = self.reporter.arrived(self.world.time_s)
+        if self.recorder is not None:
+            for r in reports:
+                self.recorder.harvester_report(self.world.time_s, r.harvester, r.energy_j, r.stamp_s)
+        return reports
+
+    def replanned(self, plan: Plan) -> None:
+        """A new plan the WET robot drives next (closed-loop charging): logged, counted, watched."""
+        self.replans += 1
+        data = plan_to_json(plan, self.scenario.name)
+        t = self.world.time_s
+        self.stall.anchors += [(float(s["anchor"][0]), float(s["anchor"][1])) for s in data["stops"]]
+        if self.recorder is not None:
+            self.recorder.plan(t, data)
+            self.recorder.event(t, "INFO", f"re-plan {self.replans}: {len(data['stops'])} stops for what the "
+                                           f"harvesters still miss, {data['predicted']['total_s']:.1f} s expected")
 
     def observe_all(self) -> dict[str, Observation]:
         """Perfect state for every robot: its true pose and velocity, and every other robot's."""
@@ -194,7 +224,8 @@ class PhysicsRound:
             collisions=dict(w.collisions), min_clearance_m=float(w.min_clearance_m)
             if math.isfinite(w.min_clearance_m) else 0.0,
             sim_s=t, wall_s=time.monotonic() - self._wall0, completed=completed, fault=fault,
-            processes=processes, log=self.log_path, uwb_rmse_m=uwb_rmse_m)
+            processes=processes, log=self.log_path, uwb_rmse_m=uwb_rmse_m,
+            replans=None if self.reporter is None else self.replans)
         if self.recorder is not None:
             self._sample(force=True)
             self.recorder.round_event(t, self.round_no, kind, None, fault or "")

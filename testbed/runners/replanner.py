@@ -1,0 +1,35 @@
+"""The round's planner service: a new plan for what the harvesters still miss, from where the WET robot
+stands to home, when closed-loop charging asks for one (agents.wet.ReplanRequest).
+
+A function call in the centralized loop; in a distributed round the orchestrator answers the robot's
+Zenoh query with it (the robot's process never imports the planner's search).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from agents.wet import ReplanRequest
+from planner.plan import Plan, make_plan
+from planner.schemes import plan_scheme
+from testbed.config.scenario import Scenario
+
+
+def replan(scenario: Scenario, request: ReplanRequest, seed: int) -> Plan | None:
+    """A joint plan (a `wetbed.plan/1` with `end`) from the robot's position to home for each harvester's
+    missing energy (requirement less its latest report); None when none is missing."""
+    base = scenario.problem()
+    missing = np.asarray(base.requirement_j, float) - np.asarray(request.energy_j, float)
+    short = np.nonzero(missing > 1e-12)[0]
+    if not len(short):
+        return None
+    start = np.asarray(request.position, float)
+    # The workers of a sweep or of the CLI plan rounds; a re-plan is small and runs where it is asked.
+    budget = dataclasses.replace(base.budget, workers=1)
+    whole = dataclasses.replace(base, start=start, end=base.home, budget=budget, seed=seed)
+    part = dataclasses.replace(whole, harvesters=base.harvesters[short], requirement_j=missing[short])
+    plan = plan_scheme("joint", part, seed=seed)
+    # The same stops and dwell as a plan of the whole floor: energies for every harvester, scenario order.
+    return make_plan(whole, "joint", plan.anchors, plan.dwell_s, solve_s=plan.solve_s)
