@@ -92,11 +92,13 @@ class ReplanRequest:
     energy_j: tuple[float, ...]  # each harvester's latest report (0 where none arrived), scenario order
 
 
-def dwell_roles(contribution: np.ndarray, requirement_j: float) -> list[list[tuple[tuple[int, ...], tuple[int, ...]]]]:
+def dwell_roles(contribution: np.ndarray, need_j: np.ndarray | float) -> list[list[tuple[tuple[int, ...], tuple[int, ...]]]]:
     """Per stop and dwelled beam, in plan order, (serves, finishes) from the planned energies
-    `contribution[k, m, n]` (harvester k from stop m on beam n) against the requirement."""
+    `contribution[k, m, n]` (harvester k from stop m on beam n) against what each harvester needs from
+    the plan (its requirement, or for a new plan what it still misses)."""
     k, m, n = contribution.shape
-    significant = contribution >= SERVE_SHARE * requirement_j
+    need = np.broadcast_to(np.asarray(need_j, float), (k,))
+    significant = (contribution >= SERVE_SHARE * need[:, None, None]) & (need[:, None, None] > 0)
     order = [(i, b) for i in range(m) for b in range(n) if contribution[:, i, b].any()]
     last = {h: max((pos for pos, (i, b) in enumerate(order) if significant[h, i, b]), default=-1) for h in range(k)}
     roles: list[list[tuple[tuple[int, ...], tuple[int, ...]]]] = [[] for _ in range(m)]

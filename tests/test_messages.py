@@ -17,6 +17,7 @@ from testbed.log.messages import (
     Estimate,
     HarvesterEnergy,
     HarvesterPower,
+    HarvesterReport,
     ProcessEntry,
     Proximity,
     RoundEvent,
@@ -37,11 +38,14 @@ EXAMPLES = [
     HarvesterEnergy((0.0, 0.5, 1e-3)),
     HarvesterEnergy(()),
     HarvesterPower((8.2e-3, 0.0), (3.9e-3, 0.0)),
+    HarvesterPower((8.2e-3, 0.0), (3.9e-3, 0.0), (True, False)),
+    HarvesterReport(3, 0.0195, 41.25),
     RoundEvent(1, "start", None, "scenario x, seed 3"),
     RoundEvent(2, "dwell_end", 0, "beam 1"),
     RoundSummary(1, False, None, Collisions(0, 0), 0.3, (0.02, 0.02), 0.0, 0.0015),
     RoundSummary(3, True, "nc1 lost", Collisions(1, 4), 0.2, (0.02,), 28.5, 2.8,
                  (ProcessEntry("orchestrator", 10), ProcessEntry("physics", 11))),
+    RoundSummary(1, True, None, Collisions(0, 0), 0.3, (0.02,), 90.0, 9.0, (), 2),
 ]
 
 

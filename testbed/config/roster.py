@@ -129,16 +129,18 @@ def check_agent_classes(scenario: Scenario) -> None:
         agent_class(scenario, robot_id)
 
 
-def wet_stops(scenario: Scenario, plan: Plan) -> tuple:
+def wet_stops(scenario: Scenario, plan: Plan, need_j: np.ndarray | None = None) -> tuple:
     """The WET agent's stops for a plan; under closed-loop charging with each dwell's harvesters (the
-    planner's energy model: whom each dwell is planned to charge, and for whom it is the last)."""
+    planner's energy model: whom each dwell is planned to charge, and for whom it is the last), against
+    what each harvester needs from the plan (`need_j`; default its requirement)."""
     beams = scenario.transmitter.codebook.sectors_deg
     if scenario.wet_robot.charging != "closed-loop" or not len(plan.anchors):
         return stops_from_plan(plan, beams)
     energy = scenario.energy()
     planning = replace(energy, codebook=energy.codebook.narrowed(scenario.planner.beam_margin_deg))
     table = planning.power_table(scenario.harvester_array(), plan.anchors) * plan.dwell_s[None]
-    return stops_from_plan(plan, beams, dwell_roles(table, scenario.harvesters.requirement_j))
+    need = scenario.harvesters.requirement_j if need_j is None else need_j
+    return stops_from_plan(plan, beams, dwell_roles(table, need))
 
 
 def make_agent(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> Agent:

@@ -11,7 +11,7 @@ from planner.plan import Plan
 from testbed.config.roster import WET_ID, make_agent, wet_stops
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
-from testbed.runners.replanner import replan
+from testbed.runners.replanner import missing_j, replan
 from testbed.sim.physics_round import PhysicsRound
 
 
@@ -43,8 +43,8 @@ def run_centralized(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
                     new = replan(scenario, request, seed + physics.replans + 1)
                     if new is not None:
                         physics.replanned(new)
-                    wet.replanned(wet_stops(scenario, new) if new is not None else (),  # type: ignore[attr-defined]
-                                  home_via(new) if new is not None else ())
+                    wet.replanned(wet_stops(scenario, new, missing_j(scenario, request))  # type: ignore[attr-defined]
+                                  if new is not None else (), home_via(new) if new is not None else ())
                 if progress is not None:
                     progress(t)
                 if wet.done:

@@ -17,11 +17,17 @@ from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario
 
 
+def missing_j(scenario: Scenario, request: ReplanRequest) -> np.ndarray:
+    """What each harvester still misses by its latest report (0 where it is full), scenario order."""
+    need = np.full(len(scenario.harvesters.positions), scenario.harvesters.requirement_j)
+    return np.maximum(need - np.asarray(request.energy_j, float), 0.0)
+
+
 def replan(scenario: Scenario, request: ReplanRequest, seed: int) -> Plan | None:
     """A joint plan (a `wetbed.plan/1` with `end`) from the robot's position to home for each harvester's
     missing energy (requirement less its latest report); None when none is missing."""
     base = scenario.problem()
-    missing = np.asarray(base.requirement_j, float) - np.asarray(request.energy_j, float)
+    missing = missing_j(scenario, request)
     short = np.nonzero(missing > 1e-12)[0]
     if not len(short):
         return None
