@@ -3,14 +3,16 @@ of them, and a round that closed-loop charging satisfies where open-loop leaves 
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
-from conftest import small_scenario
+from conftest import small_scenario, wetbed
 
 from agents.interface import Floor, Observation, Report
 from agents.wet import Dwell, Stop, WetAgent, dwell_roles
 from planner.schemes import plan_scheme
-from testbed.config.scenario import Feedback, scenario_from_dict
+from testbed.config.scenario import Feedback, scenario_from_dict, to_toml
 from testbed.log.reader import read_log
 from testbed.log.replay import record_from_log
 from testbed.log.report import round_report
@@ -140,3 +142,24 @@ def test_closed_loop_satisfies_the_harvesters_open_loop_leaves_short(weak_world,
     assert reports and min(lags) >= 0.05 - 1e-6 and max(lags) <= 0.05 + 0.1
     assert round_report(record_from_log(read))["replans"] == record.replans
     assert "replans" not in round_report(opened)
+
+
+@pytest.mark.process
+def test_closed_loop_in_distributed_mode_hears_reports_on_zenoh_and_replans_through_the_orchestrator(
+        weak_world, tmp_path, report_validator, no_leftover_processes):
+    data = dict(weak_world, wet_robot=dict(weak_world["wet_robot"], charging="closed-loop"))
+    scenario = tmp_path / "weak.toml"
+    scenario.write_text(to_toml(data))
+    log, out = tmp_path / "weak.mcap", tmp_path / "report.json"
+    done = wetbed("run", scenario, "--mode", "distributed", "--log", log, "--report", out)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(out.read_text())
+    report_validator.validate(report)
+    entry = report["rounds"][0]
+    assert entry["completed"] and all(entry["satisfied"]), entry["energy_j"]
+    assert entry["replans"] >= 1
+    read = read_log(log)
+    assert len(read.topic("/plan")) == entry["replans"] + 1
+    reports = read.topic("/harvesters/report")
+    assert {m["harvester"] for _, m in reports} == set(range(4))
+    assert all(t - m["stamp_s"] >= 0.05 - 1e-6 for t, m in reports)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -141,6 +142,12 @@ def wet_stops(scenario: Scenario, plan: Plan, need_j: np.ndarray | None = None) 
     table = planning.power_table(scenario.harvester_array(), plan.anchors) * plan.dwell_s[None]
     need = scenario.harvesters.requirement_j if need_j is None else need_j
     return stops_from_plan(plan, beams, dwell_roles(table, need))
+
+
+def missing_j(scenario: Scenario, energy_j: Sequence[float]) -> np.ndarray:
+    """What each harvester still misses given the energies reported (0 where it is full), scenario order."""
+    need = np.full(len(scenario.harvesters.positions), scenario.harvesters.requirement_j)
+    return np.maximum(need - np.asarray(energy_j, float), 0.0)
 
 
 def make_agent(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> Agent:

@@ -8,10 +8,10 @@ from dataclasses import replace
 
 from agents.wet import home_via
 from planner.plan import Plan
-from testbed.config.roster import WET_ID, make_agent, wet_stops
+from testbed.config.roster import WET_ID, make_agent, missing_j, wet_stops
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
-from testbed.runners.replanner import missing_j, replan
+from testbed.runners.replanner import replan
 from testbed.sim.physics_round import PhysicsRound
 
 
@@ -43,7 +43,7 @@ def run_centralized(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
                     new = replan(scenario, request, seed + physics.replans + 1)
                     if new is not None:
                         physics.replanned(new)
-                    wet.replanned(wet_stops(scenario, new, missing_j(scenario, request))  # type: ignore[attr-defined]
+                    wet.replanned(wet_stops(scenario, new, missing_j(scenario, request.energy_j))  # type: ignore[attr-defined]
                                   if new is not None else (), home_via(new) if new is not None else ())
                 if progress is not None:
                     progress(t)

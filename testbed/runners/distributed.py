@@ -45,6 +45,11 @@ if TYPE_CHECKING:  # imported for its type only: at run time only the physics se
     from testbed.sim.physics_round import PhysicsRound
 
 PHYSICS = "physics"
+# Closed-loop charging: the orchestrator answers the WET robot's query ctl/replan with a new plan, and
+# publishes it here for the physics server to log and watch.
+REPLAN = "replan"
+REPLANNED = "/ctl/replanned"
+REPLAN_TIMEOUT_S = 120.0  # wall seconds a robot waits for its new plan
 CLOCK_HZ = 20  # /clock messages per simulated second (robots extrapolate between them)
 # The server waits while a robot's latest command was sent more than this long ago (simulated
 # seconds; a robot commands every control tick): a machine that cannot keep up slows the world

@@ -21,7 +21,8 @@ from planner.plan import Plan, plan_to_json
 from testbed.config.roster import WET_ID, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord, record_from_json
-from testbed.runners.distributed import PHYSICS, process_config
+from testbed.runners.distributed import PHYSICS, REPLAN, REPLANNED, process_config
+from testbed.runners.replanner import replan_json
 from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, AliveSet, Bus
 from testbed.transport.processes import Child, Supervisor
 
@@ -88,6 +89,17 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         bus.queryable("config/*", lambda path, request: config if path.split("/", 1)[1] in (PHYSICS, *ids)
                       else None)
         bus.queryable("result", on_result)
+        replans = {"n": 0}
+
+        def on_replan(path: str, request: dict | None) -> dict:
+            # Closed loop: the round's planner, here; the physics server logs what the robot will drive.
+            replans["n"] += 1
+            data = replan_json(scenario, request or {}, seed + replans["n"])
+            if data is not None:
+                bus.publish(REPLANNED, {"plan": data})
+            return {"plan": data}
+
+        bus.queryable(REPLAN, on_replan)
         clock = bus.mailbox("/clock")
         alive = AliveSet(bus)
         bus.declare_alive(ORCHESTRATOR)

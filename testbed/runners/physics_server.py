@@ -15,13 +15,22 @@ from collections.abc import Callable, Mapping
 from agents.interface import AgentEvent, Command
 from testbed.config.roster import WET_ID
 from testbed.config.scenario import Scenario
-from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, Proximity, UwbFix
+from testbed.log.messages import (
+    AgentEventMessage,
+    CmdVel,
+    Envelope,
+    Estimate,
+    HarvesterReport,
+    Proximity,
+    UwbFix,
+)
 from testbed.log.report import RoundRecord
 from testbed.runners.distributed import (
     CLOCK_HZ,
     MAX_ROBOT_LAG_S,
     MIN_SLEEP_S,
     PHYSICS,
+    REPLANNED,
     SPEED_SMOOTHING,
     Inbox,
     rng_for,
@@ -88,6 +97,8 @@ class PhysicsServer:
         self._command_box: MailboxLike
         self._estimate_box: MailboxLike
         self._event_box: MailboxLike
+        self._replanned_box: MailboxLike
+        self.scenario = scenario
 
     def run(self) -> RoundRecord:
         """Serve the round from the start message to its end; its record."""
@@ -117,6 +128,7 @@ class PhysicsServer:
         self._publish_clock(t)
         self._publish_uwb(t)
         self._publish_proximity(t)
+        self._publish_reports()
         self._step()
         return None
 
@@ -128,6 +140,7 @@ class PhysicsServer:
         self._command_box = bus.mailbox("/robots/*/cmd_vel")
         self._estimate_box = bus.mailbox("/robots/*/estimate")
         self._event_box = bus.mailbox(AgentEventMessage.topic(WET_ID))
+        self._replanned_box = bus.mailbox(REPLANNED)
         bus.subscribe("/ctl/stop", self._on_stop)
         bus.subscribe("/ctl/start", self._on_start)
         bus.declare_alive(PHYSICS)
@@ -162,6 +175,8 @@ class PhysicsServer:
             self.estimates.put(estimate.arrive_s, (topic.split("/")[2], estimate.msg))
         for _, data in self._event_box.drain():
             self.events.put(self.sim_s, AgentEventMessage.from_json(data))
+        for _, data in self._replanned_box.drain():
+            self.physics.replanned(self.scenario.plan_from_json(data["plan"]))
 
     def _wait_for_robots(self, t: float) -> None:
         """Hold the world while a robot's latest command is more than MAX_ROBOT_LAG_S old."""
@@ -236,6 +251,12 @@ class PhysicsServer:
             points = sensor.read(self.world.proximity(i, PROXIMITY_RANGE_M))
             reading = Proximity(self.clocks[i].local(t), tuple(points))
             self.bus.publish(Proximity.topic(i), Envelope(reading, t, self.net.latency_s()).to_json())
+
+    def _publish_reports(self) -> None:
+        """The harvesters' reports that have arrived by now (latency and loss are the reporter's), on the
+        bus for the WET robot."""
+        for r in self.physics.arrived_reports():
+            self.bus.publish(HarvesterReport.TOPIC, HarvesterReport(r.harvester, r.energy_j, r.stamp_s).to_json())
 
     def _step(self) -> None:
         """One physics step, then sleep as far as the world is ahead of `speed` times wall time."""

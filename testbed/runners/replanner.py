@@ -12,22 +12,17 @@ import dataclasses
 import numpy as np
 
 from agents.wet import ReplanRequest
-from planner.plan import Plan, make_plan
+from planner.plan import Plan, make_plan, plan_to_json
 from planner.schemes import plan_scheme
+from testbed.config.roster import missing_j
 from testbed.config.scenario import Scenario
-
-
-def missing_j(scenario: Scenario, request: ReplanRequest) -> np.ndarray:
-    """What each harvester still misses by its latest report (0 where it is full), scenario order."""
-    need = np.full(len(scenario.harvesters.positions), scenario.harvesters.requirement_j)
-    return np.maximum(need - np.asarray(request.energy_j, float), 0.0)
 
 
 def replan(scenario: Scenario, request: ReplanRequest, seed: int) -> Plan | None:
     """A joint plan (a `wetbed.plan/1` with `end`) from the robot's position to home for each harvester's
     missing energy (requirement less its latest report); None when none is missing."""
     base = scenario.problem()
-    missing = missing_j(scenario, request)
+    missing = missing_j(scenario, request.energy_j)
     short = np.nonzero(missing > 1e-12)[0]
     if not len(short):
         return None
@@ -39,3 +34,9 @@ def replan(scenario: Scenario, request: ReplanRequest, seed: int) -> Plan | None
     plan = plan_scheme("joint", part, seed=seed)
     # The same stops and dwell as a plan of the whole floor: energies for every harvester, scenario order.
     return make_plan(whole, "joint", plan.anchors, plan.dwell_s, solve_s=plan.solve_s)
+
+
+def replan_json(scenario: Scenario, request: dict, seed: int) -> dict | None:
+    """replan() for a request as JSON ({"position": [x, y], "energy_j": [...]}): the plan's JSON, or None."""
+    plan = replan(scenario, ReplanRequest(tuple(request["position"]), tuple(request["energy_j"])), seed)
+    return None if plan is None else plan_to_json(plan, scenario.name)

@@ -19,10 +19,19 @@ import time
 from collections.abc import Callable, Mapping
 
 from agents.estimator import UwbFilter, largest_sigma
-from agents.interface import Command, Neighbour, Observation
-from testbed.config.roster import make_agent, orca_params
+from agents.interface import Command, Neighbour, Observation, Report
+from agents.wet import home_via
+from testbed.config.roster import WET_ID, make_agent, missing_j, orca_params, wet_stops
 from testbed.config.scenario import Scenario
-from testbed.log.messages import AgentEventMessage, CmdVel, Envelope, Estimate, Proximity, UwbFix
+from testbed.log.messages import (
+    AgentEventMessage,
+    CmdVel,
+    Envelope,
+    Estimate,
+    HarvesterReport,
+    Proximity,
+    UwbFix,
+)
 from testbed.runners.distributed import (
     CLOCK_AHEAD_S,
     CLOCK_HZ,
@@ -33,6 +42,8 @@ from testbed.runners.distributed import (
     NEIGHBOUR_STALE_S,
     PROXIMITY_STALE_S,
     REACH_MARGIN_M,
+    REPLAN,
+    REPLAN_TIMEOUT_S,
     UNCERTAINTY_SIGMAS,
     Inbox,
     rng_for,
@@ -98,7 +109,13 @@ class RobotProcess:
         seed = config["seed"]
         self.bus = bus
         self.robot_id = robot_id
+        self.scenario = scenario
         self.agent = make_agent(scenario, scenario.plan_from_json(config["plan"]), robot_id, seed)
+        # Closed-loop charging (the WET robot): harvesters' reports heard, and the new plan asked for.
+        self.closed_loop = robot_id == WET_ID and scenario.wet_robot.charging == "closed-loop"
+        self.reports: list[Report] = []
+        self._asking: threading.Thread | None = None
+        self._answer: list[dict | None] = []
         self.clock = robot_clock(scenario, seed, robot_id)
         self.timer = Timer(self.clock, 1.0 / scenario.testbed.control_hz, rng_for(seed, f"timer/{robot_id}"))
         self.net = Network(scenario.network, rng_for(seed, f"net/{robot_id}"))
@@ -125,6 +142,7 @@ class RobotProcess:
         self._clock_box: MailboxLike
         self._fix_box: MailboxLike
         self._proximity_box: MailboxLike
+        self._report_box: MailboxLike | None = None
         self.near: NearEstimates
 
     def run(self) -> None:
@@ -156,6 +174,8 @@ class RobotProcess:
         self._fix_box = bus.mailbox(UwbFix.topic(self.robot_id))
         self._proximity_box = bus.mailbox(Proximity.topic(self.robot_id))
         self.near = NearEstimates(bus, self.reach_m)
+        if self.closed_loop:
+            self._report_box = bus.mailbox(HarvesterReport.TOPIC)
         bus.subscribe("/ctl/stop", lambda topic, msg: self.stopped.set())
         bus.declare_alive(self.robot_id)
 
@@ -175,6 +195,11 @@ class RobotProcess:
             if other != self.robot_id:
                 estimate = Envelope.from_json(data, Estimate)
                 self.others.put(estimate.arrive_s, (other, estimate.msg))
+        if self._report_box is not None:
+            # The physics server sends each report at its arrival: its latency and loss are already had.
+            for _, data in self._report_box.drain():
+                r = HarvesterReport.from_json(data)
+                self.reports.append(Report(r.harvester, r.energy_j, r.stamp_s))
 
     def _tick(self, now: float, local: float) -> None:
         """A control tick at simulated time `now`, local time `local`."""
@@ -188,7 +213,11 @@ class RobotProcess:
             return  # no fix yet: nothing to steer by
         yaw = self._predict(local, filter_local, compass)
         self.near.follow(*self.estimator.position)
+        if self.closed_loop:
+            self._take_plan()
         command = self.agent.step(self._observe(local, yaw), local)
+        if self.closed_loop:
+            self._ask_plan()
         self.yaw_rate, self.speed = command.omega_rps, command.v_mps
         self._publish_command(command, now, local)
         self._publish_estimate(now, local, yaw)
@@ -236,8 +265,42 @@ class RobotProcess:
             Neighbour(o, (x + vx * (local - t0), y + vy * (local - t0)), (vx, vy),
                       radius + UNCERTAINTY_SIGMAS * (own_sigma + sigma))
             for o, (t0, x, y, vx, vy, sigma) in sorted(self.latest.items()))
+        reports, self.reports = tuple(self.reports), []
         return Observation(self.estimator.position, yaw, self.estimator.velocity_along(yaw), neighbours,
-                           self._sensed(local), own_sigma)
+                           self._sensed(local), own_sigma, reports)
+
+    def _ask_plan(self) -> None:
+        """Closed loop: when the agent asks for a new plan, ask the orchestrator (ctl/replan) from a
+        thread of its own, the loop ticking on (the agent holds still meanwhile)."""
+        request = getattr(self.agent, "replan_request", None)
+        if request is None or self._asking is not None:
+            return
+        asked = {"position": list(request.position), "energy_j": list(request.energy_j)}
+
+        def ask() -> None:
+            try:
+                reply = self.bus.get(REPLAN, timeout_s=REPLAN_TIMEOUT_S, request=asked)
+            except Exception:  # noqa: BLE001 -- no new plan: the robot goes home
+                reply = None
+            self._answer.append(reply)
+
+        self._asking = threading.Thread(target=ask, name="replan", daemon=True)
+        self._asking.start()
+
+    def _take_plan(self) -> None:
+        """Closed loop: hand the agent the new plan once the orchestrator's answer has come."""
+        if self._asking is None or not self._answer:
+            return
+        reply = self._answer.pop()
+        self._asking = None
+        request = getattr(self.agent, "replan_request", None)
+        data = (reply or {}).get("plan")
+        if data is None or request is None:
+            self.agent.replanned((), ())  # type: ignore[attr-defined]
+            return
+        plan = self.scenario.plan_from_json(data)
+        self.agent.replanned(wet_stops(self.scenario, plan, missing_j(self.scenario, request.energy_j)),  # type: ignore[attr-defined]
+                             home_via(plan))
 
     def _sensed(self, local: float) -> tuple[tuple[float, float], ...]:
         """The latest proximity reading, carried to `local` by the robot's own commanded motion since."""

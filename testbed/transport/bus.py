@@ -514,3 +514,7 @@ class BusLike(Protocol):
     def declare_alive(self, name: str) -> object:
         """Declare this process alive as `name`."""
         ...
+
+    def get(self, path: str, timeout_s: float = 2.0, request: dict | None = None) -> dict | None:
+        """Ask the queryable at `ctl/<path>`; its reply, or None if nobody answered in time."""
+        ...
