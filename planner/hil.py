@@ -19,6 +19,7 @@ import numpy as np
 from scipy.optimize import OptimizeWarning, curve_fit, least_squares
 
 from planner.anchors import Candidates, candidate_anchors, repair_anchor
+from planner.floor import crossings
 from planner.models import (
     MIN_DISTANCE_M,
     Channel,
@@ -31,6 +32,7 @@ from planner.models import (
 )
 from planner.plan import Plan
 from planner.problem import Problem
+from planner.radio import Blockage
 
 log = logging.getLogger(__name__)
 
@@ -63,8 +65,10 @@ class Measurements:
     """What one (or several) rounds measured: leg times, and received and harvested power samples.
 
     `legs` are (from_xy, to_xy, measured_s) between consecutive stops; `distances_m`, `p_in_w`
-    and `p_dc_w` are samples taken while the harvester was inside the beam (p_in > 0);
-    `paths` optionally holds the driven path of each leg as a (T, 2) array, in `legs` order.
+    and `p_dc_w` are samples taken while the harvester was inside the beam (p_in > 0), `los` each
+    sample's line of sight (all true where not given), `tx_xy` and `rx_xy` the transmitter's and the
+    harvester's positions (empty where not given); `paths` optionally holds the driven path of each
+    leg as a (T, 2) array, in `legs` order.
     """
 
     legs: tuple[Leg, ...] = ()
@@ -72,6 +76,9 @@ class Measurements:
     p_in_w: np.ndarray = field(default_factory=lambda: np.zeros(0))
     p_dc_w: np.ndarray = field(default_factory=lambda: np.zeros(0))
     paths: tuple[np.ndarray, ...] = ()
+    los: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    tx_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    rx_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def __post_init__(self) -> None:
         legs = tuple(((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), float(s)) for a, b, s in self.legs)
@@ -79,8 +86,14 @@ class Measurements:
         for name in ("distances_m", "p_in_w", "p_dc_w"):
             object.__setattr__(self, name, np.asarray(getattr(self, name), float).ravel())
         object.__setattr__(self, "paths", tuple(np.asarray(p, float).reshape(-1, 2) for p in self.paths))
-        if not len(self.distances_m) == len(self.p_in_w) == len(self.p_dc_w):
-            raise ValueError("distances_m, p_in_w and p_dc_w must have one entry per sample")
+        n = len(self.distances_m)
+        los = np.asarray(self.los, bool).ravel()
+        object.__setattr__(self, "los", los if len(los) else np.ones(n, dtype=bool))
+        for name in ("tx_xy", "rx_xy"):
+            xy = np.asarray(getattr(self, name), float).reshape(-1, 2)
+            object.__setattr__(self, name, xy if len(xy) else np.full((n, 2), np.nan))
+        if not n == len(self.p_in_w) == len(self.p_dc_w) == len(self.los) == len(self.tx_xy) == len(self.rx_xy):
+            raise ValueError("distances_m, p_in_w, p_dc_w, los, tx_xy and rx_xy must have one entry per sample")
         if self.paths and len(self.paths) != len(self.legs):
             raise ValueError("paths, when given, must have one entry per leg")
 
@@ -94,6 +107,9 @@ def combine(*rounds: Measurements) -> Measurements:
         p_in_w=np.concatenate([r.p_in_w for r in rounds] or [np.zeros(0)]),
         p_dc_w=np.concatenate([r.p_dc_w for r in rounds] or [np.zeros(0)]),
         paths=paths,
+        los=np.concatenate([r.los for r in rounds] or [np.zeros(0, dtype=bool)]),
+        tx_xy=np.concatenate([r.tx_xy for r in rounds] or [np.zeros((0, 2))]),
+        rx_xy=np.concatenate([r.rx_xy for r in rounds] or [np.zeros((0, 2))]),
     )
 
 
@@ -349,11 +365,113 @@ def refit_curve(curve: HarvesterCurve, p_in_w: np.ndarray, p_dc_w: np.ndarray) -
 
 
 def refit_energy(energy: EnergyModel, m: Measurements) -> EnergyModel:
-    """The energy model with channel and harvester curve refitted to the power samples."""
+    """The energy model with the channel refitted to the open links' samples, the harvester curve to
+    every sample, and (where the planner believes obstacles block) each material's loss to the samples
+    through them."""
     inside = m.p_in_w > 0
-    channel = refit_channel(energy, m.distances_m[inside], m.p_in_w[inside])
+    open_link = inside & m.los
+    channel = refit_channel(energy, m.distances_m[open_link], m.p_in_w[open_link])
     curve = refit_curve(energy.curve, m.p_in_w[inside], m.p_dc_w[inside])
-    return replace(energy, channel=channel, curve=curve)
+    fitted = replace(energy, channel=channel, curve=curve)
+    if energy.blockage is None or not energy.blockage.obstacles:
+        return fitted
+    return replace(fitted, blockage=refit_blockage(fitted, m))
+
+
+def _loss_groups(blockage: Blockage) -> list[str]:
+    """Each obstacle's fitting group: its material, or the obstacle itself where it has its own loss."""
+    names = blockage.materials or ("concrete",) * len(blockage.obstacles)
+    return [f"obstacles[{i}]" if name == "loss_db" else name for i, name in enumerate(names)]
+
+
+def blocked_samples(energy: EnergyModel, m: Measurements) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples through static obstacles: their indices, the obstacles each crosses (a (S, O) count
+    matrix) and the loss each shows beyond the planner's NLOS line, dB."""
+    assert energy.blockage is not None
+    known = (m.p_in_w > 0) & ~m.los & np.all(np.isfinite(m.tx_xy), axis=1) & np.all(np.isfinite(m.rx_xy), axis=1)
+    idx = np.nonzero(known)[0]
+    seg, ob = crossings(m.rx_xy[idx], m.tx_xy[idx], energy.blockage.obstacles)
+    counts = np.zeros((len(idx), len(energy.blockage.obstacles)))
+    np.add.at(counts, (seg, ob), 1.0)
+    through = counts.sum(axis=1) > 0  # the others were blocked by a robot alone, which no plan foresees
+    idx, counts = idx[through], counts[through]
+    d = np.maximum(m.distances_m[idx], MIN_DISTANCE_M)
+    b, ch = energy.blockage, energy.channel
+    line = np.maximum(ch.pathloss_1m_db + 10 * ch.exponent * np.log10(d),
+                      b.nlos_pathloss_1m_db + 10 * b.nlos_exponent * np.log10(d))
+    base = 10 * np.log10(energy.power_w) + ch.rx_gain_dbi - energy.fade_margin_db
+    return idx, counts, base - line - 10 * np.log10(m.p_in_w[idx])
+
+
+def refit_blockage(energy: EnergyModel, m: Measurements) -> Blockage:
+    """Each material's penetration loss fitted (least squares, robust to links a robot also blocked)
+    to the samples through the obstacles; a material with fewer than MIN_CHANNEL_SAMPLES keeps its loss."""
+    b = energy.blockage
+    assert b is not None
+    _, counts, loss = blocked_samples(energy, m)
+    groups = _loss_groups(b)
+    names = sorted(set(groups))
+    member = np.array([[g == name for name in names] for g in groups], float)  # (O, G)
+    design = counts @ member  # (S, G): bodies of each group each sample crosses
+    fit = [j for j in range(len(names)) if np.count_nonzero(design[:, j]) >= MIN_CHANNEL_SAMPLES]
+    if not fit:
+        log.info("penetration losses kept: %d samples through obstacles", len(loss))
+        return b
+    old = np.array([np.mean([b.loss_db[i] for i, g in enumerate(groups) if g == name]) for name in names])
+    rest = [j for j in range(len(names)) if j not in fit]
+    target = loss - design[:, rest] @ old[rest]
+    rows = np.any(design[:, fit] > 0, axis=1)
+    result = least_squares(lambda x: design[rows][:, fit] @ x - target[rows], old[fit], bounds=(0.0, 80.0),
+                           loss="soft_l1", f_scale=3.0)
+    new = old.copy()
+    new[fit] = result.x
+    per = {name: float(v) for name, v in zip(names, new, strict=True)}
+    log.info("penetration losses refitted: %s", ", ".join(f"{k} {v:.2f} dB" for k, v in per.items()))
+    return replace(b, loss_db=tuple(per[g] for g in groups))
+
+
+def material_losses_db(blockage: Blockage) -> dict[str, float]:
+    """Each fitting group's loss (a material, or an obstacle of its own loss), dB."""
+    return {g: float(v) for g, v in zip(_loss_groups(blockage), blockage.loss_db, strict=True)}
+
+
+def radio_models(energy: EnergyModel, m: Measurements) -> dict:
+    """The refitted radio as plain data (the HIL rounds' models file): the open links' channel, the
+    harvester curve, each material's loss (where obstacles block) and the spread left unexplained."""
+    open_sigma, blocked_sigma = shadowing_spread_db(energy, m)
+    ch, c = energy.channel, energy.curve
+    out: dict = {"channel": {"pathloss_1m_db": ch.pathloss_1m_db, "exponent": ch.exponent, "rx_gain_dbi": ch.rx_gain_dbi},
+                 "harvester_model": {"p_max_w": c.p_max_w, "p0_w": c.p0_w, "tau": c.tau, "nu": c.nu},
+                 "shadowing_sigma_db": [None if np.isnan(v) else v for v in (open_sigma, blocked_sigma)]}
+    if energy.blockage is not None:
+        out["material_loss_db"] = material_losses_db(energy.blockage)
+    return out
+
+
+def with_radio_models(energy: EnergyModel, data: dict) -> EnergyModel:
+    """The energy model with a models file's channel, curve and material losses (radio_models)."""
+    fitted = replace(energy, channel=Channel(**data["channel"]), curve=HarvesterCurve(**data["harvester_model"]))
+    if energy.blockage is None or "material_loss_db" not in data:
+        return fitted
+    losses = data["material_loss_db"]
+    groups = _loss_groups(energy.blockage)
+    return replace(fitted, blockage=replace(energy.blockage, loss_db=tuple(float(losses[g]) for g in groups)))
+
+
+def shadowing_spread_db(energy: EnergyModel, m: Measurements) -> tuple[float, float]:
+    """The spread of the samples about the model, dB: on open links, and through obstacles (NaN
+    without samples) -- what shadow fading (and small-scale fading) leave unexplained."""
+    inside = (m.p_in_w > 0) & m.los
+    d = np.maximum(m.distances_m[inside], MIN_DISTANCE_M)
+    ch = energy.channel
+    predicted = 10 * np.log10(energy.power_w) + ch.rx_gain_dbi - ch.pathloss_1m_db - 10 * ch.exponent * np.log10(d)
+    open_sigma = float(np.std(10 * np.log10(m.p_in_w[inside]) - predicted)) if inside.sum() > 1 else float("nan")
+    if energy.blockage is None or not energy.blockage.obstacles:
+        return open_sigma, float("nan")
+    _, counts, loss = blocked_samples(energy, m)
+    if len(loss) < 2:
+        return open_sigma, float("nan")
+    return open_sigma, float(np.std(loss - counts @ np.asarray(energy.blockage.loss_db, float)))
 
 
 def refit(

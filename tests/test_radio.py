@@ -2,12 +2,26 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.ndimage import map_coordinates
 
+from planner.hil import (
+    Measurements,
+    blocked_samples,
+    radio_models,
+    refit_energy,
+    shadowing_spread_db,
+    with_radio_models,
+)
+from planner.models import harvested_power_w
 from planner.radio import los_pathloss_db, material_loss_db, nlos_pathloss_db
 from testbed.config.scenario import ScenarioError, loads
+from testbed.experiments.hil import run_hil
+from testbed.log.reader import read_log
+from testbed.log.replay import measurements
 from testbed.sim.radio import shadow_field, small_scale_gain
 from testbed.sim.world import World
 
@@ -182,3 +196,83 @@ def test_bad_radio_keys_are_named(text, key):
         loads(text, "rf.toml")
     message = str(raised.value)
     assert message.startswith("rf.toml: ") and key in message and "\n" not in message
+
+
+def synthetic_samples(energy, rng, n=300):
+    """Power samples of a transmitter wandering the floor of RF + two wooden boxes, as the world's radio
+    (InH LOS, NLOS + wood) would give them with 1 dB of noise; the planner's own geometry says which
+    links the boxes block."""
+    harvesters = np.array([[4.0, 3.0], [6.5, 1.5]])
+    tx = rng.uniform([0.5, 0.5], [7.5, 5.5], (n, 2))
+    k = rng.integers(0, 2, n)
+    rx = harvesters[k]
+    d = np.linalg.norm(tx - rx, axis=1)
+    loss = energy.blockage.losses_db(rx, tx)[np.arange(n), np.arange(n)]
+    blocked = ~np.isnan(loss)
+    pl = np.where(blocked, nlos_pathloss_db(d, F) + 4.96 * np.nan_to_num(loss) / energy.blockage.loss_db[0],
+                  los_pathloss_db(d, F) + 0.0)
+    p = received(pl + rng.normal(0.0, 1.0, n))
+    return Measurements(distances_m=d, p_in_w=p, p_dc_w=harvested_power_w(energy.curve, p), los=~blocked,
+                        tx_xy=tx, rx_xy=rx)
+
+
+def test_hil_refits_open_links_and_each_materials_loss_apart():
+    two_boxes = WOOD + WOOD.replace("[3.0, 3.0]", "[5.5, 2.0]")
+    # The planner starts from a wrong belief: concrete-like 12 dB through wood, exponent 2.2 in the open.
+    text = (BASE + RF + two_boxes.replace('material = "wood"', "loss_db = 12.0")
+            + "[channel]\nexponent = 2.2\n")
+    energy = loads(text).problem().energy
+    m = synthetic_samples(energy, np.random.default_rng(7))
+    assert 30 < (~m.los).sum() < 270  # both kinds of link are in the samples
+    fitted = refit_energy(energy, m)
+    assert fitted.channel.exponent == pytest.approx(1.73, abs=0.08)
+    assert fitted.channel.pathloss_1m_db == pytest.approx(31.63, abs=0.5)
+    # Each box has its own loss_db here, so each is fitted on its own, both to the wood's 4.96 dB.
+    assert fitted.blockage.loss_db == pytest.approx((4.96, 4.96), abs=0.5)
+    models = radio_models(fitted, m)
+    assert models["shadowing_sigma_db"][0] == pytest.approx(1.0, abs=0.2)
+    assert models["material_loss_db"] == pytest.approx({"obstacles[0]": fitted.blockage.loss_db[0],
+                                                        "obstacles[1]": fitted.blockage.loss_db[1]})
+    assert with_radio_models(energy, models) == fitted
+
+
+@pytest.mark.e2e
+def test_hil_round_two_plans_with_the_radio_round_one_measured(tmp_path):
+    # The planner believes a steeper channel than the InH world has, and 12 dB through a box that,
+    # shadowed, shows the world's another loss: round 2 plans with what round 1's log says.
+    text = BASE.replace("[[4.0, 3.0], [2.0, 5.0]]", "[[4.0, 3.0], [5.5, 4.5], [4.2, 1.8]]") + """
+[world.rf]
+model = "3gpp-inh"
+[channel]
+exponent = 2.2
+[[obstacles]]
+kind = "box"
+center = [3.2, 3.0]
+size_m = [0.3, 2.0]
+loss_db = 12.0
+"""
+    scenario = loads(text)
+    result = run_hil(scenario, mode="centralized", rounds=2, seed=1, log_dir=tmp_path, show_progress=False)
+    assert len(result.rounds) == 2 and all(r.record.completed for r in result.rounds)
+    read = read_log(tmp_path / "round1.mcap")
+    assert any(not all(m["los"]) for _, m in read.topic("/harvesters/power"))
+    models = json.loads((tmp_path / "models-round1.json").read_text())
+    # The refitted radio explains the logged samples better than the belief did, open links and blocked.
+    measured = measurements(read, scenario.harvester_array())
+    belief = scenario.problem().energy
+    fitted = with_radio_models(belief, models)
+    assert shadowing_spread_db(fitted, measured)[0] < shadowing_spread_db(belief, measured)[0]
+
+    def blocked_bias(energy):
+        _, counts, loss = blocked_samples(energy, measured)
+        return abs(float(np.median(loss - counts @ np.asarray(energy.blockage.loss_db))))
+
+    assert blocked_bias(fitted) < blocked_bias(belief)
+    assert models["shadowing_sigma_db"] == pytest.approx(list(shadowing_spread_db(fitted, measured)))
+    assert set(models["material_loss_db"]) == {"obstacles[0]"}
+    assert models["material_loss_db"]["obstacles[0]"] != 12.0
+    # Round 2 was planned with exactly the file's models.
+    energy = result.rounds[1].problem.energy
+    assert energy == with_radio_models(energy, models)
+    assert energy.channel.exponent == models["channel"]["exponent"]
+    assert energy.blockage.loss_db == (models["material_loss_db"]["obstacles[0]"],)

@@ -9,6 +9,7 @@ samples, and the candidate list is refined around the last plan and away from sl
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +17,15 @@ from pathlib import Path
 import numpy as np
 
 from planner.anchors import Candidates, candidate_anchors
-from planner.hil import Measurements, combine, plan_changed, refine_candidates, refit
+from planner.hil import (
+    Measurements,
+    combine,
+    plan_changed,
+    radio_models,
+    refine_candidates,
+    refit,
+    with_radio_models,
+)
 from planner.joint import plan_joint
 from planner.plan import Plan, make_plan
 from planner.problem import Problem
@@ -55,6 +64,14 @@ def plan_from_json(problem: Problem, plan: Mapping) -> Plan:
     return make_plan(problem, plan.get("scheme", "joint"), anchors, dwell)
 
 
+def refit_through_file(base: Problem, measured: Measurements, path: Path) -> Problem:
+    """The next round's problem refitted to what was measured; its radio models written to `path` (JSON,
+    docs/formats.md) and read back from there, so the file is what the next plan is made with."""
+    problem = refit(base, measured)
+    path.write_text(json.dumps(radio_models(problem.energy, measured), indent=1) + "\n")
+    return dataclasses.replace(problem, energy=with_radio_models(problem.energy, json.loads(path.read_text())))
+
+
 def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: str | Path,
             from_log: str | None = None, speed: float = 10.0, show_progress: bool = True,
             announce: Callable[[str], None] | None = None, scheme: str = "joint") -> HilResult:
@@ -71,7 +88,7 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
     if from_log is not None:
         log = read_log(from_log)
         measured = measurements(log, harvesters)
-        problem = refit(base, measured)
+        problem = refit_through_file(base, measured, log_dir / "models-round0.json")
         candidates = refine_candidates(problem, plan_from_json(problem, record_from_log(log).plan), measured,
                                        candidates)
     done: list[HilRound] = []
@@ -92,7 +109,7 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
         this = measurements(read_log(log_path), harvesters)
         measured = this if measured is None else combine(measured, this)
         # Refit from the scenario's own problem with everything measured so far: edges accumulate.
-        problem = refit(base, measured)
+        problem = refit_through_file(base, measured, log_dir / f"models-round{number}.json")
         candidates = refine_candidates(problem, plan, this, candidates)
         following = plan_joint(problem, candidates)
         if number >= 2 and not plan_changed(plan, following):

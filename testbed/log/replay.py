@@ -102,11 +102,16 @@ def measurements(log: Log, harvesters: np.ndarray) -> Measurements:
     t = np.array([ts for ts, _ in samples])
     p_in = np.array([m.p_in_w for _, m in samples], float)
     p_dc = np.array([m.p_dc_w for _, m in samples], float)
+    # Logs from before the radio model carry no line of sight: every link was open.
+    los = np.array([m.los if len(m.los) else (True,) * len(m.p_in_w) for _, m in samples], bool)
     x = np.interp(t, truth[:, 0], truth[:, 1])
     y = np.interp(t, truth[:, 0], truth[:, 2])
     d = np.hypot(h[None, :, 0] - x[:, None], h[None, :, 1] - y[:, None])
     seen = p_in > 0
-    return Measurements(legs=legs, distances_m=d[seen], p_in_w=p_in[seen], p_dc_w=p_dc[seen], paths=paths)
+    tx = np.broadcast_to(np.stack([x, y], axis=-1)[:, None, :], (*d.shape, 2))
+    rx = np.broadcast_to(h[None, :, :], (*d.shape, 2))
+    return Measurements(legs=legs, distances_m=d[seen], p_in_w=p_in[seen], p_dc_w=p_dc[seen], paths=paths,
+                        los=los[seen], tx_xy=tx[seen], rx_xy=rx[seen])
 
 
 @dataclass(frozen=True)
