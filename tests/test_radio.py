@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import jsonschema
 import numpy as np
 import pytest
 from scipy.ndimage import map_coordinates
@@ -21,6 +22,7 @@ from planner.radio import los_pathloss_db, material_loss_db, nlos_pathloss_db
 from testbed.config.scenario import ScenarioError, loads
 from testbed.experiments.hil import run_hil
 from testbed.log.reader import read_log
+from testbed.log.recorder import schema
 from testbed.log.replay import measurements
 from testbed.sim.radio import shadow_field, small_scale_gain
 from testbed.sim.world import World
@@ -256,6 +258,14 @@ loss_db = 12.0
     assert len(result.rounds) == 2 and all(r.record.completed for r in result.rounds)
     read = read_log(tmp_path / "round1.mcap")
     assert any(not all(m["los"]) for _, m in read.topic("/harvesters/power"))
+    # The scene shows the links, red where blocked, as Foxglove's schema has it.
+    links = read.topic("/scene/links")
+    assert read.schemas["/scene/links"] == "foxglove.SceneUpdate" and len(links) >= len(read.topic("/harvesters/power"))
+    validator = jsonschema.Draft202012Validator(schema("foxglove.SceneUpdate"))
+    for _, msg in links:
+        validator.validate(msg)
+    red = [c for _, msg in links for line in msg["entities"][0]["lines"] for c in line["colors"] if c["r"] > 0.9]
+    assert red
     models = json.loads((tmp_path / "models-round1.json").read_text())
     # The refitted radio explains the logged samples better than the belief did, open links and blocked.
     measured = measurements(read, scenario.harvester_array())

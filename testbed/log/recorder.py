@@ -332,7 +332,34 @@ class Recorder:
                     scene_update(t_ns, area_m, harvesters, anchors, route, start, obstacles))
 
 
+    def links(self, t_s: float, transmitter: Sequence[float], harvesters: Iterable[Sequence[float]],
+              p_in_w: Iterable[float], los: Iterable[bool]) -> None:
+        """The WET robot's links to the harvesters in its beam, green in line of sight and red blocked
+        -> /scene/links (foxglove.SceneUpdate)."""
+        t_ns = _ns(t_s)
+        self._write(t_ns, "/scene/links", "foxglove.SceneUpdate",
+                    links_update(t_ns, transmitter, harvesters, p_in_w, los))
+
+
 # -- foxglove.SceneUpdate -----------------------------------------------------------------------------------
+
+LOS_COLOUR, BLOCKED_COLOUR = (0.2, 0.9, 0.3, 0.8), (0.95, 0.2, 0.2, 0.8)
+
+
+def links_update(t_ns: int, transmitter: Sequence[float], harvesters: Iterable[Sequence[float]],
+                 p_in_w: Iterable[float], los: Iterable[bool]) -> dict:
+    """One entity `links`: a line from the transmitter to each harvester it reaches, coloured by its line of sight."""
+    points, colours = [], []
+    x, y = float(transmitter[0]), float(transmitter[1])
+    for (hx, hy), p, clear in zip(harvesters, p_in_w, los, strict=True):
+        if p > 0:
+            colour = _rgba(*(LOS_COLOUR if clear else BLOCKED_COLOUR))
+            points += [_xyz(x, y, 0.06), _xyz(hx, hy, 0.06)]
+            colours += [colour, colour]
+    line = {"type": 2, "pose": _pose(0.0, 0.0, 0.0), "thickness": 0.015, "scale_invariant": False,
+            "points": points, "color": _rgba(*LOS_COLOUR), "colors": colours, "indices": []}
+    return {"deletions": [], "entities": [_entity(t_ns, "links", lines=[line] if points else [])]}
+
 
 HARVESTER_DIAMETER_M = 2 * HARVESTER_RADIUS_M
 ANCHOR_DIAMETER_M = 0.1

@@ -105,7 +105,10 @@ class PhysicsRound:
         for i in self.ids:
             r.pose(t, i, *w.pose(i))
         if force or steps % self._power_every == 0:
-            r.harvester_power(t, *w.links())
+            p_in, p_dc, los = w.links()
+            r.harvester_power(t, p_in, p_dc, los)
+            if w.radio is not None:
+                r.links(t, w.pose(WET_ID)[:2], self.scenario.harvesters.positions, p_in, los)
         if force or steps % self._energy_every == 0:
             r.harvester_energy(t, w.energy_j)
             self._summary(t, completed=False, fault=None)
