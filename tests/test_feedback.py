@@ -141,6 +141,8 @@ def test_closed_loop_satisfies_the_harvesters_open_loop_leaves_short(weak_world,
     lags = [t - data["stamp_s"] for t, data in reports]
     assert reports and min(lags) >= 0.05 - 1e-6 and max(lags) <= 0.05 + 0.1
     assert round_report(record_from_log(read))["replans"] == record.replans
+    # The legs are the first plan's; the way home after a re-plan is none of them.
+    assert len(round_report(record)["legs"]) <= len(plan.anchors)
     assert "replans" not in round_report(opened)
 
 

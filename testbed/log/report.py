@@ -95,9 +95,12 @@ def mission_times(record: RoundRecord) -> tuple[float, float, float]:
 
 
 def leg_spans(record: RoundRecord) -> list[tuple[float, float]]:
-    """(start, end) simulated time of each leg driven: from the end of a stop's last dwell (or the
-    round's start) to the next stop's first dwell (or arrival back at the start)."""
+    """(start, end) simulated time of each leg of the plan driven: from the end of a stop's last dwell
+    (or the round's start) to the next stop's first dwell (or arrival back at the start). Under
+    closed-loop charging the legs end at a stop passed over, and the way home after a re-plan (its
+    stops numbered on from the plan's) is no leg of the plan."""
     stops = len(record.plan["stops"])
+    replanned = any(e.stop is not None and e.stop >= stops for e in record.events)
     leaving = {-1: 0.0}
     reaching: dict[int, float] = {}
     for e in record.events:
@@ -105,7 +108,7 @@ def leg_spans(record: RoundRecord) -> list[tuple[float, float]]:
             reaching[e.stop] = e.t_s
         elif e.kind == "dwell_end" and e.stop is not None:
             leaving[e.stop] = e.t_s
-        elif e.kind == "arrive" and e.stop is None:
+        elif e.kind == "arrive" and e.stop is None and not replanned:
             reaching[stops] = e.t_s
     spans = []
     for i in range(stops + 1):
