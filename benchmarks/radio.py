@@ -10,10 +10,14 @@ requirement, mission time, energy spent (motion power times mission, the paper's
 re-plans. The table gives per (scenario, radio, mode, variant) the mean over seeds and the rounds
 that satisfied every harvester.
 
+The speed part (`--parts speed`, alone on the machine): the real-time factor of one centralized
+paper20 round (logged, as `wetbed run` does) with the ideal radio, 3gpp-inh, and 3gpp-inh with Rician
+fading, interleaved `--repeats` times; the median of each and its loss against the ideal radio.
+
 Run from the repository root (distributed rounds one at a time: two on 2 cores distort both):
-    .venv/bin/python -m benchmarks.radio [--scenarios paper20 warehouse] [--seeds 5]
-        [--modes centralized distributed] [--radios ideal 3gpp-inh] [--variants open closed hil]
-        [--jobs 2] [--rows radio.json]
+    .venv/bin/python -m benchmarks.radio [--parts rounds speed] [--scenarios paper20 warehouse]
+        [--seeds 5] [--modes centralized distributed] [--radios ideal 3gpp-inh] [--jobs 2]
+        [--repeats 3] [--rows radio.json]
 """
 
 from __future__ import annotations
@@ -99,6 +103,27 @@ def table(rows: list[dict]) -> None:
           "satisfied every harvester; vs open: mean mission against open-loop's")
 
 
+def speed(repeats: int) -> None:
+    """Real-time factor of a centralized paper20 round under each radio, interleaved, medians."""
+    radios = {"ideal": RfConfig(), "3gpp-inh": RfConfig(model="3gpp-inh"),
+              "3gpp-inh rician": RfConfig(model="3gpp-inh", small_scale="rician")}
+    base = load(ROOT / "scenarios" / "paper20.toml")
+    plan = plan_scheme("joint", base.problem())
+    factors: dict[str, list[float]] = {name: [] for name in radios}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeats):
+            for name, rf in radios.items():
+                s = dataclasses.replace(base, world=dataclasses.replace(base.world, rf=rf))
+                record = execute_round(s, plan, mode="centralized", seed=1, log_path=str(Path(tmp) / "speed.mcap"),
+                                       show_progress=False)
+                factors[name].append(record.realtime_factor)
+    ideal = statistics.median(factors["ideal"])
+    print(f"\n{'radio':>16} {'real-time factor (median)':>26} {'each':>24} {'vs ideal':>9}")
+    for name, got in factors.items():
+        print(f"{name:>16} {statistics.median(got):>26.2f} {' '.join(f'{f:.2f}' for f in got):>24} "
+              f"{statistics.median(got) / ideal - 1:>+9.1%}")
+
+
 def main() -> None:
     """Run what --rows does not hold yet, then print the table."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -107,9 +132,15 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", default=["centralized", "distributed"])
     parser.add_argument("--radios", nargs="+", default=["ideal", "3gpp-inh"])
     parser.add_argument("--jobs", type=int, default=2, help="centralized jobs side by side")
+    parser.add_argument("--parts", nargs="+", default=["rounds"], choices=["rounds", "speed"])
+    parser.add_argument("--repeats", type=int, default=3, help="speed: rounds of each radio")
     add_rows_option(parser)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
+    if "speed" in args.parts:
+        speed(args.repeats)
+    if "rounds" not in args.parts:
+        return
     rows = load_rows(args.rows)
     done = {(r["scenario"], r["radio"], r["mode"], r["seed"]) for r in rows}
     keys = [(s, radio, mode, seed) for mode in args.modes for s in args.scenarios for radio in args.radios
