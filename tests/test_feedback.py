@@ -115,8 +115,8 @@ def test_an_open_loop_dwell_ignores_reports():
 
 @pytest.fixture(scope="module")
 def weak_world():
-    """The small scenario where the world's harvesters yield a third of what the planner believes."""
-    data = small_scenario("weak", noncooperative=0, world={"harvester_model": {"p_max_w": 1.6e-3}})
+    """The small scenario where the world's harvesters yield a quarter of what the planner believes."""
+    data = small_scenario("weak", noncooperative=0, world={"harvester_model": {"p_max_w": 1.2e-3}})
     return data
 
 

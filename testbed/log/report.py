@@ -104,7 +104,7 @@ def leg_spans(record: RoundRecord) -> list[tuple[float, float]]:
     leaving = {-1: 0.0}
     reaching: dict[int, float] = {}
     for e in record.events:
-        if e.kind == "dwell_start" and e.stop is not None and e.stop not in reaching:
+        if e.kind == "dwell_start" and e.stop is not None and e.stop < stops and e.stop not in reaching:
             reaching[e.stop] = e.t_s
         elif e.kind == "dwell_end" and e.stop is not None:
             leaving[e.stop] = e.t_s
