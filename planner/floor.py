@@ -15,7 +15,7 @@ is the straight line when clear, else the best pair of nodes the two points see.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import cast
 
@@ -436,46 +436,44 @@ class _Cores:
         self.box_lo = np.array([c.min(axis=0) for c in cores]).reshape(-1, 2)
         self.box_hi = np.array([c.max(axis=0) for c in cores]).reshape(-1, 2)
 
+    def _near_gaps(self, a: np.ndarray, b: np.ndarray, reach: float) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(segment, polygon, gap) arrays for the segment-polygon pairs whose boxes come within `reach`
+        (only those are measured), block by block."""
+        if not len(self.pa):
+            return
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        grow = (self.polygon_radius + reach)[None, :, None]
+        rows = max(1, _BLOCK // max(1, 8 * len(self.pa)))
+        for r in range(0, len(a), rows):
+            near = (np.all(lo[r:r + rows, None] <= self.box_hi[None] + grow, axis=2)
+                    & np.all(hi[r:r + rows, None] >= self.box_lo[None] - grow, axis=2))
+            seg, ob = np.nonzero(near)
+            if len(seg):
+                yield r + seg, ob, self._polygon_gaps(a[r + seg], b[r + seg], ob)
+
+    def _disc_gaps(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Distance from each segment a[i]-b[i] to each disc's surface: (S, discs)."""
+        return _point_segment(self.centres[None], a[:, None, :], b[:, None, :]) - self.disc_radius[None]
+
     def segment_clearance(self, a: np.ndarray, b: np.ndarray, reach: float = math.inf) -> np.ndarray:
         """Least distance from each segment a-b ((S, 2) each) to any body's surface (0 where a core is
         touched, minus the radius), or inf where every body is farther than `reach`: (S,)."""
         out = np.full(len(a), np.inf)
-        if len(self.pa):
-            lo, hi = np.minimum(a, b), np.maximum(a, b)
-            grow = (self.polygon_radius + reach)[None, :, None]
-            rows = max(1, _BLOCK // max(1, 8 * len(self.pa)))
-            for r in range(0, len(a), rows):
-                # Only the pairs whose boxes come within reach are measured.
-                near = (np.all(lo[r:r + rows, None] <= self.box_hi[None] + grow, axis=2)
-                        & np.all(hi[r:r + rows, None] >= self.box_lo[None] - grow, axis=2))
-                seg, ob = np.nonzero(near)
-                if len(seg):
-                    gap = self._polygon_gaps(a[r + seg], b[r + seg], ob)
-                    np.minimum.at(out, r + seg, gap)
+        for seg, _, gap in self._near_gaps(a, b, reach):
+            np.minimum.at(out, seg, gap)
         if len(self.centres):
-            disc = _point_segment(self.centres[None], a[:, None, :], b[:, None, :]) - self.disc_radius[None]
-            out = np.minimum(out, disc.min(axis=1))
+            out = np.minimum(out, self._disc_gaps(a, b).min(axis=1))
         return out
 
     def crossed(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every (segment, obstacle) pair where segment a[i]-b[i] touches the obstacle's body (its core
         grown by its radius): two index arrays, obstacles in the order given."""
         segs, obs = [], []
-        if len(self.pa):
-            lo, hi = np.minimum(a, b), np.maximum(a, b)
-            grow = self.polygon_radius[None, :, None]
-            rows = max(1, _BLOCK // max(1, 8 * len(self.pa)))
-            for r in range(0, len(a), rows):
-                near = (np.all(lo[r:r + rows, None] <= self.box_hi[None] + grow, axis=2)
-                        & np.all(hi[r:r + rows, None] >= self.box_lo[None] - grow, axis=2))
-                seg, ob = np.nonzero(near)
-                if len(seg):
-                    hit = self._polygon_gaps(a[r + seg], b[r + seg], ob) <= 0.0
-                    segs.append(r + seg[hit])
-                    obs.append(self.polygon_of[ob[hit]])
+        for seg, ob, gap in self._near_gaps(a, b, 0.0):
+            segs.append(seg[gap <= 0.0])
+            obs.append(self.polygon_of[ob[gap <= 0.0]])
         if len(self.centres):
-            disc = _point_segment(self.centres[None], a[:, None, :], b[:, None, :]) - self.disc_radius[None]
-            seg, ob = np.nonzero(disc <= 0.0)
+            seg, ob = np.nonzero(self._disc_gaps(a, b) <= 0.0)
             segs.append(seg)
             obs.append(self.disc_of[ob])
         if not segs:
