@@ -154,8 +154,9 @@ def round_line(entry: dict) -> str:
     """Energy, collisions and speed of one round on one line."""
     energy = entry["energy_j"]
     least = f"{min(energy) * 1e3:.1f} mJ" if len(energy) else "-"
+    replans = f", re-plans {entry['replans']}" if "replans" in entry else ""
     return (f"  harvesters satisfied {sum(entry['satisfied'])}/{len(entry['satisfied'])} "
-            f"(least {least}), WET-robot collisions {entry['collisions']['wet_robot']} "
+            f"(least {least}){replans}, WET-robot collisions {entry['collisions']['wet_robot']} "
             f"(all robots {entry['collisions']['total']}), min clearance {entry['min_clearance_m']:.3f} m, "
             f"{entry['sim_s']:.1f} s simulated in {entry['wall_s']:.1f} s (x{entry['realtime_factor']:.1f})")
 
