@@ -39,15 +39,25 @@ def nlos_pathloss_1m_db(frequency_hz: float) -> float:
     return 17.3 + 24.9 * math.log10(frequency_hz / 1e9)
 
 
+def pathloss_db(distance_m: np.ndarray | float, frequency_hz: float, blocked: np.ndarray | bool = False,
+                loss_db: np.ndarray | float = 0.0) -> np.ndarray:
+    """InH-office pathloss, dB: LOS, or where `blocked` NLOS (never below LOS) plus `loss_db`."""
+    log_d = np.log10(np.asarray(distance_m, float))
+    los = los_pathloss_1m_db(frequency_hz) + 10.0 * LOS_EXPONENT * log_d
+    if not np.any(blocked):
+        return los
+    nlos = np.maximum(los, nlos_pathloss_1m_db(frequency_hz) + 10.0 * NLOS_EXPONENT * log_d) + loss_db
+    return np.where(blocked, nlos, los)
+
+
 def los_pathloss_db(distance_m: np.ndarray | float, frequency_hz: float) -> np.ndarray:
     """InH-office LOS pathloss, dB."""
-    return los_pathloss_1m_db(frequency_hz) + 10.0 * LOS_EXPONENT * np.log10(np.asarray(distance_m, float))
+    return pathloss_db(distance_m, frequency_hz)
 
 
 def nlos_pathloss_db(distance_m: np.ndarray | float, frequency_hz: float) -> np.ndarray:
     """InH-office NLOS pathloss, dB: never below the LOS value at the same distance."""
-    d = np.asarray(distance_m, float)
-    return np.maximum(los_pathloss_db(d, frequency_hz), nlos_pathloss_1m_db(frequency_hz) + 10.0 * NLOS_EXPONENT * np.log10(d))
+    return pathloss_db(distance_m, frequency_hz, True)
 
 
 def material_loss_db(material: str, frequency_hz: float) -> float:

@@ -26,7 +26,7 @@ from scipy.signal import lfilter
 
 from planner.floor import Obstacle, footprints
 from planner.models import MIN_DISTANCE_M
-from planner.radio import los_pathloss_db, nlos_pathloss_db
+from planner.radio import pathloss_db
 from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
 from testbed.config.scenario import RfConfig
 
@@ -40,6 +40,9 @@ BLOCKER_GROUP = 1 << 5
 # Links are ray-tested at this rate and hold their state between (robots move 2 cm in 0.1 s); power,
 # distance and fading are computed whenever asked.
 BLOCKAGE_HZ = 10.0
+# The shadowing fields are looked up again once the transmitter has moved this far (they change over
+# metres: 1 cm moves a fade by about 0.01 sigma), so a dwelling robot costs no lookups.
+SHADOW_MOVE_M = 0.01
 MAX_HITS = 8  # bodies counted along one ray at most
 GRID_PER_DECORRELATION = 8  # shadowing grid points per correlation distance
 _SHADOW_STREAM, _FADE_STREAM = 17_401, 17_402
@@ -130,6 +133,7 @@ class Radio:
         self._shadow = [shadow_field(area_m, rf.decorrelation_m[s], k, rng) if rf.shadowing_sigma_db[s] > 0 else None
                         for s in (0, 1)]
         self._fade_epoch = -1
+        self._shadow_at: tuple[float, float, list[np.ndarray | None]] | None = None
         self._blockage: tuple[np.ndarray, np.ndarray] | None = None
         self._tested_s = 0.0
         self._fade = {True: np.ones(k), False: np.ones(k)}
@@ -144,7 +148,7 @@ class Radio:
         loss, crossed = self._blockage
         los = ~crossed
         f = self.frequency_hz
-        pl = np.where(los, los_pathloss_db(d, f), nlos_pathloss_db(d, f) + loss)
+        pl = pathloss_db(d, f, crossed, loss)
         pl = pl - self.shadowing_db(x, y, los)
         p = self.eirp_w * 10.0 ** (-pl / 10.0)
         if self.rf.small_scale == "rician":
@@ -209,11 +213,14 @@ class Radio:
     def shadowing_db(self, x: float, y: float, los: np.ndarray) -> np.ndarray:
         """Each link's shadow fade in dB (a gain: positive is stronger) at a transmitter at (x, y)."""
         out = np.zeros(len(los))
-        for state, field in enumerate(self._shadow):
-            if field is not None:
+        if self._shadow_at is None or math.hypot(x - self._shadow_at[0], y - self._shadow_at[1]) >= SHADOW_MOVE_M:
+            values = [None if field is None else self.rf.shadowing_sigma_db[state] * field.at(x, y)
+                      for state, field in enumerate(self._shadow)]
+            self._shadow_at = (x, y, values)
+        for state, value in enumerate(self._shadow_at[2]):
+            if value is not None:
                 mask = los if state == 0 else ~los
-                if mask.any():
-                    out[mask] = self.rf.shadowing_sigma_db[state] * field.at(x, y)[mask]
+                out[mask] = value[mask]
         return out
 
     def fades(self, t_s: float, los: np.ndarray) -> np.ndarray:
