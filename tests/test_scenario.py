@@ -591,3 +591,18 @@ def test_every_key_is_documented_in_its_table() -> None:
     obstacles = doc.split("### `[[obstacles]]`", 1)[1].split("\n## ", 1)[0]
     for k in TABLE_KEYS:
         assert f"| `{k.key.rpartition('.')[2]}` |" in obstacles, k.key
+
+
+def test_a_scenario_changed_in_python_is_written_out_as_it_is_for_other_processes() -> None:
+    import dataclasses
+
+    from testbed.config.scenario import RfConfig, scenario_text, scenario_to_dict
+
+    for path in sorted((Path(__file__).resolve().parents[1] / "scenarios").glob("*.toml")):
+        scenario = load(path)
+        assert scenario_from_dict(scenario_to_dict(scenario)) == scenario, path.name
+        assert scenario_text(scenario) == scenario.text  # unchanged: the file's own text, comments and all
+    changed = dataclasses.replace(scenario, world=dataclasses.replace(scenario.world, rf=RfConfig(model="3gpp-inh")),
+                                  wet_robot=dataclasses.replace(scenario.wet_robot, charging="closed-loop"))
+    text = scenario_text(changed)
+    assert text != scenario.text and loads(text) == changed

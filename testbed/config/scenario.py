@@ -1179,6 +1179,48 @@ def _emit(table: Mapping[str, Any], prefix: str, lines: list[str]) -> None:
             lines.extend(f"{_key(name)} = {_value(v)}" for name, v in item.items())
 
 
+def _plain(value: Any) -> Any:
+    """A key's value as TOML holds it: tuples as lists, all the way down."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _table_to_dict(value: Any) -> dict[str, Any]:
+    """A table's dataclass back to the keys it was read from (absent values left out)."""
+    out: dict[str, Any] = {}
+    for f in _key_fields(type(value)):
+        rules = _spec(type(value), f)
+        item = getattr(value, f.name)
+        if item is None:
+            continue
+        if isinstance(rules, TableSpec):
+            out[f.name] = _table_to_dict(item)
+        elif isinstance(rules, TablesSpec):
+            if item:
+                out[f.name] = [_table_to_dict(v) for v in item]
+        else:
+            out[_toml_name(f, rules)] = _plain(rules.unbuild(item) if rules.unbuild else item)
+    return out
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """Every key of a scenario as a dict that `scenario_from_dict` reads back to an equal scenario (a
+    scenario changed in Python, written for another process)."""
+    return _table_to_dict(scenario)
+
+
+def scenario_text(scenario: Scenario) -> str:
+    """TOML that loads to this scenario: its file's own text while it still says so, else every key."""
+    if scenario.text:
+        try:
+            if loads(scenario.text, path=scenario.path) == scenario:
+                return scenario.text
+        except BadInputError:
+            pass
+    return to_toml(scenario_to_dict(scenario))
+
+
 def to_toml(data: Mapping[str, Any]) -> str:
     """TOML text for a scenario-shaped dict (nested tables of numbers, strings and lists)."""
     lines: list[str] = []

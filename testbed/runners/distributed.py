@@ -35,7 +35,7 @@ import numpy as np
 import zenoh
 
 from testbed.config.roster import WET_ID
-from testbed.config.scenario import Scenario, loads
+from testbed.config.scenario import Scenario, loads, scenario_text
 from testbed.log.report import record_to_json
 from testbed.sim.clocks import LocalClock, clock_seed
 from testbed.transport.bus import Bus
@@ -96,7 +96,8 @@ def robot_clock(scenario: Scenario, seed: int, robot_id: str) -> LocalClock:
 def process_config(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int, speed: float,
                    log_path: str | None, run_meta: Mapping) -> dict:
     """What the orchestrator hands every process of a round (over `ctl/config/<name>`)."""
-    return {"scenario": scenario.text, "scenario_file": scenario.path or f"{scenario.name}.toml",
+    # The scenario as it is: one changed in Python runs as changed in every process.
+    return {"scenario": scenario_text(scenario), "scenario_file": scenario.path or f"{scenario.name}.toml",
             "plan": dict(plan), "seed": seed, "round": round_no, "speed": speed, "log": log_path,
             "run_meta": dict(run_meta)}
 
