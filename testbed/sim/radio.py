@@ -26,7 +26,7 @@ from scipy.signal import lfilter
 
 from planner.floor import Obstacle, footprints
 from planner.models import MIN_DISTANCE_M
-from planner.radio import pathloss_db
+from planner.radio import LOS_EXPONENT, NLOS_EXPONENT, los_pathloss_1m_db, nlos_pathloss_1m_db
 from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
 from testbed.config.scenario import RfConfig
 
@@ -137,23 +137,57 @@ class Radio:
         self._blockage: tuple[np.ndarray, np.ndarray] | None = None
         self._tested_s = 0.0
         self._fade = {True: np.ones(k), False: np.ones(k)}
+        self._gain: tuple[np.ndarray, np.ndarray] | None = None  # see _gains; None when a part changed
 
     def links(self, x: float, y: float, t_s: float, transmitter_body: int | None = None) -> Links:
         """Every link from a transmitter at (x, y), at simulated time t_s."""
         dx, dy = self.harvesters[:, 0] - x, self.harvesters[:, 1] - y
-        d = np.maximum(np.hypot(dx, dy), MIN_DISTANCE_M)
+        d2 = np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
         if self._blockage is None or t_s < self._tested_s or t_s - self._tested_s >= 1.0 / BLOCKAGE_HZ - 1e-9:
-            self._blockage = self.crossings(x, y, dx, dy, d, transmitter_body)
+            self._blockage = self.crossings(x, y, dx, dy, np.sqrt(d2), transmitter_body)
             self._tested_s = t_s
+            self._gain = None
         loss, crossed = self._blockage
-        los = ~crossed
-        f = self.frequency_hz
-        pl = pathloss_db(d, f, crossed, loss)
-        pl = pl - self.shadowing_db(x, y, los)
-        p = self.eirp_w * 10.0 ** (-pl / 10.0)
+        self._refresh_fading(x, y, t_s)
+        if self._gain is None:
+            self._gain = self._gains(crossed, loss)
+        # PL = max(LOS line, NLOS line) + loss in dB is, in watts, the lesser of the two lines' powers; the
+        # constants are cached between calls (asked for at 60 Hz, where the dB form's logarithms and
+        # powers were a tenth of the round's time).
+        los_line, nlos_line = self._gain
+        p = np.minimum(los_line * d2 ** (-LOS_EXPONENT / 2.0), nlos_line * d2 ** (-NLOS_EXPONENT / 2.0))
+        return Links(p, ~crossed, loss)
+
+    def _refresh_fading(self, x: float, y: float, t_s: float) -> None:
+        """Look the shadowing up again after SHADOW_MOVE_M of motion, the fades at a new coherence interval."""
+        if self._shadow_at is None or math.hypot(x - self._shadow_at[0], y - self._shadow_at[1]) >= SHADOW_MOVE_M:
+            self._shadow_at = (x, y, [None if field is None else self.rf.shadowing_sigma_db[state] * field.at(x, y)
+                                      for state, field in enumerate(self._shadow)])
+            self._gain = None
+        if self.rf.small_scale == "rician" and int(t_s // self.rf.coherence_s) != self._fade_epoch:
+            self._fade_epoch = int(t_s // self.rf.coherence_s)
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, _FADE_STREAM, self._fade_epoch]))
+            every = np.ones(len(self.harvesters), dtype=bool)
+            self._fade = {True: small_scale_gain(self.rf.k_factor_db, every, rng),
+                          False: small_scale_gain(self.rf.k_factor_db, ~every, rng)}
+            self._gain = None
+
+    def _gains(self, crossed: np.ndarray, loss_db: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per link, its power at 1 m along the LOS line and along the NLOS line (infinite on open
+        links: the LOS line alone holds there), with EIRP, penetration loss, shadowing and small-scale
+        fade of its state."""
+        fade_db = -loss_db
+        for state, value in enumerate(self._shadow_at[2] if self._shadow_at else ()):
+            if value is not None:
+                mask = ~crossed if state == 0 else crossed
+                fade_db = np.where(mask, fade_db + value, fade_db)
+        gain = self.eirp_w * 10.0 ** (fade_db / 10.0)
         if self.rf.small_scale == "rician":
-            p = p * self.fades(t_s, los)
-        return Links(p, los, loss)
+            gain = gain * np.where(crossed, self._fade[False], self._fade[True])
+        f = self.frequency_hz
+        los_line = gain * 10.0 ** (-los_pathloss_1m_db(f) / 10.0)
+        nlos_line = np.where(crossed, gain * 10.0 ** (-nlos_pathloss_1m_db(f) / 10.0), np.inf)
+        return los_line, nlos_line
 
     def crossings(self, x: float, y: float, dx: np.ndarray, dy: np.ndarray, d: np.ndarray,
                   transmitter_body: int | None) -> tuple[np.ndarray, np.ndarray]:
@@ -161,13 +195,15 @@ class Radio:
         k = len(d)
         loss, crossed = np.zeros(k), np.zeros(k, dtype=bool)
         origin = np.array([x, y])
-        rays = np.nonzero(self._near_blocker(origin, self.harvesters, transmitter_body))[0]
+        near = self._near_blockers(origin, self.harvesters, transmitter_body)
+        rays = np.nonzero(near)[0]
         # A ray runs from the transmitter's footprint to the harvester's surface (fractions of the link):
         # neither body is a blocker.
         own = ROBOT_RADIUS_M + 1e-3 if transmitter_body is not None else 0.0
         lo = np.minimum(own / d[rays], 1.0)
         hi = np.maximum(d[rays] - HARVESTER_RADIUS_M, 0.0) / d[rays]
         rays, lo, hi = rays[hi > lo], lo[hi > lo], hi[hi > lo]
+        near = near[rays]
         if not len(rays):
             return loss, crossed
         link = np.column_stack([dx[rays], dy[rays]])
@@ -185,64 +221,42 @@ class Radio:
                 body = hit[0]
                 if body < 0:
                     continue
-                hit_again.append(j)
                 if body != transmitter_body and body in self.blockers and body not in seen[j]:
                     seen[j].add(body)
                     loss[rays[j]] += self.blockers[body]
                     crossed[rays[j]] = True
+                if len(seen[j]) < near[j]:  # a blocker it passes near may lie further along
+                    hit_again.append(j)
             if not hit_again:
                 break
             todo = np.array(hit_again)
         return loss, crossed
 
-    def _near_blocker(self, origin: np.ndarray, ends: np.ndarray, transmitter_body: int | None) -> np.ndarray:
-        """Which segments origin -> ends[i] come within RAY_MARGIN_M of a blocker's footprint: only
-        those are worth a ray."""
-        near = np.zeros(len(ends), dtype=bool)
+    def _near_blockers(self, origin: np.ndarray, ends: np.ndarray, transmitter_body: int | None) -> np.ndarray:
+        """How many blockers' footprints each segment origin -> ends[i] comes within RAY_MARGIN_M of (an
+        obstacle counts as MAX_HITS: the 2D test does not count them): only those rays are cast, and
+        each is asked for no more hits than that."""
+        near = np.zeros(len(ends), dtype=int)
         if self._footprints is not None:
             starts = np.broadcast_to(origin, ends.shape)
-            near |= self._footprints.segment_clearance(starts, ends, RAY_MARGIN_M) <= RAY_MARGIN_M
+            near += MAX_HITS * (self._footprints.segment_clearance(starts, ends, RAY_MARGIN_M) <= RAY_MARGIN_M)
         others = [body for body in self.robots if body != transmitter_body]
         if others:
             centres = np.array([self.pb.getBasePositionAndOrientation(body, physicsClientId=self.client_id)[0][:2]
                                 for body in others])
-            gap = _point_segments(centres, origin, ends)
-            near |= np.any(gap <= ROBOT_RADIUS_M + RAY_MARGIN_M, axis=0)
+            near += (_point_segments2(centres, origin, ends) <= (ROBOT_RADIUS_M + RAY_MARGIN_M) ** 2).sum(axis=0)
         return near
 
-    def shadowing_db(self, x: float, y: float, los: np.ndarray) -> np.ndarray:
-        """Each link's shadow fade in dB (a gain: positive is stronger) at a transmitter at (x, y)."""
-        out = np.zeros(len(los))
-        if self._shadow_at is None or math.hypot(x - self._shadow_at[0], y - self._shadow_at[1]) >= SHADOW_MOVE_M:
-            values = [None if field is None else self.rf.shadowing_sigma_db[state] * field.at(x, y)
-                      for state, field in enumerate(self._shadow)]
-            self._shadow_at = (x, y, values)
-        for state, value in enumerate(self._shadow_at[2]):
-            if value is not None:
-                mask = los if state == 0 else ~los
-                out[mask] = value[mask]
-        return out
 
-    def fades(self, t_s: float, los: np.ndarray) -> np.ndarray:
-        """Each link's small-scale power gain in the coherence interval holding t_s."""
-        epoch = int(t_s // self.rf.coherence_s)
-        if epoch != self._fade_epoch:
-            rng = np.random.default_rng(np.random.SeedSequence([self.seed, _FADE_STREAM, epoch]))
-            every = np.ones(len(los), dtype=bool)
-            self._fade = {True: small_scale_gain(self.rf.k_factor_db, every, rng),
-                          False: small_scale_gain(self.rf.k_factor_db, ~every, rng)}
-            self._fade_epoch = epoch
-        return np.where(los, self._fade[True], self._fade[False])
-
-
-def _point_segments(points: np.ndarray, origin: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Distance from each point (P, 2) to each segment origin -> ends[i] (S, 2): (P, S)."""
+def _point_segments2(points: np.ndarray, origin: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Squared distance from each point (P, 2) to each segment origin -> ends[i] (S, 2): (P, S)."""
     seg = ends - origin
-    length2 = np.maximum(np.einsum("sc,sc->s", seg, seg), 1e-18)
+    length2 = np.maximum(seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1], 1e-18)
     rel = points - origin
     t = np.clip(rel @ seg.T / length2, 0.0, 1.0)
-    closest = origin + t[..., None] * seg[None]
-    return np.linalg.norm(points[:, None, :] - closest, axis=-1)
+    gx = rel[:, :1] - t * seg[:, 0]
+    gy = rel[:, 1:] - t * seg[:, 1]
+    return gx * gx + gy * gy
 
 
 def ray_height_m(obstacle_heights: Sequence[float]) -> float:
