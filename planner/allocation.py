@@ -66,6 +66,40 @@ def allocate_normalised(rate: np.ndarray, shape: tuple[int, int]) -> Allocation:
                       np.maximum(np.asarray(solution.row_dual), 0.0))
 
 
+def allocate_makespan(rate: np.ndarray, owner: np.ndarray, motion_s: np.ndarray,
+                      dwell_weight: float = 1e-3) -> tuple[float, np.ndarray]:
+    """Several robots' dwell: min T + dwell_weight sum(t) s.t. every harvester's row of `rate` (K, C),
+    already divided by its requirement, reaches 1, and each robot's motion_s[r] plus the dwell of the
+    columns it owns (owner[c] = r) stays within T. The makespan T and the columns' dwell, or
+    (inf, nan) when no dwell suffices."""
+    k, cols = rate.shape
+    robots = len(motion_s)
+    # Columns: the dwells, then T. Rows: harvesters (>= 1), then robots (dwell - T <= -motion).
+    block = sparse.vstack([sparse.csr_matrix(rate),
+                           sparse.csr_matrix((np.ones(cols), (np.asarray(owner, int), np.arange(cols))),
+                                             shape=(robots, cols))])
+    tail = sparse.csr_matrix(np.concatenate([np.zeros(k), -np.ones(robots)])[:, None])
+    csc = sparse.hstack([block, tail]).tocsc()
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = cols + 1, k + robots
+    lp.col_cost_ = np.concatenate([np.full(cols, dwell_weight), [1.0]])
+    lp.col_lower_ = np.zeros(cols + 1)
+    lp.col_upper_ = np.full(cols + 1, highspy.kHighsInf)
+    lp.row_lower_ = np.concatenate([np.ones(k), np.full(robots, -highspy.kHighsInf)])
+    lp.row_upper_ = np.concatenate([np.full(k, highspy.kHighsInf), -np.asarray(motion_s, float)])
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = csc.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = csc.indices.astype(np.int32)
+    lp.a_matrix_.value_ = csc.data
+    solver = shared_highs()
+    solver.passModel(lp)
+    solver.run()
+    if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return float("inf"), np.full(cols, np.nan)
+    values = np.maximum(np.asarray(solver.getSolution().col_value), 0.0)
+    return float(values[-1]), values[:-1]
+
+
 class DwellLp:
     """The dwell LP over a growing pool of columns, solved for any subset with a warm start.
 
