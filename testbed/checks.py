@@ -128,7 +128,7 @@ def _drive(cls: type, scenario: Scenario, plan: Plan, robot_id: str, seed: int, 
     if getattr(agent, "id", None) != robot_id:
         failures.append(f"its `id` is {getattr(agent, 'id', None)!r}, expected {robot_id!r}")
     global_state = (random.getstate(), _np_state())
-    x, y, yaw = scenario.wet_robot.start[0], scenario.wet_robot.start[1], 0.0
+    x, y, yaw = scenario.wet_robot.home[0], scenario.wet_robot.home[1], 0.0
     period = 1.0 / scenario.testbed.control_hz
     run = _Run([], (), False)
     events: list[AgentEvent] = []

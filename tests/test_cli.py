@@ -297,3 +297,27 @@ def test_the_quick_demo_is_smaller_than_the_full_one(tmp_path):
     assert flag(hil, "--mode") == "distributed" and int(flag(hil, "--rounds")) >= 2
     assert int(flag(compare, "--seeds")) < int(flag(full["comparison"], "--seeds"))
     assert "distributed" in flag(full["comparison"], "--modes")
+
+
+def test_plan_of_a_fleet_writes_plan2_and_its_figure(tmp_path):
+    import jsonschema
+    from conftest import SCHEMAS
+
+    path = tmp_path / "fleet.toml"
+    path.write_text(to_toml(small_scenario("fleet", noncooperative=0, wet_robot={"starts": [[0.5, 0.5], [4.5, 4.5]]})))
+    out, png = tmp_path / "fleet.json", tmp_path / "fleet.png"
+    res = run("plan", str(path), "--out", str(out), "--plot", str(png))
+    assert res.returncode == 0, res.stderr
+    assert "wet0" in res.stdout and "wet1" in res.stdout and "makespan" in res.stdout
+    plan = json.loads(out.read_text())
+    jsonschema.Draft202012Validator(json.loads((SCHEMAS / "wetbed.plan2.json").read_text())).validate(plan)
+    assert plan["scheme"] == "joint" and [t["start"] for t in plan["tours"]] == [[0.5, 0.5], [4.5, 4.5]]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    split = run("plan", str(path), "--scheme", "split", "--out", str(tmp_path / "split.json"))
+    assert split.returncode == 0, split.stderr
+    assert plan["predicted"]["makespan_s"] <= json.loads((tmp_path / "split.json").read_text())[
+        "predicted"]["makespan_s"] + 1e-9
+    # What drives one WET robot refuses a fleet, in one line naming the key, before anything starts.
+    refused = run("run", str(path), "--log", str(tmp_path / "r.mcap"))
+    assert refused.returncode == 2 and "wet_robot.starts" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.mcap").exists()

@@ -304,7 +304,7 @@ def test_error_message_shape() -> None:
 
 
 def test_unknown_key_error_lists_the_known_keys() -> None:
-    with pytest.raises(ScenarioError, match=r"start, max_speed_mps, motion_power_w"):
+    with pytest.raises(ScenarioError, match=r"start, starts, max_speed_mps, motion_power_w"):
         scenario_from_dict(changed({"wet_robot.speed": 1}))
 
 
@@ -606,3 +606,29 @@ def test_a_scenario_changed_in_python_is_written_out_as_it_is_for_other_processe
                                   wet_robot=dataclasses.replace(scenario.wet_robot, charging="closed-loop"))
     text = scenario_text(changed)
     assert text != scenario.text and loads(text) == changed
+
+
+def test_a_fleet_gives_starts_instead_of_start() -> None:
+    fleet = {"wet_robot.start": DELETE, "wet_robot.starts": [[0.5, 0.5], [9.5, 7.5]]}
+    s = scenario_from_dict(changed(fleet))
+    assert s.wet_robot.homes == ((0.5, 0.5), (9.5, 7.5)) and s.wet_robot.home == (0.5, 0.5)
+    np.testing.assert_allclose(s.problem().start, [0.5, 0.5])
+    assert scenario_from_dict(BASE).wet_robot.homes == ((0.5, 0.5),)
+
+
+@pytest.mark.parametrize("changes, key, words", [
+    ({"wet_robot.starts": [[0.5, 0.5], [9.5, 7.5]]}, "wet_robot.starts", ["not both"]),
+    ({"wet_robot.start": DELETE}, "wet_robot.start", ["required, or wet_robot.starts"]),
+    ({"wet_robot.start": DELETE, "wet_robot.starts": [[0.5, 0.5], [1.0, 0.5]]}, "wet_robot.starts[1]",
+     ["1.2 m from wet_robot.starts[0]"]),
+    ({"wet_robot.start": DELETE, "wet_robot.starts": [[0.5, 0.5], [9.9, 7.5]]}, "wet_robot.starts[1]", ["walls"]),
+    ({"wet_robot.start": DELETE, "wet_robot.starts": []}, "wet_robot.starts", ["list"]),
+    ({"wet_robot.start": DELETE, "wet_robot.starts": [[0.5, 0.5], [9.0, 7.4]]}, "harvesters.positions[3]",
+     ["wet_robot.starts[1]"]),
+])
+def test_a_bad_fleet_is_named(changes: dict[str, Any], key: str, words: list[str]) -> None:
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(changed(changes))
+    assert info.value.key == key, str(info.value)
+    for word in words:
+        assert word in str(info.value), str(info.value)

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from planner.errors import BadInputError, WetbedError
 
 if TYPE_CHECKING:
+    from planner.fleet import FleetPlan
     from planner.plan import Plan
     from planner.problem import Problem
     from testbed.config.scenario import Scenario
@@ -114,6 +115,30 @@ def plan_for(scenario: Scenario, problem: Problem, scheme: str) -> Plan:
     problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=cores()))
     with planning_errors(scenario, scheme):
         return plan_scheme(scheme, problem, base_dir=Path.cwd())
+
+
+def fleet_plan_for(scenario: Scenario, problem: Problem, scheme: str) -> FleetPlan:
+    """The fleet plan for the scenario's WET robots: a fleet scheme (joint, split, single), or any other
+    scheme planning each robot's region alone (the split baseline with that scheme)."""
+    import numpy as np
+
+    from planner.fleet import FLEET_SCHEMES, plan_fleet
+    from planner.parallel import cores
+
+    problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=cores()))
+    starts = np.array(scenario.wet_robot.homes, float)
+    with planning_errors(scenario, scheme):
+        if scheme in FLEET_SCHEMES:
+            return plan_fleet(problem, starts, scheme)
+        return dataclasses.replace(plan_fleet(problem, starts, "split", region_scheme=scheme), scheme=scheme)
+
+
+def check_one_wet_robot(scenario: Scenario, command: str) -> None:
+    """A BadInputError naming wet_robot.starts for a fleet, which `command` does not drive yet."""
+    if len(scenario.wet_robot.homes) > 1:
+        raise BadInputError(f"{scenario.path or scenario.name}: wet_robot.starts: `wetbed {command}` drives one WET "
+                            f"robot so far (a fleet of {len(scenario.wet_robot.homes)} is planned by `wetbed plan`); "
+                            "give wet_robot.start")
 
 
 def check_floor(scenario: Scenario, seeds: Iterable[int]) -> None:

@@ -11,6 +11,7 @@ from testbed.cli.common import (
     EXIT_OK,
     Subparsers,
     check_floor,
+    check_one_wet_robot,
     check_scheme,
     check_speed,
     interruptible,
@@ -56,6 +57,7 @@ def handle(args: argparse.Namespace) -> int:
 
     modes, schemes = _checked(args)
     scenario = load(args.scenario)
+    check_one_wet_robot(scenario, "compare")
     if modes != ["perfect"]:
         check_floor(scenario, range(1, args.seeds + 1))
     out = Path(args.out or f"out/{scenario.name}-compare")

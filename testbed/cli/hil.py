@@ -12,6 +12,7 @@ from testbed.cli.common import (
     EXIT_OK,
     Subparsers,
     check_floor,
+    check_one_wet_robot,
     check_scheme,
     check_speed,
     interruptible,
@@ -67,6 +68,7 @@ def handle(args: argparse.Namespace) -> int:
     check_speed(args.speed)
     check_scheme(args.scheme, testbed=True)
     scenario = load(args.scenario)
+    check_one_wet_robot(scenario, "hil")
     seed = seed_of(scenario, args)
     check_floor(scenario, [seed])
     log_dir = Path(args.log_dir or f"out/{scenario.name}-hil-{args.mode}")

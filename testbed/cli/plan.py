@@ -12,6 +12,7 @@ from testbed.cli.common import (
     SCHEME_FORMS,
     Subparsers,
     check_scheme,
+    fleet_plan_for,
     plan_for,
     scenario_arg,
     scheme_arg,
@@ -20,13 +21,17 @@ from testbed.cli.common import (
 )
 
 if TYPE_CHECKING:
+    from planner.fleet import FleetPlan
     from planner.plan import Plan
     from planner.problem import Problem
+    from testbed.config.scenario import Scenario
 
 SCHEME_HELP = ("joint (default): K-Chebyshev DBSCAN candidates + local search; sequential: k-means anchors, "
                "visit all; visit-each: stop beside every harvester; fixed: never leave the start; exact: "
                "the MILP of problem P over the K-Chebyshev candidates (small instances); uav: the joint plan "
-               f"flown at the UAV's speed; or {SCHEME_FORMS}")
+               f"flown at the UAV's speed; or {SCHEME_FORMS}. For a fleet (wet_robot.starts): joint plans the "
+               "robots together, split gives each robot one balanced k-means region planned alone with joint, "
+               "single sends the first robot alone; any other scheme plans each robot's region with it")
 
 
 def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
@@ -38,7 +43,8 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
                     "its energy in the least mission time (motion + charging), under the "
                     "planner's models. Prints a summary table.",
         parents=[scenario_arg(optional=True), scheme_arg(SCHEME_HELP), seed_arg()])
-    parser.add_argument("--out", metavar="PLAN.json", help="write the plan (wetbed.plan/1 JSON)")
+    parser.add_argument("--out", metavar="PLAN.json",
+                        help="write the plan (wetbed.plan/1 JSON; a fleet's, wet_robot.starts, wetbed.plan/2)")
     parser.add_argument("--plot", metavar="ROUTE.png", help="draw the route figure")
     parser.add_argument("--time-limit", type=_seconds, metavar="S",
                         help="anytime planning: search for S seconds and print the best plan found by then "
@@ -58,16 +64,23 @@ def handle(args: argparse.Namespace) -> int:
         return EXIT_OK
     if args.scenario is None:
         raise BadInputError("plan needs a SCENARIO (or --list-schemes)")
+    from planner.fleet import FLEET_SCHEMES
     from planner.plan import plan_to_json
     from testbed.config.scenario import load
 
-    check_scheme(args.scheme, testbed=False)
+    if args.scheme not in FLEET_SCHEMES:
+        check_scheme(args.scheme, testbed=False)
     scenario = load(args.scenario)
+    if args.scheme in FLEET_SCHEMES and args.scheme != "joint" and len(scenario.wet_robot.homes) == 1:
+        raise BadInputError(f"--scheme {args.scheme} plans a fleet: {args.scenario} has one WET robot "
+                            "(wet_robot.start; a fleet gives wet_robot.starts)")
     problem = scenario.problem()
     if args.seed is not None:
         problem = dataclasses.replace(problem, seed=args.seed)
     if args.time_limit is not None:
         problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, time_limit_s=args.time_limit))
+    if len(scenario.wet_robot.homes) > 1:
+        return _handle_fleet(args, scenario, problem)
     plan = plan_for(scenario, problem, args.scheme)
     print(summary(problem, plan))
     if args.out:
@@ -79,6 +92,40 @@ def handle(args: argparse.Namespace) -> int:
         plot_plan(problem, plan, args.plot, title=f"{scenario.name}: {plan.scheme}")
         print(f"route figure written to {args.plot}")
     return EXIT_OK
+
+
+def _handle_fleet(args: argparse.Namespace, scenario: Scenario, problem: Problem) -> int:
+    """Plan a fleet (`wet_robot.starts`): print its summary, write its wetbed.plan/2, draw its tours."""
+    from planner.fleet import fleet_to_json
+
+    plan = fleet_plan_for(scenario, problem, args.scheme)
+    print(fleet_summary(problem, plan))
+    if args.out:
+        write_json(args.out, fleet_to_json(plan, scenario.name))
+        print(f"plan written to {args.out}")
+    if args.plot:
+        from testbed.viz.figures import plot_fleet
+
+        plot_fleet(problem, plan, args.plot, title=f"{scenario.name}: {plan.scheme}")
+        print(f"route figure written to {args.plot}")
+    return EXIT_OK
+
+
+def fleet_summary(problem: Problem, plan: FleetPlan) -> str:
+    """A short table of a fleet plan: one row per robot, then the makespan and the fleet's energy."""
+    import numpy as np
+
+    margin = float(np.min(plan.energy_j / problem.requirement_j)) - 1.0
+    margin = 0.0 if abs(margin) < 5e-5 else margin
+    spent = problem.motion_power_w * sum(t.total_s for t in plan.tours)
+    lines = [f"{problem.name}: scheme {plan.scheme}, {len(plan.tours)} WET robots, {len(problem.harvesters)} harvesters",
+             f"  {'robot':>5}  {'stops':>5}  {'motion s':>9}  {'charging s':>10}  {'total s':>8}"]
+    for robot, tour in zip(plan.robots, plan.tours, strict=True):
+        lines.append(f"  {robot:>5}  {len(tour.anchors):>5}  {tour.motion_s:>9.2f}  {tour.charging_s:>10.2f}  "
+                     f"{tour.total_s:>8.2f}")
+    lines.append(f"  makespan {plan.makespan_s:.2f} s, energy {spent:.0f} J (every robot's mission at "
+                 f"{problem.motion_power_w:g} W), min margin {margin:+.2%}, solve {plan.solve_s:.2f} s")
+    return "\n".join(lines)
 
 
 def _seconds(text: str) -> float:

@@ -14,6 +14,7 @@ from testbed.cli.common import (
     RawDescriptionHelpFormatter,
     Subparsers,
     check_floor,
+    check_one_wet_robot,
     check_scheme,
     check_speed,
     interruptible,
@@ -79,6 +80,7 @@ def handle(args: argparse.Namespace) -> int:
     check_speed(args.speed)
     check_scheme(args.scheme, testbed=True)
     scenario = load(args.scenario)
+    check_one_wet_robot(scenario, "run")
     check_external(scenario, external)
     seed = seed_of(scenario, args)
     check_floor(scenario, [seed])

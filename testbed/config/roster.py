@@ -52,8 +52,8 @@ def robot_seed(seed: int, robot_id: str) -> int:
 
 def robot_starts(scenario: Scenario, seed: int) -> dict[str, tuple[float, float, float]]:
     """Start poses: the WET robot at the scenario's start facing +x, the others seeded at random."""
-    x0, y0 = scenario.wet_robot.start
-    others = noncooperative_starts(scenario.area.size_m, scenario.wet_robot.start, scenario.harvester_array(),
+    x0, y0 = scenario.wet_robot.home
+    others = noncooperative_starts(scenario.area.size_m, scenario.wet_robot.homes, scenario.harvester_array(),
                                    scenario.noncooperative.count, seed, scenario.obstacle_bodies())
     return {WET_ID: (float(x0), float(y0), 0.0)} | dict(zip(robot_ids(scenario)[1:], others))
 
@@ -75,7 +75,7 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> di
                            orca=orca_params(scenario, robot_id), control_period_s=period)
         closed = scenario.wet_robot.charging == "closed-loop"
         kwargs = {"stops": wet_stops(scenario, plan),
-                  "start": tuple(scenario.wet_robot.start), "floor": floor, "config": config,
+                  "start": tuple(scenario.wet_robot.home), "floor": floor, "config": config,
                   "responsibility": dict.fromkeys(robot_ids(scenario)[1:], share), "robot_id": WET_ID,
                   "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
                   "home_via": home_via(plan)}

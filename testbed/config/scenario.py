@@ -130,6 +130,7 @@ class KeySpec:
     lt: float | None = None
     choices: tuple[str, ...] = ()
     check: Check | None = None
+    unless: str | None = None  # a key of the same table that stands in for this one: one of them is required
     toml: str | None = None  # the key's name in the file, when not the field's
     read_as: Any = None  # the type the file holds, when `build` makes the field's value of it
     build: Callable[[Any], Any] | None = None
@@ -192,12 +193,14 @@ _harvester_inside_walls = _inside_walls(HARVESTER_RADIUS_M, "a harvester")
 
 
 def _clear_of_start(point: Point, tables: Mapping[str, Any]) -> str | None:
-    """A harvester not under the WET robot at its start."""
-    start, gap = tables["wet_robot"].start, ROBOT_RADIUS_M + HARVESTER_RADIUS_M
-    if math.dist(point, start) >= gap:
-        return None
-    return (f"a point at least {gap:g} m from wet_robot.start {_show(list(start))} "
-            f"(the WET robot's {ROBOT_RADIUS_M:g} m radius plus the harvester's {HARVESTER_RADIUS_M:g} m)")
+    """A harvester not under a WET robot at its start."""
+    robot, gap = tables["wet_robot"], ROBOT_RADIUS_M + HARVESTER_RADIUS_M
+    for i, start in enumerate(robot.homes):
+        if math.dist(point, start) < gap:
+            key = "wet_robot.start" if robot.starts is None else f"wet_robot.starts[{i}]"
+            return (f"a point at least {gap:g} m from {key} {_show(list(start))} "
+                    f"(the WET robot's {ROBOT_RADIUS_M:g} m radius plus the harvester's {HARVESTER_RADIUS_M:g} m)")
+    return None
 
 
 def _harvester_place(point: Point, tables: Mapping[str, Any]) -> str | None:
@@ -210,7 +213,7 @@ def _fits_on_floor(count: int, tables: Mapping[str, Any]) -> str | None:
     seed, harvesters = tables["seed"], np.array(tables["harvesters"].positions, dtype=float)
     bodies = [item.body() for item in tables.get("obstacles", ())]
     try:
-        noncooperative_starts(tables["area"].size_m, tables["wet_robot"].start, harvesters, count, seed, bodies)
+        noncooperative_starts(tables["area"].size_m, tables["wet_robot"].homes, harvesters, count, seed, bodies)
     except NoRoom as full:
         return (f"at most {full.placed}: no room on the floor for more with seed {seed} "
                 f"(area.size_m, harvesters.positions, wet_robot.start, obstacles; each starts {START_GAP_M:g} m "
@@ -282,8 +285,12 @@ class Area:
 class WetRobot:
     """The charging robot: where it starts (and ends), how fast it moves, what moving costs."""
 
-    start: Point = field(metadata=spec(
-        "m", "where the robot starts and ends its round [x, y], inside the area", check=_robot_inside_walls))
+    start: Point | None = field(default=None, metadata=spec(
+        "m", "where the robot starts and ends its round [x, y], inside the area", check=_robot_inside_walls,
+        unless="starts"))
+    starts: tuple[Point, ...] | None = field(default=None, metadata=spec(
+        "m", "a fleet: each WET robot's start (and end) [[x, y], ...], ids wet0, wet1, ...; instead of start",
+        check=_robot_inside_walls))
     max_speed_mps: float = field(default=0.2, metadata=spec("m/s", "top speed", gt=0.0))
     motion_power_w: float = field(default=9.3, metadata=spec("W", "power drawn while moving", gt=0.0))
     agent: str | None = field(default=None, metadata=spec(UNITLESS, _AGENT_DOC, check=_plugin_class))
@@ -291,6 +298,16 @@ class WetRobot:
         UNITLESS, "open-loop: dwell the planned seconds; closed-loop: dwell until the harvesters in the beam "
         "report their requirement (at most a cap), skip stops whose harvesters are full, re-plan for what is "
         "still missing", choices=CHARGING))
+
+    @property
+    def homes(self) -> tuple[Point, ...]:
+        """Every WET robot's start, wet0 first: `starts`, or `start` alone (empty while being read)."""
+        return self.starts or ((self.start,) if self.start is not None else ())
+
+    @property
+    def home(self) -> Point:
+        """The first WET robot's start: the one robot's, or wet0's in a fleet."""
+        return self.homes[0]
 
 
 @dataclass(frozen=True)
@@ -636,7 +653,7 @@ class Scenario:
             name=self.name,
             harvesters=harvesters,
             requirement_j=np.full(len(harvesters), self.harvesters.requirement_j),
-            start=np.array(self.wet_robot.start, dtype=float),
+            start=np.array(self.wet_robot.home, dtype=float),
             area_m=self.area.size_m,
             energy=self.energy(),
             motion=MotionModel(velocity_mps=self.wet_robot.max_speed_mps, kinematics=Kinematics(
@@ -827,7 +844,7 @@ def _read_table(cls: type, data: Mapping[str, Any], at: _At, base: Any = None,
         elif isinstance(rules, TablesSpec):
             values[f.name] = _read_tables(f, _hints(cls)[f.name], rules, raw, at)
         else:
-            values[f.name] = _read_key(f, _hints(cls)[f.name], rules, raw, at, base)
+            values[f.name] = _read_key(f, _hints(cls)[f.name], rules, raw, at, base, data)
     for name, value in data.items():
         if name not in names:  # named as TOML would write it: quoted unless bare
             shown = name if isinstance(name, str) and _BARE_KEY.fullmatch(name) else json.dumps(str(name))
@@ -877,9 +894,16 @@ def _base(rules: TableSpec, tables: Mapping[str, Any]) -> Any:
     return value
 
 
-def _read_key(f: Field, hint: Any, rules: KeySpec, raw: Any, at: _At, base: Any) -> Any:
+def _read_key(f: Field, hint: Any, rules: KeySpec, raw: Any, at: _At, base: Any,
+              siblings: Mapping[str, Any]) -> Any:
     name = _toml_name(f, rules)
     hint = rules.read_as or hint
+    if rules.unless is not None:
+        if raw is not _MISSING and rules.unless in siblings:
+            raise at.fail(rules.unless, f"either {at.key(name)} or {at.key(rules.unless)}, not both",
+                          siblings[rules.unless])
+        if raw is _MISSING and rules.unless not in siblings and base is None:
+            raise at.fail(name, f"{_expected(hint, rules)} (the key is required, or {at.key(rules.unless)})")
     if raw is not _MISSING:
         value = _read_value(hint, rules, raw, at, name)
         return rules.build(value) if rules.build else value
@@ -967,13 +991,29 @@ def _stall_beyond_a_tick(s: Scenario) -> Conflict | None:
 
 
 def _start_off_obstacles(s: Scenario) -> Conflict | None:
-    """The WET robot does not start inside or on an obstacle."""
-    start = np.array([s.wet_robot.start], float)
-    for i, item in enumerate(s.obstacles):
-        if item.body().distance(start)[0] < ROBOT_RADIUS_M:
-            return Conflict("wet_robot.start", f"a point at least {ROBOT_RADIUS_M:g} m (the WET robot's radius) "
-                            f"from obstacles[{i}]", list(s.wet_robot.start))
+    """No WET robot starts inside or on an obstacle."""
+    for j, start in enumerate(s.wet_robot.homes):
+        for i, item in enumerate(s.obstacles):
+            if item.body().distance(np.array([start], float))[0] < ROBOT_RADIUS_M:
+                return Conflict(_home_key(s, j), f"a point at least {ROBOT_RADIUS_M:g} m (the WET robot's radius) "
+                                f"from obstacles[{i}]", list(start))
     return None
+
+
+def _home_key(s: Scenario, index: int) -> str:
+    """The key that gives WET robot `index`'s start."""
+    return "wet_robot.start" if s.wet_robot.starts is None else f"wet_robot.starts[{index}]"
+
+
+def _wet_starts_apart(s: Scenario) -> Conflict | None:
+    """A fleet's robots start apart, as the roster places the noncooperative ones."""
+    pair = _first_overlap(s.wet_robot.homes, 2 * START_GAP_M)
+    if pair is None:
+        return None
+    i, j = pair
+    return Conflict(f"wet_robot.starts[{j}]", f"a point at least {2 * START_GAP_M:g} m from wet_robot.starts[{i}] "
+                    f"{_show(list(s.wet_robot.homes[i]))} (two robots start twice {START_GAP_M:g} m apart)",
+                    list(s.wet_robot.homes[j]))
 
 
 def _one_world_channel(s: Scenario) -> Conflict | None:
@@ -997,7 +1037,7 @@ def _harvesters_off_obstacles(s: Scenario) -> Conflict | None:
 
 
 RULES: tuple[Callable[[Scenario], Conflict | None], ...] = (
-    _harvesters_apart, _control_in_physics_steps, _stall_beyond_a_tick, _start_off_obstacles,
+    _harvesters_apart, _control_in_physics_steps, _stall_beyond_a_tick, _start_off_obstacles, _wet_starts_apart,
     _harvesters_off_obstacles, _one_world_channel)
 
 
@@ -1119,7 +1159,7 @@ def _leaf_types() -> dict[str, tuple[Any, KeySpec]]:
 def _shown_default(leaf: _Leaf) -> Any:
     if leaf.same_as is not None:
         return SameAs(f"{leaf.same_as}.{_toml_name(leaf.field, leaf.rules)}")
-    if not _has_default(leaf.field):
+    if not _has_default(leaf.field) or leaf.rules.unless is not None:  # required, or another key instead
         return REQUIRED
     value = _default(leaf.field)
     return leaf.rules.unbuild(value) if leaf.rules.unbuild else value

@@ -66,7 +66,7 @@ def _place_one(rng: np.random.Generator, hi: np.ndarray, harvesters: np.ndarray,
     return None
 
 
-def noncooperative_starts(size_m: Sequence[float], wet_start: Sequence[float], harvesters: np.ndarray,
+def noncooperative_starts(size_m: Sequence[float], wet_starts: Sequence[Sequence[float]], harvesters: np.ndarray,
                           count: int, seed: int, obstacles: Sequence[Obstacle] = ()) -> list[Pose]:
     """Poses of nc0, nc1, ...: uniform at START_GAP_M from walls, obstacles and harvesters, twice that apart;
     NoRoom if full.
@@ -74,7 +74,7 @@ def noncooperative_starts(size_m: Sequence[float], wet_start: Sequence[float], h
     The first n poses are the same whatever the count, so NoRoom(n) means: at most n fit with this seed."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 9999]))
     hi = np.asarray(size_m, float) - START_GAP_M
-    taken = [np.asarray(wet_start, float)]
+    taken = [np.asarray(start, float) for start in wet_starts]
     harvesters = np.asarray(harvesters, float).reshape(-1, 2)
     starts: list[Pose] = []
     for placed in range(count):

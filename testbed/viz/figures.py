@@ -19,6 +19,7 @@ from matplotlib.patches import Polygon as PolygonPatch
 from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
+from planner.fleet import FleetPlan
 from planner.floor import Obstacle
 from planner.plan import Plan
 from planner.problem import Problem
@@ -26,6 +27,7 @@ from planner.problem import Problem
 DPI = 120
 WEDGE_RADIUS_M = 1.2
 # Beams are told apart by colour; green and blue are taken by harvesters and anchors.
+ROBOT_COLOURS = ("tab:blue", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:cyan", "tab:olive")
 BEAM_COLOURS = ("tab:orange", "tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 AXES_WIDTH_IN = 7.0
 # Where along a beam's sector its dwell label may go: fractions of the radius and of the half-width.
@@ -230,6 +232,44 @@ def plot_plan(problem: Problem, plan: Plan, path: str | Path, *, title: str | No
     ]
     handles += [Patch(facecolor=BEAM_COLOURS[n % len(BEAM_COLOURS)], alpha=0.35, label=f"beam {n} (dwell s)")
                 for n in sorted(used_beams)]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+def plot_fleet(problem: Problem, plan: FleetPlan, path: str | Path, *, title: str | None = None) -> Path:
+    """Draw a fleet's tours, one colour per robot, with their anchors and beams' dwell; save PNG."""
+    width, height = (float(v) for v in problem.area_m)
+    axes_h = float(np.clip(AXES_WIDTH_IN * height / width, 3.5, 9.0))
+    fig, ax = plt.subplots(figsize=(AXES_WIDTH_IN + 2.4, axes_h + 0.9))
+    _arena(ax, problem.area_m, problem.obstacles)
+    stats = f"{plan.scheme}: {len(plan.tours)} robots, makespan {plan.makespan_s:.1f} s"
+    ax.set_title(stats if title is None else f"{title}\n{stats}", fontsize=10)
+    harvesters = np.asarray(problem.harvesters, float).reshape(-1, 2)
+    ax.scatter(harvesters[:, 0], harvesters[:, 1], s=22, color="tab:green", edgecolor="darkgreen",
+               linewidth=0.5, zorder=5)
+    sectors = problem.planning_energy.codebook.sectors_deg
+    handles: list[Artist] = [Line2D([], [], linestyle="", marker="o", color="tab:green", label="harvester")]
+    for r, (robot, tour) in enumerate(zip(plan.robots, plan.tours, strict=True)):
+        colour = ROBOT_COLOURS[r % len(ROBOT_COLOURS)]
+        route = _route(np.asarray(tour.start, float), tour.anchors, tour.paths)
+        for a, b in pairwise(route):
+            if not np.allclose(a, b):
+                ax.annotate("", xy=tuple(b), xytext=tuple(a), zorder=4,
+                            arrowprops={"arrowstyle": "-|>", "color": colour, "linewidth": 1.2, "alpha": 0.85,
+                                        "shrinkA": 7, "shrinkB": 7, "mutation_scale": 12})
+        for s, (anchor, dwell) in enumerate(zip(tour.anchors, tour.dwell_s, strict=True), start=1):
+            for n, seconds in enumerate(dwell):
+                if seconds > 0:
+                    lo, hi = sectors[n]
+                    ax.add_patch(Wedge(tuple(anchor), WEDGE_RADIUS_M, lo, hi, facecolor=colour, edgecolor=colour,
+                                       alpha=0.15, linewidth=0.8, zorder=2))
+            ax.plot(anchor[0], anchor[1], marker="s", markersize=11, color=colour, markeredgecolor="black", zorder=7)
+            ax.text(anchor[0], anchor[1], str(s), fontsize=7, color="white", fontweight="bold", ha="center",
+                    va="center", zorder=8)
+        ax.plot(tour.start[0], tour.start[1], marker="*", markersize=15, color=colour, markeredgecolor="black",
+                zorder=8)
+        handles.append(Line2D([], [], color=colour, marker="s", markersize=6,
+                              label=f"{robot}: {len(tour.anchors)} stops, {tour.total_s:.0f} s"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
     return _save(fig, path)
 
