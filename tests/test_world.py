@@ -273,3 +273,41 @@ def test_same_commands_same_poses() -> None:
             return out
 
     assert poses() == poses()
+
+
+def _by_hand_p_in(distance_m: float) -> float:
+    """RF power 1 m-PL 31.6284 dB, exponent 1.73, 6 dBi, 3 W EIRP put at `distance_m` (the default world)."""
+    return 3.0 * 10 ** (6.0 / 10) * 10 ** (-(31.6284 + 17.3 * math.log10(distance_m)) / 10)
+
+
+def _by_hand_p_dc(p_in_w: float) -> float:
+    """The paper's logistic harvester (p_max 4.927 mW, p0 64 uW, tau 274, nu 0.29) at p_in_w."""
+    e0 = math.exp(-274.0 * 6.4e-5 + 0.29)
+    return max(4.927e-3 / e0 * ((1 + e0) / (1 + math.exp(-274.0 * p_in_w + 0.29)) - 1), 0.0)
+
+
+def test_a_fleets_transmitters_add_their_rf_power_before_the_curve() -> None:
+    # wet0 1.5 m west of the harvester facing east, wet1 2.5 m north of it facing south, wet2 far
+    # away facing away; harvester 1 lies only in wet0's beam.
+    positions = [[3.0, 2.0], [3.5, 5.2]]
+    robots = {"wet0": (1.5, 2.0, 0.0), "wet1": (3.0, 4.5, -math.pi / 2), "wet2": (5.5, 5.5, math.pi / 4),
+              "nc0": (5.0, 0.8, 0.0)}
+    with World(scenario(positions), robots) as world:
+        p_in, p_dc = world.power()
+        d_second = math.dist((1.5, 2.0), positions[1])
+        assert math.degrees(math.atan2(3.2, 2.0)) < 65.0  # harvester 1 inside wet0's beam (wet1's is behind)
+        assert p_in[0] == pytest.approx(_by_hand_p_in(1.5) + _by_hand_p_in(2.5), rel=1e-4)
+        assert p_in[1] == pytest.approx(_by_hand_p_in(d_second), rel=1e-4)
+        assert p_dc[0] == pytest.approx(_by_hand_p_dc(p_in[0]), rel=1e-6)
+        # The curve is not linear: at these powers it bends down, so two charges at once give less than
+        # the two charges one after the other would.
+        alone = _by_hand_p_dc(_by_hand_p_in(1.5)) + _by_hand_p_dc(_by_hand_p_in(2.5))
+        assert p_dc[0] < alone * 0.95
+        run(world, 2.0)
+        assert world.energy_j[0] == pytest.approx(p_dc[0] * 2.0, rel=0.01)
+        # Every WET robot's contacts count as the WET robot's.
+        run(world, 6.0, {"wet2": Command(-0.2, 0.0), "nc0": Command(0.0, 0.0)})
+        assert world.collisions["wet_robot"] == 0
+        run(world, 14.0, {"wet2": Command(0.0, 0.0), "nc0": Command(0.2, 0.0)})
+        assert world.collisions["wet_robot"] == 0 and world.collisions["total"] == 1  # nc0 into the wall
+        assert world.min_clearance_m > 0.3

@@ -107,14 +107,28 @@ def small_scale_gain(k_factor_db: float, los: np.ndarray, rng: np.random.Generat
     return np.where(los, np.abs(rician) ** 2, np.abs(scatter) ** 2)
 
 
+@dataclass
+class _Transmitter:
+    """What one transmitter's links keep between calls: blockage, shadowing, fades and their product."""
+
+    index: int  # its place among the world's transmitters: which small-scale fades it draws
+    blockage: tuple[np.ndarray, np.ndarray] | None = None
+    tested_s: float = 0.0
+    shadow_at: tuple[float, float, list[np.ndarray | None]] | None = None
+    fade_epoch: int = -1
+    fade: dict[bool, np.ndarray] | None = None
+    gain: tuple[np.ndarray, np.ndarray] | None = None  # see Radio._gains; None when a part changed
+
+
 class Radio:
-    """Received power at every harvester from one transmitter pose, as the 3gpp-inh world has it."""
+    """Received power at every harvester from each transmitter's pose, as the 3gpp-inh world has it."""
 
     def __init__(self, pb: ModuleType, client_id: int, rf: RfConfig, *, frequency_hz: float, power_w: float,
                  rx_gain_dbi: float, harvesters: np.ndarray, area_m: tuple[float, float],
                  robots: Mapping[int, float], obstacles: Sequence[tuple[int, Obstacle, float]], seed: int,
-                 ray_z_m: float = RAY_Z_M):
-        # robots: body id -> loss (dB); obstacles: (body id, footprint, loss (dB)).
+                 ray_z_m: float = RAY_Z_M, transmitters: Sequence[int] = ()):
+        # robots: body id -> loss (dB); obstacles: (body id, footprint, loss (dB)); transmitters: the
+        # WET robots' bodies in id order (each draws its own fades; any other is numbered on first use).
         self.pb, self.client_id, self.rf = pb, client_id, rf
         self.frequency_hz = frequency_hz
         self.eirp_w = power_w * 10.0 ** (rx_gain_dbi / 10.0)
@@ -132,58 +146,57 @@ class Radio:
         rng = np.random.default_rng(np.random.SeedSequence([seed, _SHADOW_STREAM]))
         self._shadow = [shadow_field(area_m, rf.decorrelation_m[s], k, rng) if rf.shadowing_sigma_db[s] > 0 else None
                         for s in (0, 1)]
-        self._fade_epoch = -1
-        self._shadow_at: tuple[float, float, list[np.ndarray | None]] | None = None
-        self._blockage: tuple[np.ndarray, np.ndarray] | None = None
-        self._tested_s = 0.0
-        self._fade = {True: np.ones(k), False: np.ones(k)}
-        self._gain: tuple[np.ndarray, np.ndarray] | None = None  # see _gains; None when a part changed
+        self._transmitters: dict[int | None, _Transmitter] = {b: _Transmitter(i) for i, b in enumerate(transmitters)}
 
     def links(self, x: float, y: float, t_s: float, transmitter_body: int | None = None) -> Links:
         """Every link from a transmitter at (x, y), at simulated time t_s."""
+        tx = self._transmitters.setdefault(transmitter_body, _Transmitter(len(self._transmitters)))
         dx, dy = self.harvesters[:, 0] - x, self.harvesters[:, 1] - y
         d2 = np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
-        if self._blockage is None or t_s < self._tested_s or t_s - self._tested_s >= 1.0 / BLOCKAGE_HZ - 1e-9:
-            self._blockage = self.crossings(x, y, dx, dy, np.sqrt(d2), transmitter_body)
-            self._tested_s = t_s
-            self._gain = None
-        loss, crossed = self._blockage
-        self._refresh_fading(x, y, t_s)
-        if self._gain is None:
-            self._gain = self._gains(crossed, loss)
+        if tx.blockage is None or t_s < tx.tested_s or t_s - tx.tested_s >= 1.0 / BLOCKAGE_HZ - 1e-9:
+            tx.blockage = self.crossings(x, y, dx, dy, np.sqrt(d2), transmitter_body)
+            tx.tested_s = t_s
+            tx.gain = None
+        loss, crossed = tx.blockage
+        self._refresh_fading(tx, x, y, t_s)
+        if tx.gain is None:
+            tx.gain = self._gains(tx, crossed, loss)
         # PL = max(LOS line, NLOS line) + loss in dB is, in watts, the lesser of the two lines' powers; the
         # constants are cached between calls (asked for at 60 Hz, where the dB form's logarithms and
         # powers were a tenth of the round's time).
-        los_line, nlos_line = self._gain
+        los_line, nlos_line = tx.gain
         p = np.minimum(los_line * d2 ** (-LOS_EXPONENT / 2.0), nlos_line * d2 ** (-NLOS_EXPONENT / 2.0))
         return Links(p, ~crossed, loss)
 
-    def _refresh_fading(self, x: float, y: float, t_s: float) -> None:
+    def _refresh_fading(self, tx: _Transmitter, x: float, y: float, t_s: float) -> None:
         """Look the shadowing up again after SHADOW_MOVE_M of motion, the fades at a new coherence interval."""
-        if self._shadow_at is None or math.hypot(x - self._shadow_at[0], y - self._shadow_at[1]) >= SHADOW_MOVE_M:
-            self._shadow_at = (x, y, [None if field is None else self.rf.shadowing_sigma_db[state] * field.at(x, y)
-                                      for state, field in enumerate(self._shadow)])
-            self._gain = None
-        if self.rf.small_scale == "rician" and int(t_s // self.rf.coherence_s) != self._fade_epoch:
-            self._fade_epoch = int(t_s // self.rf.coherence_s)
-            rng = np.random.default_rng(np.random.SeedSequence([self.seed, _FADE_STREAM, self._fade_epoch]))
+        if tx.shadow_at is None or math.hypot(x - tx.shadow_at[0], y - tx.shadow_at[1]) >= SHADOW_MOVE_M:
+            # One field per harvester and state over the transmitter's position: every transmitter sees it.
+            tx.shadow_at = (x, y, [None if field is None else self.rf.shadowing_sigma_db[state] * field.at(x, y)
+                                   for state, field in enumerate(self._shadow)])
+            tx.gain = None
+        if self.rf.small_scale == "rician" and int(t_s // self.rf.coherence_s) != tx.fade_epoch:
+            tx.fade_epoch = int(t_s // self.rf.coherence_s)
+            # The first transmitter's stream is the one a single WET robot has always drawn.
+            key = [self.seed, _FADE_STREAM, tx.fade_epoch] + ([tx.index] if tx.index else [])
+            rng = np.random.default_rng(np.random.SeedSequence(key))
             every = np.ones(len(self.harvesters), dtype=bool)
-            self._fade = {True: small_scale_gain(self.rf.k_factor_db, every, rng),
-                          False: small_scale_gain(self.rf.k_factor_db, ~every, rng)}
-            self._gain = None
+            tx.fade = {True: small_scale_gain(self.rf.k_factor_db, every, rng),
+                       False: small_scale_gain(self.rf.k_factor_db, ~every, rng)}
+            tx.gain = None
 
-    def _gains(self, crossed: np.ndarray, loss_db: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _gains(self, tx: _Transmitter, crossed: np.ndarray, loss_db: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per link, its power at 1 m along the LOS line and along the NLOS line (infinite on open
         links: the LOS line alone holds there), with EIRP, penetration loss, shadowing and small-scale
         fade of its state."""
         fade_db = -loss_db
-        for state, value in enumerate(self._shadow_at[2] if self._shadow_at else ()):
+        for state, value in enumerate(tx.shadow_at[2] if tx.shadow_at else ()):
             if value is not None:
                 mask = ~crossed if state == 0 else crossed
                 fade_db = np.where(mask, fade_db + value, fade_db)
         gain = self.eirp_w * 10.0 ** (fade_db / 10.0)
-        if self.rf.small_scale == "rician":
-            gain = gain * np.where(crossed, self._fade[False], self._fade[True])
+        if tx.fade is not None:
+            gain = gain * np.where(crossed, tx.fade[False], tx.fade[True])
         f = self.frequency_hz
         los_line = gain * 10.0 ** (-los_pathloss_1m_db(f) / 10.0)
         nlos_line = np.where(crossed, gain * 10.0 ** (-nlos_pathloss_1m_db(f) / 10.0), np.inf)

@@ -61,6 +61,12 @@ pb = _import_pybullet()
 URDF_DIR = Path(__file__).resolve().parents[2] / "robots" / "urdf"
 
 WET_ROBOT_ID = "wet0"
+
+
+def is_wet(robot_id: str) -> bool:
+    """Whether a robot id names a WET robot (wet0, wet1, ...: a fleet's)."""
+    return robot_id.startswith("wet")
+
 WHEEL_RADIUS_M = DriveLimits.wheel_radius_m
 AXLE_M = DriveLimits.axle_m
 
@@ -160,6 +166,7 @@ class World:
 
         self.contact_every = max(1, self.physics_hz // contact_hz)
         self._last_touch: dict[tuple[int, int], float] = {}
+        self._wet_set = set(self.wet_bodies.values())
         self._collisions_wet = 0
         self._collisions_total = 0
         self.collision_log: list[tuple[float, str, str]] = []
@@ -213,7 +220,7 @@ class World:
         self._wheel: dict[str, tuple[float, float]] = {}
         self._ramping: set[str] = set()
         for robot_id, (x, y, yaw) in robots.items():
-            urdf = "wet_robot.urdf" if robot_id == WET_ROBOT_ID else "noncooperative.urdf"
+            urdf = "wet_robot.urdf" if is_wet(robot_id) else "noncooperative.urdf"
             body = pb.loadURDF(
                 str(URDF_DIR / urdf), [x, y, WHEEL_RADIUS_M], pb.getQuaternionFromEuler([0.0, 0.0, yaw]),
                 flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid,
@@ -237,6 +244,8 @@ class World:
             self._target[robot_id] = (0.0, 0.0)
             self._wheel[robot_id] = (0.0, 0.0)
         self.wet_body = self.bodies.get(WET_ROBOT_ID)
+        # Every WET robot's body, id order: each one's transmitter radiates into its own beam.
+        self.wet_bodies = {i: b for i, b in self.bodies.items() if is_wet(i)}
 
     def _make_walls(self) -> int:
         """One static body of four thin boxes, each its own link, inner faces on the area's border."""
@@ -415,9 +424,25 @@ class World:
 
     def _compute_links(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         k = len(self._hx)
-        if self.wet_body is None:
+        if not self.wet_bodies:
             return np.zeros(k), np.zeros(k), np.ones(k, dtype=bool)
-        position, orientation = pb.getBasePositionAndOrientation(self.wet_body, physicsClientId=self.client_id)
+        p_in, los, strongest = np.zeros(k), np.ones(k, dtype=bool), np.zeros(k)
+        for n, body in enumerate(self.wet_bodies.values()):
+            p, open_ = self._transmitter_links(body)
+            # Incoherent transmitters: their RF powers add at the harvester, before its curve. A
+            # harvester's line of sight is that of the link bringing it most power (wet0's if none).
+            if n == 0:
+                los = open_
+            else:
+                los = np.where(p > strongest, open_, los)
+            strongest = np.maximum(strongest, p)
+            p_in = p_in + p if n else p
+        return p_in, harvested_power_w(self.energy_model.curve, p_in), los
+
+    def _transmitter_links(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """RF power one WET robot's transmitter puts at each harvester in its beam (0 outside), and
+        each link's line of sight."""
+        position, orientation = pb.getBasePositionAndOrientation(body, physicsClientId=self.client_id)
         yaw = _yaw(orientation)
         # The transmitter is taken at the robot's centre, as the planner's anchors are.
         dx = self._hx - position[0]
@@ -427,13 +452,11 @@ class World:
         # heading . (dx, dy) >= d cos(half), edges included.
         inside = dx * math.cos(yaw) + dy * math.sin(yaw) >= d * self._cos_half - 1e-12
         if self.radio is None:
-            p_in = np.where(inside, self._p_1m * np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
-                            ** self._half_exponent, 0.0)
-            los = np.ones(k, dtype=bool)
-        else:
-            links = self.radio.links(position[0], position[1], self.time_s, self.wet_body)
-            p_in, los = np.where(inside, links.p_w, 0.0), links.los
-        return p_in, harvested_power_w(self.energy_model.curve, p_in), los
+            p = np.where(inside, self._p_1m * np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
+                         ** self._half_exponent, 0.0)
+            return p, np.ones(len(d), dtype=bool)
+        links = self.radio.links(position[0], position[1], self.time_s, body)
+        return np.where(inside, links.p_w, 0.0), links.los
 
     def _make_radio(self, seed: int) -> Radio:
         """The 3gpp-inh radio over this world's bodies: obstacles and robots as [world.rf] blockers says."""
@@ -446,7 +469,8 @@ class World:
         return Radio(pb, self.client_id, rf, frequency_hz=f, power_w=s.transmitter.power_w,
                      rx_gain_dbi=s.channel.rx_gain_dbi, harvesters=s.harvester_array(), area_m=s.area.size_m,
                      robots=robots, obstacles=obstacles, seed=seed,
-                     ray_z_m=ray_height_m([o.height_m for o in s.obstacles]))
+                     ray_z_m=ray_height_m([o.height_m for o in s.obstacles]),
+                     transmitters=list(self.wet_bodies.values()))
 
     @property
     def collisions(self) -> dict[str, int]:
@@ -496,7 +520,7 @@ class World:
             last = self._last_touch.get(pair)
             if last is None or now - last > SEPARATION_S:
                 self._collisions_total += 1
-                if self.wet_body in pair:
+                if pair[0] in self._wet_set or pair[1] in self._wet_set:
                     self._collisions_wet += 1
                 self.collision_log.append((now, self.names[pair[0]], self.names[pair[1]]))
             self._last_touch[pair] = now
@@ -505,20 +529,22 @@ class World:
         self._min_clearance = min(self._min_clearance, self._clearance(self._min_clearance))
 
     def _clearance(self, below: float) -> float:
-        """Least surface distance from the WET robot to bodies that could come closer than `below`."""
-        if self.wet_body is None:
-            return math.inf
+        """Least surface distance from a WET robot to bodies that could come closer than `below`."""
+        return min((self._body_clearance(body, below) for body in self.wet_bodies.values()), default=math.inf)
+
+    def _body_clearance(self, wet: int, below: float) -> float:
+        """Least surface distance from one WET robot's body to bodies that could come closer than `below`."""
         cid = self.client_id
         cutoff = min(below + CLEARANCE_MARGIN_M, 2.0 * max(self.scenario.area.size_m))
         # Only bodies whose bounding boxes reach into the WET robot's, grown by the cutoff, can be
         # that close: the broadphase answers that in one call.
-        lo, hi = pb.getAABB(self.wet_body, -1, physicsClientId=cid)
+        lo, hi = pb.getAABB(wet, -1, physicsClientId=cid)
         near = pb.getOverlappingObjects([v - cutoff for v in lo], [v + cutoff for v in hi],
                                         physicsClientId=cid) or ()
         best = math.inf
-        for body in {b for b, _ in near if b != self.wet_body and b != self.floor}:
+        for body in {b for b, _ in near if b != wet and b != self.floor}:
             # The base's cylinder encloses the wheels and casters, so base to body is the clearance.
-            points = pb.getClosestPoints(self.wet_body, body, cutoff, linkIndexA=-1, physicsClientId=cid)
+            points = pb.getClosestPoints(wet, body, cutoff, linkIndexA=-1, physicsClientId=cid)
             if points:
                 best = min(best, *(p[8] for p in points))
         return best
