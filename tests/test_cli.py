@@ -317,7 +317,23 @@ def test_plan_of_a_fleet_writes_plan2_and_its_figure(tmp_path):
     assert split.returncode == 0, split.stderr
     assert plan["predicted"]["makespan_s"] <= json.loads((tmp_path / "split.json").read_text())[
         "predicted"]["makespan_s"] + 1e-9
-    # What drives one WET robot refuses a fleet, in one line naming the key, before anything starts.
-    refused = run("run", str(path), "--log", str(tmp_path / "r.mcap"))
-    assert refused.returncode == 2 and "wet_robot.starts" in refused.stderr
-    assert len(refused.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.mcap").exists()
+    # What does not drive a fleet yet refuses it, in one line naming the key, before anything starts.
+    for command in (["run", "--mode", "distributed"], ["hil"], ["compare"]):
+        refused = run(command[0], str(path), *command[1:], "--log" if command[0] == "run" else "--seed",
+                      str(tmp_path / "r.mcap") if command[0] == "run" else "1")
+        assert refused.returncode == 2 and "wet_robot.starts" in refused.stderr, (command, refused.stderr)
+        assert len(refused.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.mcap").exists()
+
+
+def test_run_of_a_fleet_in_centralized_mode(tmp_path, report_validator):
+    path = tmp_path / "fleet.toml"
+    path.write_text(to_toml(small_scenario("fleet", noncooperative=1, wet_robot={"starts": [[0.5, 0.5], [4.5, 4.5]]})))
+    report, log = tmp_path / "report.json", tmp_path / "fleet.mcap"
+    res = run("run", str(path), "--mode", "centralized", "--log", str(log), "--report", str(report))
+    assert res.returncode == 0, res.stderr
+    assert "wet0:1" in res.stdout and "wet1:1" in res.stdout and "satisfied 4/4" in res.stdout
+    document = json.loads(report.read_text())
+    report_validator.validate(document)
+    assert [r["id"] for r in document["rounds"][0]["robots"]] == ["wet0", "wet1"]
+    replayed = run("replay", str(log))
+    assert replayed.returncode == 0 and "wet1:1" in replayed.stdout, replayed.stderr

@@ -98,13 +98,23 @@ def planning_errors(scenario: Scenario, scheme: str) -> Iterator[None]:
 
 
 def check_scheme(name: str, *, testbed: bool) -> None:
-    """A PluginError naming `name` unless it is a scheme; with `testbed`, also refuse perfect-case-only ones."""
+    """A PluginError naming `name` unless it is a scheme (a fleet's split and single included); with
+    `testbed`, also refuse perfect-case-only ones."""
     from planner.schemes import resolve_scheme
 
+    if name in FLEET_ONLY:
+        return
     if testbed and name in PERFECT_ONLY:
         raise BadInputError(f"scheme {name} is a perfect-case scheme only (there is no UAV in the testbed): "
                             f"use it with `wetbed plan` or `wetbed compare`")
     resolve_scheme(name, base_dir=Path.cwd())
+
+
+def check_fleet_scheme(scenario: Scenario, scheme: str) -> None:
+    """A BadInputError when a fleet-only scheme (split, single) is asked of one WET robot."""
+    if scheme in FLEET_ONLY and len(scenario.wet_robot.homes) == 1:
+        raise BadInputError(f"--scheme {scheme} plans a fleet: {scenario.path or scenario.name} has one WET robot "
+                            "(wet_robot.start; a fleet gives wet_robot.starts)")
 
 
 def plan_for(scenario: Scenario, problem: Problem, scheme: str) -> Plan:
@@ -115,6 +125,9 @@ def plan_for(scenario: Scenario, problem: Problem, scheme: str) -> Plan:
     problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=cores()))
     with planning_errors(scenario, scheme):
         return plan_scheme(scheme, problem, base_dir=Path.cwd())
+
+
+FLEET_ONLY = ("split", "single")  # fleet schemes that are no single-robot scheme (planner.fleet)
 
 
 def fleet_plan_for(scenario: Scenario, problem: Problem, scheme: str) -> FleetPlan:

@@ -11,6 +11,7 @@ from testbed.cli.common import (
     EXIT_OK,
     SCHEME_FORMS,
     Subparsers,
+    check_fleet_scheme,
     check_scheme,
     fleet_plan_for,
     plan_for,
@@ -64,16 +65,12 @@ def handle(args: argparse.Namespace) -> int:
         return EXIT_OK
     if args.scenario is None:
         raise BadInputError("plan needs a SCENARIO (or --list-schemes)")
-    from planner.fleet import FLEET_SCHEMES
     from planner.plan import plan_to_json
     from testbed.config.scenario import load
 
-    if args.scheme not in FLEET_SCHEMES:
-        check_scheme(args.scheme, testbed=False)
+    check_scheme(args.scheme, testbed=False)
     scenario = load(args.scenario)
-    if args.scheme in FLEET_SCHEMES and args.scheme != "joint" and len(scenario.wet_robot.homes) == 1:
-        raise BadInputError(f"--scheme {args.scheme} plans a fleet: {args.scenario} has one WET robot "
-                            "(wet_robot.start; a fleet gives wet_robot.starts)")
+    check_fleet_scheme(scenario, args.scheme)
     problem = scenario.problem()
     if args.seed is not None:
         problem = dataclasses.replace(problem, seed=args.seed)

@@ -13,10 +13,11 @@ from testbed.cli.common import (
     EXIT_OK,
     RawDescriptionHelpFormatter,
     Subparsers,
+    check_fleet_scheme,
     check_floor,
-    check_one_wet_robot,
     check_scheme,
     check_speed,
+    fleet_plan_for,
     interruptible,
     mode_arg,
     plan_for,
@@ -32,6 +33,8 @@ from testbed.cli.common import (
 )
 
 if TYPE_CHECKING:
+    from planner.fleet import FleetPlan
+    from planner.plan import Plan
     from testbed.config.scenario import Scenario
     from testbed.log.report import RoundRecord
 
@@ -80,17 +83,25 @@ def handle(args: argparse.Namespace) -> int:
     check_speed(args.speed)
     check_scheme(args.scheme, testbed=True)
     scenario = load(args.scenario)
-    check_one_wet_robot(scenario, "run")
+    check_fleet_scheme(scenario, args.scheme)
+    fleet = len(scenario.wet_robot.homes) > 1
+    if fleet and args.mode != "centralized":
+        raise BadInputError(f"{args.scenario}: wet_robot.starts: a fleet runs in --mode centralized so far")
     check_external(scenario, external)
     seed = seed_of(scenario, args)
     check_floor(scenario, [seed])
     problem = dataclasses.replace(scenario.problem(), seed=seed)
-    plan = plan_for(scenario, problem, args.scheme)
     log = args.log or f"out/{scenario.name}-{args.mode}-seed{seed}.mcap"
-    Path(log).parent.mkdir(parents=True, exist_ok=True)
-    from testbed.cli.plan import summary
+    from testbed.cli.plan import fleet_summary, summary
 
-    print(summary(problem, plan))
+    plan: Plan | FleetPlan
+    if fleet:
+        plan = fleet_plan_for(scenario, problem, args.scheme)
+        print(fleet_summary(problem, plan))
+    else:
+        plan = plan_for(scenario, problem, args.scheme)
+        print(summary(problem, plan))
+    Path(log).parent.mkdir(parents=True, exist_ok=True)
     with interruptible(f"interrupted; the log written so far ({log}) stays readable"):
         record = execute_round(scenario, plan, mode=args.mode, seed=seed,
                                log_path=log, gui=args.gui, speed=args.speed, external=external,
@@ -135,6 +146,7 @@ def plot_run(scenario: Scenario, entry: dict, mode: str, log: str, path: str) ->
     import numpy as np
 
     from testbed.log.reader import read_log
+    from testbed.log.report import planned_mission_s
     from testbed.viz.figures import plot_run as draw
 
     recorded = read_log(log)
@@ -142,5 +154,5 @@ def plot_run(scenario: Scenario, entry: dict, mode: str, log: str, path: str) ->
     ratio = np.asarray(entry["energy_j"]) / scenario.harvesters.requirement_j
     draw(scenario.area.size_m, scenario.harvester_array(), entry["plan"], trajectories, path,
          title=f"{scenario.name}: {entry['plan']['scheme']} plan driven in {mode} mode"
-         f"\nmission {entry['mission_s']:.1f} s (planned {entry['plan']['predicted']['total_s']:.1f} s)",
+         f"\nmission {entry['mission_s']:.1f} s (planned {planned_mission_s(entry['plan']):.1f} s)",
          energy_ratio=ratio, obstacles=scenario.obstacle_bodies())

@@ -22,13 +22,24 @@ from testbed.config.scenario import Scenario
 from testbed.config.starts import noncooperative_starts
 
 WET_ID = "wet0"
+FLEET_SEED_BASE = 1_000_000  # robot seeds of wet1, wet2, ...: far from the noncooperative robots' 1 + n
 # Keyword arguments a WET agent gets only under closed-loop charging (so older plug-ins keep working).
 CLOSED_LOOP_KWARGS = ("charging", "requirement_j")
 
 
+def wet_ids(scenario: Scenario) -> list[str]:
+    """The WET robots: wet0, or a fleet's wet0, wet1, ... (`[wet_robot] starts`)."""
+    return [f"wet{i}" for i in range(len(scenario.wet_robot.homes))]
+
+
+def is_wet(robot_id: str) -> bool:
+    """Whether a robot id names a WET robot."""
+    return robot_id.startswith("wet")
+
+
 def robot_ids(scenario: Scenario) -> list[str]:
-    """wet0, then nc0, nc1, ... (docs/formats.md)."""
-    return [WET_ID] + [f"nc{i}" for i in range(scenario.noncooperative.count)]
+    """The WET robots (wet0, ...), then nc0, nc1, ... (docs/formats.md)."""
+    return wet_ids(scenario) + [f"nc{i}" for i in range(scenario.noncooperative.count)]
 
 
 def floor_of(scenario: Scenario) -> Floor:
@@ -46,37 +57,44 @@ def floor_of(scenario: Scenario) -> Floor:
 
 def robot_seed(seed: int, robot_id: str) -> int:
     """A robot's own seed, drawn from the round's seed and its id (the same in every mode)."""
-    index = 0 if robot_id == WET_ID else 1 + int(robot_id[2:])
+    # wet0 and nc<n> keep the streams they had before fleets; a fleet's other robots draw apart from both.
+    index = (0 if robot_id == WET_ID else FLEET_SEED_BASE + int(robot_id[3:])) if is_wet(robot_id) else 1 + int(robot_id[2:])
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
 def robot_starts(scenario: Scenario, seed: int) -> dict[str, tuple[float, float, float]]:
-    """Start poses: the WET robot at the scenario's start facing +x, the others seeded at random."""
-    x0, y0 = scenario.wet_robot.home
-    others = noncooperative_starts(scenario.area.size_m, scenario.wet_robot.homes, scenario.harvester_array(),
+    """Start poses: each WET robot at its start facing +x, the others seeded at random."""
+    homes = scenario.wet_robot.homes
+    others = noncooperative_starts(scenario.area.size_m, homes, scenario.harvester_array(),
                                    scenario.noncooperative.count, seed, scenario.obstacle_bodies())
-    return {WET_ID: (float(x0), float(y0), 0.0)} | dict(zip(robot_ids(scenario)[1:], others))
+    wet = {robot: (float(x), float(y), 0.0) for robot, (x, y) in zip(wet_ids(scenario), homes, strict=True)}
+    return wet | dict(zip(robot_ids(scenario)[len(homes):], others))
 
 
 def orca_params(scenario: Scenario, robot_id: str) -> OrcaParams:
     """The paper's RVO parameters with each robot's own top speed."""
-    top = scenario.wet_robot.max_speed_mps if robot_id == WET_ID else scenario.noncooperative.max_speed_mps
+    top = scenario.wet_robot.max_speed_mps if is_wet(robot_id) else scenario.noncooperative.max_speed_mps
     return OrcaParams(max_speed_mps=top)
 
 
 def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> dict[str, Any]:
-    """The keyword arguments a robot's agent class is constructed with: the built-in one's or a plug-in's."""
+    """The keyword arguments a robot's agent class is constructed with: the built-in one's or a plug-in's.
+    A WET robot's `plan` is its own (a fleet's: its tour)."""
     floor = floor_of(scenario)
     period = 1.0 / scenario.testbed.control_hz
-    if robot_id == WET_ID:
-        # Against robots that do not avoid, the WET robot takes the whole avoidance on itself.
+    if is_wet(robot_id):
+        if robot_id not in wet_ids(scenario):
+            raise BadInputError(f"no robot {robot_id!r} in scenario {scenario.name}")
+        # Against robots that do not avoid, the WET robot takes the whole avoidance on itself; its
+        # fleet's other robots avoid it in turn, so each takes half.
         share = 0.5 if scenario.noncooperative.behaviour == "reciprocal" else 1.0
+        responsibility = {i: 0.5 if is_wet(i) else share for i in robot_ids(scenario) if i != robot_id}
         config = WetConfig(arrival_tolerance_m=scenario.testbed.arrival_tolerance_m,
                            orca=orca_params(scenario, robot_id), control_period_s=period)
         closed = scenario.wet_robot.charging == "closed-loop"
         kwargs = {"stops": wet_stops(scenario, plan),
-                  "start": tuple(scenario.wet_robot.home), "floor": floor, "config": config,
-                  "responsibility": dict.fromkeys(robot_ids(scenario)[1:], share), "robot_id": WET_ID,
+                  "start": tuple(scenario.wet_robot.homes[wet_ids(scenario).index(robot_id)]), "floor": floor, "config": config,
+                  "responsibility": responsibility, "robot_id": robot_id,
                   "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
                   "home_via": home_via(plan)}
         if closed:
@@ -93,7 +111,7 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> di
 
 def agent_reference(scenario: Scenario, robot_id: str) -> str | None:
     """The plug-in class a robot runs (`[wet_robot] agent` or `[noncooperative] agent`), None for the built-in."""
-    table = scenario.wet_robot if robot_id == WET_ID else scenario.noncooperative
+    table = scenario.wet_robot if is_wet(robot_id) else scenario.noncooperative
     return getattr(table, "agent", None)
 
 
@@ -101,12 +119,12 @@ def agent_class(scenario: Scenario, robot_id: str) -> type:
     """The class of a robot's agent: the built-in one, or the plug-in the scenario names."""
     ref = agent_reference(scenario, robot_id)
     if ref is None:
-        return WetAgent if robot_id == WET_ID else NoncooperativeAgent
+        return WetAgent if is_wet(robot_id) else NoncooperativeAgent
     cls = load_reference(ref, base_dir=scenario.base_dir())
     if not isinstance(cls, type):
         raise PluginError(f"agent plug-in {ref!r} is not a class")
     required = set(agent_kwargs_names(robot_id))
-    if robot_id == WET_ID and scenario.wet_robot.charging != "closed-loop":
+    if is_wet(robot_id) and scenario.wet_robot.charging != "closed-loop":
         required -= set(CLOSED_LOOP_KWARGS)
     try:
         inspect.signature(cls).bind(**dict.fromkeys(required))
@@ -121,12 +139,12 @@ def agent_class(scenario: Scenario, robot_id: str) -> type:
 
 def agent_kwargs_names(robot_id: str) -> tuple[str, ...]:
     """The names of the keyword arguments an agent class of this robot's role gets: the built-in's."""
-    return tuple(inspect.signature(WetAgent if robot_id == WET_ID else NoncooperativeAgent).parameters)
+    return tuple(inspect.signature(WetAgent if is_wet(robot_id) else NoncooperativeAgent).parameters)
 
 
 def check_agent_classes(scenario: Scenario) -> None:
     """Resolve every agent plug-in the scenario names, so a bad one fails before anything starts."""
-    for robot_id in robot_ids(scenario)[:2]:
+    for robot_id in [WET_ID] + [i for i in robot_ids(scenario) if not is_wet(i)][:1]:
         agent_class(scenario, robot_id)
 
 

@@ -9,6 +9,8 @@ from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
+from planner.errors import BadInputError
+from planner.fleet import FleetPlan
 from planner.plan import Plan
 from testbed.config.roster import check_agent_classes, robot_ids
 from testbed.config.scenario import Scenario
@@ -27,18 +29,22 @@ def run_metadata(scenario: Scenario, mode: str, seed: int, round_no: int) -> dic
             else [{"name": "orchestrator"}, {"name": "physics"}] + [{"name": i} for i in robot_ids(scenario)]}
 
 
-def execute_round(scenario: Scenario, plan: Plan, *, mode: str, seed: int, log_path: str | None,
+def execute_round(scenario: Scenario, plan: Plan | FleetPlan, *, mode: str, seed: int, log_path: str | None,
                   round_no: int = 1, gui: bool = False, show_progress: bool = True, speed: float = 10.0,
                   external: Sequence[str] = (), listen: str | None = None) -> RoundRecord:
     """Run one round of the plan in the testbed and return what it measured."""
     check_agent_classes(scenario)  # a bad agent plug-in is bad input, before any process starts
-    bar = ProgressBar(plan.total_s, label=f"round {round_no}") if show_progress else None
+    expected = plan.makespan_s if isinstance(plan, FleetPlan) else plan.total_s
+    bar = ProgressBar(expected, label=f"round {round_no}") if show_progress else None
     meta = run_metadata(scenario, mode, seed, round_no)
     try:
         if mode == "centralized":
             record = run_centralized(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                                      run_meta=meta, gui=gui, progress=bar.update if bar else None)
         elif mode == "distributed":
+            if isinstance(plan, FleetPlan):
+                raise BadInputError(f"{scenario.path or scenario.name}: wet_robot.starts: a fleet runs in "
+                                    "--mode centralized so far")
             record = run_distributed(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                                      run_meta=meta, speed=speed, external=external, listen=listen,
                                      progress=bar.update if bar else None,

@@ -285,15 +285,17 @@ class RoundEvent:
     event: str
     stop: int | None
     detail: str
+    robot: str | None = None  # a fleet's WET robot; None for one WET robot and for the round's own steps
 
     def to_json(self) -> Json:
         """The message as a JSON object."""
-        return {"round": self.round, "event": self.event, "stop": self.stop, "detail": self.detail}
+        out: Json = {"round": self.round, "event": self.event, "stop": self.stop, "detail": self.detail}
+        return out if self.robot is None else out | {"robot": self.robot}
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> Self:
         """The message from a JSON object."""
-        return cls(data["round"], data["event"], data["stop"], data.get("detail", ""))
+        return cls(data["round"], data["event"], data["stop"], data.get("detail", ""), data.get("robot"))
 
 
 @dataclass(frozen=True, slots=True)

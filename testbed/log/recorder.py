@@ -297,11 +297,13 @@ class Recorder:
         """The round's plan (wetbed.plan/1 JSON, as is) -> /plan."""
         self.message(t_s, "/plan", "wetbed.plan/1", plan)
 
-    def round_event(self, t_s: float, round: int, event: str, stop: int | None = None, detail: str = "") -> None:
-        """A step of the round (start, arrive, dwell_start, dwell_end, end, fault) -> /round."""
+    def round_event(self, t_s: float, round: int, event: str, stop: int | None = None, detail: str = "",
+                    robot: str | None = None) -> None:
+        """A step of the round (start, arrive, dwell_start, dwell_end, end, fault) -> /round; `robot`
+        names a fleet's WET robot."""
         if event not in ROUND_EVENTS:
             raise ValueError(f"unknown round event {event!r}; expected one of {sorted(ROUND_EVENTS)}")
-        msg = RoundEvent(int(round), event, None if stop is None else int(stop), str(detail))
+        msg = RoundEvent(int(round), event, None if stop is None else int(stop), str(detail), robot)
         self.record(t_s, RoundEvent.TOPIC, msg)
 
     def event(self, t_s: float, level: str | int, message: str) -> None:
@@ -325,11 +327,13 @@ class Recorder:
         route: Iterable[Sequence[float]],
         start: Sequence[float],
         obstacles: Iterable[Obstacle] = (),
+        others: Sequence[tuple[Iterable[Sequence[float]], Sequence[float]]] = (),
     ) -> None:
-        """Arena, obstacles, harvesters, anchors, route and start, for viewing -> /scene (foxglove.SceneUpdate)."""
+        """Arena, obstacles, harvesters, anchors, route and start (and a fleet's other robots' routes
+        and starts, `others`), for viewing -> /scene (foxglove.SceneUpdate)."""
         t_ns = _ns(t_s)
         self._write(t_ns, "/scene", "foxglove.SceneUpdate",
-                    scene_update(t_ns, area_m, harvesters, anchors, route, start, obstacles))
+                    scene_update(t_ns, area_m, harvesters, anchors, route, start, obstacles, others))
 
 
     def links(self, t_s: float, transmitter: Sequence[float], harvesters: Iterable[Sequence[float]],
@@ -343,6 +347,7 @@ class Recorder:
 
 # -- foxglove.SceneUpdate -----------------------------------------------------------------------------------
 
+ROUTE_COLOURS = ((0.3, 0.6, 1.0), (1.0, 0.35, 0.35), (0.7, 0.4, 1.0), (1.0, 0.7, 0.2), (0.3, 0.85, 0.85))
 LOS_COLOUR, BLOCKED_COLOUR = (0.2, 0.9, 0.3, 0.8), (0.95, 0.2, 0.2, 0.8)
 
 
@@ -445,8 +450,10 @@ def scene_update(
     route: Iterable[Sequence[float]],
     start: Sequence[float],
     obstacles: Iterable[Obstacle] = (),
+    others: Sequence[tuple[Iterable[Sequence[float]], Sequence[float]]] = (),
 ) -> dict:
-    """The foxglove.SceneUpdate message that draws the arena, obstacles, harvesters, anchors, route and start."""
+    """The foxglove.SceneUpdate message that draws the arena, obstacles, harvesters, anchors, route and
+    start, and each (route, start) of `others` (a fleet's other robots) beside them."""
     w, h = float(area_m[0]), float(area_m[1])
     wall = _rgba(0.6, 0.6, 0.65, 0.6)
     z_wall = WALL_HEIGHT_M / 2
@@ -459,7 +466,7 @@ def scene_update(
     ]
     harvester_xy = [(float(p[0]), float(p[1])) for p in harvesters]
     anchor_xy = [(float(p[0]), float(p[1])) for p in anchors]
-    route_xy = [(float(p[0]), float(p[1])) for p in route]
+    routes = [[(float(p[0]), float(p[1])) for p in r] for r in [route, *(r for r, _ in others)]]
     cylinders = [
         {"pose": _pose(x, y, HARVESTER_HEIGHT_M / 2),
          "size": _xyz(HARVESTER_DIAMETER_M, HARVESTER_DIAMETER_M, HARVESTER_HEIGHT_M),
@@ -471,12 +478,10 @@ def scene_update(
          "color": _rgba(1.0, 0.6, 0.1)}
         for x, y in anchor_xy
     ]
-    lines = []
-    if len(route_xy) >= 2:
-        lines.append({"type": 0, "pose": _pose(0.0, 0.0, 0.0), "thickness": 0.03, "scale_invariant": False,
-                      "points": [_xyz(x, y, 0.02) for x, y in route_xy], "color": _rgba(0.3, 0.6, 1.0),
-                      "colors": [], "indices": []})
-    sx, sy = float(start[0]), float(start[1])
+    lines = [{"type": 0, "pose": _pose(0.0, 0.0, 0.0), "thickness": 0.03, "scale_invariant": False,
+              "points": [_xyz(x, y, 0.02) for x, y in route_xy], "color": _rgba(*ROUTE_COLOURS[n % len(ROUTE_COLOURS)]),
+              "colors": [], "indices": []} for n, route_xy in enumerate(routes) if len(route_xy) >= 2]
+    starts = [(float(p[0]), float(p[1])) for p in [start, *(s for _, s in others)]]
     entities = [
         _entity(t_ns, "arena", cubes=[floor, *walls]),
         _obstacles_entity(t_ns, obstacles),
@@ -487,7 +492,8 @@ def scene_update(
         _entity(t_ns, "route", lines=lines),
         _entity(t_ns, "start", cylinders=[{"pose": _pose(sx, sy, 0.005), "size": _xyz(0.3, 0.3, 0.01),
                                            "bottom_scale": 1.0, "top_scale": 1.0,
-                                           "color": _rgba(0.7, 0.3, 0.9, 0.7)}],
-                texts=[_label(sx, sy, 0.15, "start")]),
+                                           "color": _rgba(0.7, 0.3, 0.9, 0.7)} for sx, sy in starts],
+                texts=[_label(sx, sy, 0.15, "start" if not others else f"wet{n} start")
+                       for n, (sx, sy) in enumerate(starts)]),
     ]
     return {"deletions": [], "entities": entities}

@@ -59,7 +59,7 @@ def record_from_log(log: Log) -> RoundRecord:
     if not plans:
         raise ValueError(f"{log.path}: no /plan message: not a wetbed round log, or cut before it began")
     plan = plans[0][1]
-    events = tuple(Event(t, m.event, m.stop, m.detail) for t, m in log.typed(RoundEvent.TOPIC, RoundEvent))
+    events = tuple(Event(t, m.event, m.stop, m.detail, m.robot) for t, m in log.typed(RoundEvent.TOPIC, RoundEvent))
     energies = log.typed(HarvesterEnergy.TOPIC, HarvesterEnergy)
     energy = np.asarray(energies[-1][1].energy_j, float) if energies else np.zeros(0)
     summaries = log.typed(SUMMARY_TOPIC, RoundSummary)

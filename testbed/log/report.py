@@ -9,6 +9,7 @@ from itertools import pairwise
 import numpy as np
 
 REPORT_FORMAT = "wetbed.report/1"
+FIRST_WET = "wet0"
 ROUND_EVENTS = ("start", "arrive", "dwell_start", "dwell_end", "end", "fault")
 
 
@@ -20,6 +21,11 @@ class Event:
     kind: str
     stop: int | None = None
     detail: str = ""
+    robot: str | None = None  # a fleet's WET robot; None for one WET robot and the round's own steps
+
+    def of(self, robot: str) -> bool:
+        """Whether this is a step of `robot` (one WET robot's steps name none: they are wet0's)."""
+        return (self.robot or FIRST_WET) == robot
 
 
 @dataclass(frozen=True)
@@ -44,18 +50,23 @@ class RoundRecord:
 
     @property
     def mission_s(self) -> float:
-        """Simulated seconds from the round's start to arrival back at the start."""
+        """Simulated seconds from the round's start to arrival back at the start (a fleet's last robot's)."""
         return mission_times(self)[0]
 
     @property
     def motion_s(self) -> float:
-        """Mission time not spent dwelling (turning included)."""
+        """Mission time not spent dwelling (turning included; a fleet's summed over its robots)."""
         return mission_times(self)[1]
 
     @property
     def charging_s(self) -> float:
-        """Time spent dwelling."""
+        """Time spent dwelling (a fleet's summed over its robots)."""
         return mission_times(self)[2]
+
+    @property
+    def robots(self) -> list[str]:
+        """The WET robots of the round's plan: wet0, or a fleet's."""
+        return [robot for robot, _ in tours(self.plan)]
 
     @property
     def satisfied(self) -> tuple[bool, ...]:
@@ -79,31 +90,54 @@ class RoundRecord:
         return round_report(self)
 
 
+def tours(plan: Mapping) -> list[tuple[str, Mapping]]:
+    """Each WET robot's tour of a plan document (start, stops, predicted legs_s, optional paths):
+    wet0's plan/1 itself, or every tour of a plan/2."""
+    if "tours" in plan:
+        return [(str(t["robot"]), t) for t in plan["tours"]]
+    return [(FIRST_WET, plan)]
+
+
+def planned_mission_s(plan: Mapping) -> float:
+    """The mission a plan document predicts: plan/1's total, a fleet's makespan."""
+    return float(plan["predicted"]["makespan_s" if "tours" in plan else "total_s"])
+
+
 def mission_times(record: RoundRecord) -> tuple[float, float, float]:
-    """(mission, motion, charging) seconds: the mission ends on arrival back at the start."""
+    """(mission, motion, charging) seconds: the mission ends when the (last) WET robot is back at its
+    start; a fleet's motion and charging are its robots' summed."""
+    times = [robot_times(record, robot) for robot in record.robots]
+    return max(t[0] for t in times), sum(t[1] for t in times), sum(t[2] for t in times)
+
+
+def robot_times(record: RoundRecord, robot: str) -> tuple[float, float, float]:
+    """(mission, motion, charging) seconds of one WET robot: its mission ends on its arrival back home."""
     charging = 0.0
     started: float | None = None
     for e in record.events:
+        if not e.of(robot):
+            continue
         if e.kind == "dwell_start":
             started = e.t_s
         elif e.kind == "dwell_end" and started is not None:
             charging += e.t_s - started
             started = None
-    home = [e.t_s for e in record.events if e.kind == "arrive" and e.stop is None]
+    home = [e.t_s for e in record.events if e.kind == "arrive" and e.stop is None and e.of(robot)]
     mission = home[0] if home else record.sim_s
     return mission, max(mission - charging, 0.0), charging
 
 
-def leg_spans(record: RoundRecord) -> list[tuple[float, float]]:
-    """(start, end) simulated time of each leg of the plan driven: from the end of a stop's last dwell
-    (or the round's start) to the next stop's first dwell (or arrival back at the start). Under
-    closed-loop charging the legs end at a stop passed over, and the way home after a re-plan (its
-    stops numbered on from the plan's) is no leg of the plan."""
-    stops = len(record.plan["stops"])
-    replanned = any(e.stop is not None and e.stop >= stops for e in record.events)
+def leg_spans(record: RoundRecord, robot: str = FIRST_WET) -> list[tuple[float, float]]:
+    """(start, end) simulated time of each leg of the plan one WET robot drove: from the end of a
+    stop's last dwell (or the round's start) to the next stop's first dwell (or arrival back at the
+    start). Under closed-loop charging the legs end at a stop passed over, and the way home after a
+    re-plan (its stops numbered on from the plan's) is no leg of the plan."""
+    stops = len(dict(tours(record.plan))[robot]["stops"])
+    mine = [e for e in record.events if e.of(robot)]
+    replanned = any(e.stop is not None and e.stop >= stops for e in mine)
     leaving = {-1: 0.0}
     reaching: dict[int, float] = {}
-    for e in record.events:
+    for e in mine:
         if e.kind == "dwell_start" and e.stop is not None and e.stop < stops and e.stop not in reaching:
             reaching[e.stop] = e.t_s
         elif e.kind == "dwell_end" and e.stop is not None:
@@ -119,18 +153,25 @@ def leg_spans(record: RoundRecord) -> list[tuple[float, float]]:
 
 
 def leg_points(plan: Mapping) -> list[tuple[list[float], list[float]]]:
-    """(from, to) of every leg of a plan: start, the stops in order, start again."""
+    """(from, to) of every leg of a plan (or of a fleet's tour): start, the stops in order, start again."""
     start = list(plan["start"])
     points = [start] + [list(s["anchor"]) for s in plan["stops"]] + [start]
     return list(pairwise(points))
 
 
-def legs(record: RoundRecord) -> list[dict]:
-    """Each leg driven, planned against measured."""
-    planned = record.plan["predicted"]["legs_s"]
-    ends = leg_points(record.plan)
-    return [{"from": ends[i][0], "to": ends[i][1], "planned_s": float(planned[i]), "measured_s": max(b - a, 0.0)}
-            for i, (a, b) in enumerate(leg_spans(record))]
+def legs(record: RoundRecord, robot: str | None = None) -> list[dict]:
+    """Each leg driven, planned against measured: one WET robot's, or (robot None) every robot's, each
+    leg of a fleet naming its robot."""
+    fleet = "tours" in record.plan
+    out = []
+    for who, tour in tours(record.plan):
+        if robot is not None and who != robot:
+            continue
+        planned = tour["predicted"]["legs_s"]
+        ends = leg_points(tour)
+        out += [{"from": ends[i][0], "to": ends[i][1], "planned_s": float(planned[i]), "measured_s": max(b - a, 0.0)}
+                | ({"robot": who} if fleet else {}) for i, (a, b) in enumerate(leg_spans(record, who))]
+    return out
 
 
 def round_report(record: RoundRecord) -> dict:
@@ -160,6 +201,9 @@ def round_report(record: RoundRecord) -> dict:
         entry["uwb_rmse_m"] = dict(record.uwb_rmse_m)
     if record.replans is not None:
         entry["replans"] = record.replans
+    if "tours" in record.plan:
+        entry["robots"] = [{"id": robot, "mission_s": robot_times(record, robot)[0], "legs": legs(record, robot)}
+                           for robot in record.robots]
     return entry
 
 
@@ -172,12 +216,20 @@ def report(scenario: str, mode: str, seed: int, rounds: Sequence[RoundRecord]) -
 def leg_table(entry: Mapping) -> str:
     """Planned against measured, per leg and in total, as a short text table."""
     lines = [f"  {'leg':>3}  {'from':>12}  {'to':>12}  {'planned s':>9}  {'measured s':>10}  {'ratio':>5}"]
-    for i, leg in enumerate(entry["legs"]):
+    counts: dict[str | None, int] = {}
+    for leg in entry["legs"]:
         ratio = leg["measured_s"] / leg["planned_s"] if leg["planned_s"] > 0 else float("nan")
-        lines.append(f"  {i + 1:>3}  ({leg['from'][0]:4.1f}, {leg['from'][1]:4.1f})  "
+        counts[leg.get("robot")] = i = counts.get(leg.get("robot"), 0) + 1
+        name = f"{leg['robot']}:{i}" if "robot" in leg else f"{i}"
+        lines.append(f"  {name:>3}  ({leg['from'][0]:4.1f}, {leg['from'][1]:4.1f})  "
                      f"({leg['to'][0]:4.1f}, {leg['to'][1]:4.1f})  {leg['planned_s']:9.2f}  "
                      f"{leg['measured_s']:10.2f}  {ratio:5.2f}")
-    predicted = entry["plan"]["predicted"]
+    plan = entry["plan"]
+    predicted = plan["predicted"]
+    if "tours" in plan:  # a fleet: motion and charging summed over its tours, the mission its makespan
+        predicted = {"motion_s": sum(t["predicted"]["motion_s"] for t in plan["tours"]),
+                     "charging_s": sum(t["predicted"]["charging_s"] for t in plan["tours"]),
+                     "total_s": predicted["makespan_s"]}
     rows = [("motion", predicted["motion_s"], entry["motion_s"]),
             ("charging", predicted["charging_s"], entry["charging_s"]),
             ("mission", predicted["total_s"], entry["mission_s"])]
@@ -190,7 +242,7 @@ def leg_table(entry: Mapping) -> str:
 def record_to_json(record: RoundRecord) -> dict:
     """A round record as plain JSON, to pass between processes."""
     return {"round": record.round, "plan": dict(record.plan),
-            "events": [[e.t_s, e.kind, e.stop, e.detail] for e in record.events],
+            "events": [[e.t_s, e.kind, e.stop, e.detail, e.robot] for e in record.events],
             "energy_j": [float(v) for v in record.energy_j],
             "requirement_j": [float(v) for v in record.requirement_j],
             "collisions": dict(record.collisions), "min_clearance_m": record.min_clearance_m,
@@ -204,7 +256,8 @@ def record_from_json(data: Mapping) -> RoundRecord:
     """The inverse of record_to_json."""
     return RoundRecord(
         round=int(data["round"]), plan=data["plan"],
-        events=tuple(Event(float(t), k, None if s is None else int(s), d) for t, k, s, d in data["events"]),
+        events=tuple(Event(float(e[0]), e[1], None if e[2] is None else int(e[2]), e[3], e[4] if len(e) > 4 else None)
+                     for e in data["events"]),
         energy_j=np.asarray(data["energy_j"], float), requirement_j=np.asarray(data["requirement_j"], float),
         collisions={k: int(v) for k, v in data["collisions"].items()},
         min_clearance_m=float(data["min_clearance_m"]), sim_s=float(data["sim_s"]),

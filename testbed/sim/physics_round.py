@@ -9,12 +9,13 @@ from collections.abc import Mapping
 import numpy as np
 
 from agents.interface import AgentEvent, Command, Neighbour, Observation, Report
+from planner.fleet import FleetPlan, fleet_to_json
 from planner.plan import Plan, plan_to_json
-from testbed.config.roster import WET_ID, orca_params, robot_ids, robot_starts
+from testbed.config.roster import WET_ID, is_wet, orca_params, robot_ids, robot_starts, wet_ids
 from testbed.config.scenario import Scenario
 from testbed.log.recorder import Recorder
 from testbed.log.recorder_process import PipedRecorder
-from testbed.log.report import Event, RoundRecord
+from testbed.log.report import Event, RoundRecord, tours
 from testbed.sim.feedback import Reporter
 from testbed.sim.sensors import PROXIMITY_RANGE_M
 from testbed.sim.stall import StallWatch
@@ -33,16 +34,20 @@ def _every(physics_hz: int, rate_hz: int) -> int:
 class PhysicsRound:
     """Steps the world for one round and writes everything the contract logs, in simulated time."""
 
-    def __init__(self, scenario: Scenario, plan: Plan, *, seed: int, round_no: int = 1,
+    def __init__(self, scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, round_no: int = 1,
                  log_path: str | None = None, run_meta: Mapping | None = None,
                  physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
                  recorder_process: bool = True):
         # recorder_process: write the log from a process of its own (PipedRecorder), or here.
         self.scenario = scenario
-        self.plan = plan_to_json(plan, scenario.name)  # as the log and the round's record carry it
+        # As the log and the round's record carry it: plan/1, or a fleet's plan/2.
+        self.plan = fleet_to_json(plan, scenario.name) if isinstance(plan, FleetPlan) else plan_to_json(plan, scenario.name)
+        self.fleet = isinstance(plan, FleetPlan)
+        self.tours = dict(tours(self.plan))  # each WET robot's tour: start, stops, predicted legs
         self.seed = seed
         self.round_no = round_no
         self.ids = robot_ids(scenario)
+        self.wet_ids = wet_ids(scenario)
         self.radius = {i: orca_params(scenario, i).radius_m for i in self.ids}
         self.events: list[Event] = []
         self.log_path = log_path
@@ -61,8 +66,8 @@ class PhysicsRound:
         self._power_every = self._pose_every * max(1, _every(hz, POWER_HZ) // self._pose_every)
         self._energy_every = self._pose_every * max(1, _every(hz, ENERGY_HZ) // self._pose_every)
         self._collisions_logged = 0
-        self.stall = StallWatch([s["anchor"] for s in self.plan["stops"]], self.plan["start"],
-                                scenario.testbed.stall_s)
+        self.stalls = {robot: StallWatch([s["anchor"] for s in tour["stops"]], tour["start"], scenario.testbed.stall_s)
+                       for robot, tour in self.tours.items()}
         # Harvesters report their energy only where someone listens: under closed-loop charging.
         self.reporter = Reporter(scenario.harvesters.feedback, scenario.harvesters.requirement_j,
                                  len(scenario.harvesters.positions), seed) \
@@ -85,15 +90,16 @@ class PhysicsRound:
         if r is None:
             return
         r.plan(0.0, self.plan)
-        anchors = [s["anchor"] for s in self.plan["stops"]]
-        start = list(self.plan["start"])
-        legs = self.plan.get("paths")
-        route = [start, *anchors, start] if not legs else [legs[0][0]] + [p for leg in legs for p in leg[1:]]
+        drawn = [_route_of(tour) for tour in self.tours.values()]
+        anchors = [a for _, _, stops in drawn for a in stops]
+        (route, start, _), others = drawn[0], [(route, start) for route, start, _ in drawn[1:]]
         r.scene(0.0, self.scenario.area.size_m, self.scenario.harvesters.positions, anchors, route, start,
-                self.scenario.obstacle_bodies())
+                self.scenario.obstacle_bodies(), others)
         r.round_event(0.0, self.round_no, "start", None, f"scenario {self.scenario.name}, seed {self.seed}")
-        r.event(0.0, "INFO", f"round {self.round_no} starts: {len(anchors)} stops planned, "
-                             f"{self.plan['predicted']['total_s']:.1f} s expected")
+        expected = self.plan["predicted"]["makespan_s" if self.fleet else "total_s"]
+        fleet = f" by {len(self.tours)} WET robots" if self.fleet else ""
+        r.event(0.0, "INFO", f"round {self.round_no} starts: {len(anchors)} stops planned{fleet}, "
+                             f"{expected:.1f} s expected")
         self._sample(force=True)
 
     def _sample(self, force: bool = False) -> None:
@@ -108,7 +114,7 @@ class PhysicsRound:
             p_in, p_dc, los = w.links()
             r.harvester_power(t, p_in, p_dc, los)
             if w.radio is not None:
-                r.links(t, w.pose(WET_ID)[:2], self.scenario.harvesters.positions, p_in, los)
+                r.links(t, w.pose(WET_ID)[:2], self.scenario.harvesters.positions, p_in, los)  # wet0's links
         if force or steps % self._energy_every == 0:
             r.harvester_energy(t, w.energy_j)
             self._summary(t, completed=False, fault=None)
@@ -127,18 +133,19 @@ class PhysicsRound:
             "processes": [{"name": n, "pid": int(pid)} for n, pid in self.processes]}
             | ({} if self.reporter is None else {"replans": self.replans}))
 
-    def agent_events(self, events: list[AgentEvent], t_s: float | None = None) -> None:
-        """Record the WET robot's events at the current (or given) simulated time."""
+    def agent_events(self, events: list[AgentEvent], t_s: float | None = None, robot: str = WET_ID) -> None:
+        """Record a WET robot's events at the current (or given) simulated time."""
         t = self.world.time_s if t_s is None else t_s
+        named = robot if self.fleet else None  # one WET robot's events name none, as before fleets
         for e in events:
-            self.events.append(Event(t, e.kind, e.stop, e.detail))
-            self.stall.event(e.kind, e.stop, e.detail, t)
+            self.events.append(Event(t, e.kind, e.stop, e.detail, named))
+            self.stalls[robot].event(e.kind, e.stop, e.detail, t)
             if self.recorder is not None:
-                self.recorder.round_event(t, self.round_no, e.kind, e.stop, e.detail)
+                self.recorder.round_event(t, self.round_no, e.kind, e.stop, e.detail, named)
                 where = "the start" if e.stop is None else f"stop {e.stop + 1}"
-                text = {"arrive": f"{WET_ID} arrives at {where}",
-                        "dwell_start": f"{WET_ID} starts dwelling at {where} ({e.detail})",
-                        "dwell_end": f"{WET_ID} ends dwelling at {where} ({e.detail})"}.get(e.kind, e.kind)
+                text = {"arrive": f"{robot} arrives at {where}",
+                        "dwell_start": f"{robot} starts dwelling at {where} ({e.detail})",
+                        "dwell_end": f"{robot} ends dwelling at {where} ({e.detail})"}.get(e.kind, e.kind)
                 self.recorder.event(t, "INFO", text)
 
     # --- stepping ------------------------------------------------------------------------------
@@ -175,12 +182,12 @@ class PhysicsRound:
                 self.recorder.harvester_report(self.world.time_s, r.harvester, r.energy_j, r.stamp_s)
         return reports
 
-    def replanned(self, plan: Plan) -> None:
-        """A new plan the WET robot drives next (closed-loop charging): logged, counted, watched."""
+    def replanned(self, plan: Plan, robot: str = WET_ID) -> None:
+        """A new plan a WET robot drives next (closed-loop charging): logged, counted, watched."""
         self.replans += 1
         data = plan_to_json(plan, self.scenario.name)
         t = self.world.time_s
-        self.stall.anchors += [(float(s["anchor"][0]), float(s["anchor"][1])) for s in data["stops"]]
+        self.stalls[robot].anchors += [(float(s["anchor"][0]), float(s["anchor"][1])) for s in data["stops"]]
         if self.recorder is not None:
             self.recorder.plan(t, data)
             self.recorder.event(t, "INFO", f"re-plan {self.replans}: {len(data['stops'])} stops for what the "
@@ -196,20 +203,27 @@ class PhysicsRound:
                                tuple(n for j, n in seen.items() if j != i), self.proximity(i)) for i in self.ids}
 
     def proximity(self, robot_id: str) -> tuple[tuple[float, float], ...]:
-        """What a robot's proximity ring sees (only the WET robot carries one), exact."""
-        return tuple(self.world.proximity(robot_id, PROXIMITY_RANGE_M)) if robot_id == WET_ID else ()
+        """What a robot's proximity ring sees (only WET robots carry one), exact."""
+        return tuple(self.world.proximity(robot_id, PROXIMITY_RANGE_M)) if is_wet(robot_id) else ()
 
     def stalled(self) -> str | None:
-        """The fault to end the round with if the WET robot has made no progress for stall_s."""
-        w = self.world
-        x, y, _ = w.pose(WET_ID)
-        if not self.stall.stalled((x, y), w.time_s):
+        """The fault to end the round with if a WET robot has made no progress for stall_s."""
+        for robot in self.wet_ids:
+            fault = self._stalled(robot)
+            if fault is not None:
+                return fault
+        return None
+
+    def _stalled(self, robot: str) -> str | None:
+        w, stall = self.world, self.stalls[robot]
+        x, y, _ = w.pose(robot)
+        if not stall.stalled((x, y), w.time_s):
             return None
-        gx, gy = self.stall.goal
-        goal = "the start" if self.stall.goal_stop >= len(self.plan["stops"]) else f"stop {self.stall.goal_stop + 1}"
-        others = [(math.dist((x, y), w.pose(i)[:2]), i) for i in self.ids if i != WET_ID]
+        gx, gy = stall.goal
+        goal = "the start" if stall.goal_stop >= len(self.tours[robot]["stops"]) else f"stop {stall.goal_stop + 1}"
+        others = [(math.dist((x, y), w.pose(i)[:2]), i) for i in self.ids if i != robot]
         near = f"; nearest robot {min(others)[1]} at {min(others)[0]:.2f} m" if others else ""
-        return (f"the round stalled: {WET_ID} made no progress for testbed.stall_s = {self.stall.stall_s:g} s, "
+        return (f"the round stalled: {robot} made no progress for testbed.stall_s = {stall.stall_s:g} s, "
                 f"stuck at ({x:.2f}, {y:.2f}) on its way to {goal} ({gx:.2f}, {gy:.2f}){near}")
 
     # --- ending --------------------------------------------------------------------------------
@@ -248,3 +262,12 @@ class PhysicsRound:
                 self.recorder.close()
         finally:
             self.world.close()
+
+
+def _route_of(tour: Mapping) -> tuple[list, list[float], list]:
+    """A tour's route polyline (its paths, or straight legs), its start and its anchors."""
+    anchors = [s["anchor"] for s in tour["stops"]]
+    start = list(tour["start"])
+    legs = tour.get("paths")
+    route = [start, *anchors, start] if not legs else [legs[0][0]] + [p for leg in legs for p in leg[1:]]
+    return route, start, anchors

@@ -23,11 +23,12 @@ from planner.fleet import FleetPlan
 from planner.floor import Obstacle
 from planner.plan import Plan
 from planner.problem import Problem
+from testbed.log.report import planned_mission_s, tours
 
 DPI = 120
 WEDGE_RADIUS_M = 1.2
 # Beams are told apart by colour; green and blue are taken by harvesters and anchors.
-ROBOT_COLOURS = ("tab:blue", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:cyan", "tab:olive")
+ROBOT_COLOURS = ("tab:blue", "tab:purple", "tab:orange", "tab:cyan", "tab:brown", "tab:olive", "tab:pink")
 BEAM_COLOURS = ("tab:orange", "tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 AXES_WIDTH_IN = 7.0
 # Where along a beam's sector its dwell label may go: fractions of the radius and of the half-width.
@@ -332,7 +333,7 @@ def plot_replay(log, entry: dict, path: str | Path, *, area_m: tuple[float, floa
     if energies and len(requirement):
         ratio = np.asarray(energies[-1][1]["energy_j"], float) / np.maximum(requirement, 1e-12)
     title = (f"{plan.get('scenario', '')}: mission {entry['mission_s']:.1f} s (planned "
-             f"{plan['predicted']['total_s']:.1f} s)" + ("" if entry["completed"] else " - INCOMPLETE"))
+             f"{planned_mission_s(plan):.1f} s)" + ("" if entry["completed"] else " - INCOMPLETE"))
     _draw_run(ax, area_m, harvesters, plan, trajectories, title, ratio, legend_outside=False, obstacles=obstacles)
     if energies:
         t = np.array([ts for ts, _ in energies])
@@ -360,14 +361,23 @@ def _draw_run(ax: plt.Axes, area_m: tuple[float, float], harvesters: np.ndarray,
     _arena(ax, area_m, obstacles)
     if title:
         ax.set_title(title, fontsize=10)
-    start = np.asarray(plan["start"], float)
-    anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
-    route = _route(start, anchors, plan.get("paths"))
-    ax.plot(route[:, 0], route[:, 1], linestyle="--", color="dimgrey", linewidth=1.2, zorder=3)
+    fleet = tours(plan)
+    # One WET robot keeps the single-robot colours; a fleet's robots each get one of their own.
+    colour = {robot: "tab:blue" if len(fleet) == 1 else ROBOT_COLOURS[n % len(ROBOT_COLOURS)]
+              for n, (robot, _) in enumerate(fleet)}
+    for robot, tour in fleet:
+        start = np.asarray(tour["start"], float)
+        anchors = np.array([s["anchor"] for s in tour["stops"]], float).reshape(-1, 2)
+        route = _route(start, anchors, tour.get("paths"))
+        ax.plot(route[:, 0], route[:, 1], linestyle="--", color="dimgrey", linewidth=1.2, zorder=3)
+        for s, (x, y) in enumerate(anchors, start=1):
+            ax.plot(x, y, marker="s", markersize=11, color=colour[robot], markeredgecolor="navy", alpha=0.6, zorder=7)
+            ax.text(x, y, str(s), fontsize=7, color="white", fontweight="bold", ha="center", va="center", zorder=8)
+        ax.plot(start[0], start[1], marker="*", markersize=15, color="black", zorder=8)
     for robot_id, poses in sorted(trajectories.items()):
         poses = np.asarray(poses, float).reshape(-1, 4)
-        if robot_id == "wet0":
-            ax.plot(poses[:, 1], poses[:, 2], color="tab:blue", linewidth=1.8, zorder=5)
+        if robot_id in colour:
+            ax.plot(poses[:, 1], poses[:, 2], color=colour[robot_id], linewidth=1.8, zorder=5)
         else:
             ax.plot(poses[:, 1], poses[:, 2], color="tab:red", linewidth=0.7, alpha=0.45, zorder=4)
     h = np.asarray(harvesters, float).reshape(-1, 2)
@@ -379,16 +389,13 @@ def _draw_run(ax: plt.Axes, area_m: tuple[float, float], harvesters: np.ndarray,
                    zorder=6)
         ax.scatter(h[~met, 0], h[~met, 1], s=40, color="white", edgecolor="tab:red", linewidth=1.5,
                    marker="X", zorder=6)
-    for s, (x, y) in enumerate(anchors, start=1):
-        ax.plot(x, y, marker="s", markersize=11, color="tab:blue", markeredgecolor="navy", alpha=0.6, zorder=7)
-        ax.text(x, y, str(s), fontsize=7, color="white", fontweight="bold", ha="center", va="center", zorder=8)
-    ax.plot(start[0], start[1], marker="*", markersize=15, color="black", zorder=8)
     handles = [
         Line2D([], [], color="black", linewidth=2.0, label="walls"),
         Line2D([], [], linestyle="", marker="o", color="tab:green", label="harvester (requirement met)"),
         Line2D([], [], linestyle="", marker="s", color="tab:blue", alpha=0.6, label="planned anchor"),
         Line2D([], [], linestyle="--", color="dimgrey", label="planned route"),
-        Line2D([], [], color="tab:blue", linewidth=1.8, label="driven: WET robot"),
+        *[Line2D([], [], color=c, linewidth=1.8, label=f"driven: {'WET robot' if len(fleet) == 1 else robot}")
+          for robot, c in colour.items()],
         Line2D([], [], color="tab:red", alpha=0.45, label="driven: other robots"),
         Line2D([], [], linestyle="", marker="*", markersize=12, color="black", label="start"),
     ]

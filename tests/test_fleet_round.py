@@ -1,0 +1,63 @@
+"""A fleet's round in the testbed: every WET robot drives its own tour, together they satisfy every
+harvester, they never touch, and the log tells each robot's story."""
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+from conftest import SCHEMAS, small_scenario
+
+from planner.fleet import plan_fleet
+from testbed.config.scenario import scenario_from_dict
+from testbed.experiments.round import execute_round
+from testbed.log.reader import read_log
+from testbed.log.replay import record_from_log
+
+pytestmark = pytest.mark.e2e
+
+STARTS = [[0.5, 0.5], [4.5, 4.5]]
+
+
+@pytest.fixture(scope="module")
+def fleet_round(tmp_path_factory):
+    """One centralized round of a two-robot joint plan on the small floor with two noncooperative robots."""
+    scenario = scenario_from_dict(small_scenario("fleet", noncooperative=2, wet_robot={"starts": STARTS}))
+    plan = plan_fleet(scenario.problem(), np.array(STARTS), "joint")
+    log = tmp_path_factory.mktemp("fleet") / "fleet.mcap"
+    record = execute_round(scenario, plan, mode="centralized", seed=3, log_path=str(log), show_progress=False)
+    return scenario, plan, record, log
+
+
+def test_a_fleet_satisfies_every_harvester_without_touching(fleet_round, report_validator):
+    scenario, plan, record, _ = fleet_round
+    assert record.completed, record.fault
+    assert all(record.satisfied)
+    assert record.collisions["wet_robot"] == 0
+    entry = record.to_json()
+    report_validator.validate({"format": "wetbed.report/1", "scenario": "fleet", "mode": "centralized", "seed": 3,
+                               "rounds": [entry]})
+    robots = {r["id"]: r for r in entry["robots"]}
+    assert set(robots) == {"wet0", "wet1"}
+    assert entry["mission_s"] == pytest.approx(max(r["mission_s"] for r in robots.values()))
+    assert all(len(tour.anchors) for tour in plan.tours)  # both robots have work on this floor
+    for robot, tour in zip(("wet0", "wet1"), plan.tours, strict=True):
+        # Each robot drove every leg of its own tour, and only those.
+        assert len(robots[robot]["legs"]) == len(tour.anchors) + 1
+        assert robots[robot]["legs"][0]["from"] == list(tour.start)
+        assert all(leg["robot"] == robot for leg in robots[robot]["legs"])
+    assert sum(len(r["legs"]) for r in robots.values()) == len(entry["legs"])
+
+
+def test_the_fleets_log_holds_plan2_and_each_robots_steps(fleet_round):
+    scenario, plan, record, log = fleet_round
+    read = read_log(log)
+    logged = read.topic("/plan")[0][1]
+    jsonschema.Draft202012Validator(json.loads((SCHEMAS / "wetbed.plan2.json").read_text())).validate(logged)
+    assert logged["predicted"]["makespan_s"] == pytest.approx(plan.makespan_s)
+    steps = [m for _, m in read.topic("/round") if m["event"] in ("arrive", "dwell_start", "dwell_end")]
+    assert {m["robot"] for m in steps} == {"wet0", "wet1"}
+    homes = {m["robot"] for m in steps if m["event"] == "arrive" and m["stop"] is None}
+    assert homes == {"wet0", "wet1"}
+    assert {"wet0", "wet1"} <= set(read.robot_ids())
+    assert {e.robot for e in record_from_log(read).events if e.kind == "dwell_start"} == {"wet0", "wet1"}
