@@ -124,3 +124,23 @@ def test_a_malformed_fleet_plan_is_named(small, fleets, change, field):
     change(data)
     with pytest.raises(BadInputError, match=field.replace("[", r"\[").replace("]", r"\]")):
         fleet_from_json(data, beams=small.energy.codebook.size)
+
+
+def test_fleet_starts_keep_the_given_ones_and_spread_the_rest_along_the_walls(paper20):
+    from testbed.config.starts import START_GAP_M, NoRoom, fleet_starts
+
+    h = paper20.harvester_array()
+    starts = fleet_starts(paper20.area.size_m, [(0.5, 0.5)], 4, h)
+    assert starts[0] == (0.5, 0.5) and len(starts) == 4
+    assert starts == fleet_starts(paper20.area.size_m, [(0.5, 0.5)], 4, h)
+    points = np.array(starts)
+    w, ht = paper20.area.size_m
+    for x, y in points[1:]:  # on the border START_GAP_M in from the walls
+        assert min(abs(x - START_GAP_M), abs(x - (w - START_GAP_M)), abs(y - START_GAP_M),
+                   abs(y - (ht - START_GAP_M))) < 1e-9
+        assert np.min(np.linalg.norm(h - (x, y), axis=1)) > START_GAP_M
+    gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)[np.triu_indices(4, 1)]
+    assert gaps.min() > 2 * START_GAP_M
+    assert fleet_starts(paper20.area.size_m, starts, 2, h) == starts[:2]
+    with pytest.raises(NoRoom):
+        fleet_starts((2.0, 2.0), [(0.5, 0.5)], 3, np.zeros((0, 2)))

@@ -84,3 +84,32 @@ def noncooperative_starts(size_m: Sequence[float], wet_starts: Sequence[Sequence
         taken.append(p)
         starts.append((float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi))))
     return starts
+
+
+def fleet_starts(size_m: Sequence[float], given: Sequence[Sequence[float]], count: int, harvesters: np.ndarray,
+                 obstacles: Sequence[Obstacle] = (), step_m: float = 0.1) -> list[tuple[float, float]]:
+    """`count` WET robots' starts: the first `count` given ones, and where fewer are given, more spread
+    along the walls (START_GAP_M in from them): each the point of that inner border farthest from the
+    starts chosen so far, clear of harvesters and obstacles as a noncooperative robot's start is.
+    Deterministic: the same floor gives the same starts. NoRoom if the border holds no more."""
+    chosen = [(float(x), float(y)) for x, y in list(given)[:count]]
+    border = _border(size_m, START_GAP_M, step_m)
+    harvesters = np.asarray(harvesters, float).reshape(-1, 2)
+    while len(chosen) < count:
+        taken = np.array(chosen, float).reshape(-1, 2)
+        ok = _clear(border, harvesters, taken, obstacles)
+        if not ok.any():
+            raise NoRoom(len(chosen))
+        gap = np.min(np.linalg.norm(border[:, None, :] - taken[None, :, :], axis=-1), axis=1, initial=np.inf)
+        best = int(np.argmax(np.where(ok, gap, -np.inf)))
+        chosen.append((round(float(border[best, 0]), 3), round(float(border[best, 1]), 3)))
+    return chosen
+
+
+def _border(size_m: Sequence[float], inset: float, step_m: float) -> np.ndarray:
+    """Points every `step_m` along the rectangle `inset` in from the walls, counter-clockwise from (inset, inset)."""
+    w, h = float(size_m[0]) - inset, float(size_m[1]) - inset
+    corners = np.array([[inset, inset], [w, inset], [w, h], [inset, h], [inset, inset]])
+    points = [np.linspace(a, b, max(2, math.ceil(np.linalg.norm(b - a) / step_m)), endpoint=False)
+              for a, b in zip(corners[:-1], corners[1:], strict=True)]
+    return np.vstack(points)

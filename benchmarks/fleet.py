@@ -1,0 +1,140 @@
+"""Fleets: makespan and energy spent against the number of WET robots, joint fleet planning against the
+split baseline.
+
+For each scenario (paper20, the warehouse, the large floor) and fleet size N (1 to 4; the scenario's
+start and, beyond it, starts spread along the walls: testbed.config.starts.fleet_starts), the joint
+fleet plan and the split baseline (one balanced k-means region of harvesters per robot, each planned
+alone with the joint scheme). The perfect case (`--parts plans`): the plans' makespan, energy spent
+(motion power times every robot's mission, the paper's accounting) and planning time. Rounds
+(`--parts rounds`, centralized mode, `--seeds` seeds): the same measured.
+
+Run from the repository root:
+    .venv/bin/python -m benchmarks.fleet [--parts plans rounds] [--scenarios paper20 warehouse large]
+        [--robots 1 2 3 4] [--seeds 3] [--rows fleet.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.rows import add_rows_option, load_rows, save_rows
+from planner.fleet import FleetPlan, plan_fleet
+from testbed.config.scenario import Scenario, load
+from testbed.config.starts import fleet_starts
+from testbed.experiments.round import execute_round
+
+ROOT = Path(__file__).resolve().parents[1]
+SCHEMES = ("joint", "split")
+
+
+def fleet_scenario(name: str, robots: int) -> Scenario:
+    """A library scenario with `robots` WET robots: its start, then starts spread along the walls."""
+    s = load(ROOT / "scenarios" / f"{name}.toml")
+    starts = fleet_starts(s.area.size_m, s.wet_robot.homes, robots, s.harvester_array(), s.obstacle_bodies())
+    return dataclasses.replace(s, wet_robot=dataclasses.replace(s.wet_robot, start=None, starts=tuple(starts)))
+
+
+def fleet_plan(s: Scenario, scheme: str) -> FleetPlan:
+    """The fleet plan of one scheme (one robot: its joint plan, either way)."""
+    problem = s.problem()
+    problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=2))
+    return plan_fleet(problem, np.array(s.wet_robot.homes, float), scheme)
+
+
+def plan_row(name: str, robots: int, scheme: str) -> dict:
+    """One perfect-case row: the plan's makespan, energy spent and planning time."""
+    s = fleet_scenario(name, robots)
+    t0 = time.perf_counter()
+    plan = fleet_plan(s, scheme)
+    return {"part": "plans", "scenario": name, "robots": robots, "scheme": scheme, "makespan_s": plan.makespan_s,
+            "spent_j": s.wet_robot.motion_power_w * sum(t.total_s for t in plan.tours),
+            "stops": [len(t.anchors) for t in plan.tours], "solve_s": time.perf_counter() - t0,
+            "starts": [list(p) for p in s.wet_robot.homes]}
+
+
+def round_row(name: str, robots: int, scheme: str, seed: int) -> dict:
+    """One centralized round of the scheme's fleet plan: makespan, energy spent, harvesters, contacts."""
+    s = fleet_scenario(name, robots)
+    s = dataclasses.replace(s, seed=seed)
+    plan = fleet_plan(s, scheme)
+    with tempfile.TemporaryDirectory() as tmp:
+        record = execute_round(s, plan, mode="centralized", seed=seed, log_path=str(Path(tmp) / "r.mcap"),
+                               show_progress=False)
+    entry = record.to_json()
+    missions = [r["mission_s"] for r in entry.get("robots", [{"mission_s": entry["mission_s"]}])]
+    return {"part": "rounds", "scenario": name, "robots": robots, "scheme": scheme, "seed": seed,
+            "mode": "centralized", "planned_s": plan.makespan_s, "makespan_s": record.mission_s,
+            "spent_j": s.wet_robot.motion_power_w * sum(missions), "completed": record.completed,
+            "fault": record.fault, "satisfied": int(sum(record.satisfied)), "harvesters": len(record.satisfied),
+            "wet_collisions": int(record.collisions["wet_robot"]), "rtf": record.realtime_factor}
+
+
+def _key(row: dict) -> tuple:
+    return (row["part"], row["scenario"], row["robots"], row["scheme"], row.get("seed"))
+
+
+def table(rows: list[dict]) -> None:
+    """Makespan and energy against fleet size, joint against split, and against one robot."""
+    for part in ("plans", "rounds"):
+        mine = [r for r in rows if r["part"] == part]
+        if not mine:
+            continue
+        print(f"\n{part}: makespan s, energy spent J (means over seeds), vs 1 robot, joint vs split")
+        print(f"{'scenario':>10} {'N':>2} {'joint s':>9} {'split s':>9} {'joint J':>8} {'split J':>8} "
+              f"{'vs N=1':>7} {'j vs s':>7}" + ("  all sat." if part == "rounds" else "  solve s"))
+        for name in dict.fromkeys(r["scenario"] for r in mine):
+            one = [r["makespan_s"] for r in mine if r["scenario"] == name and r["robots"] == 1]
+            for n in sorted({r["robots"] for r in mine if r["scenario"] == name}):
+                got = {s: [r for r in mine if r["scenario"] == name and r["robots"] == n and r["scheme"] == s]
+                       for s in SCHEMES}
+                if not all(got.values()):
+                    continue
+                mean = {s: statistics.mean(r["makespan_s"] for r in g) for s, g in got.items()}
+                spent = {s: statistics.mean(r["spent_j"] for r in g) for s, g in got.items()}
+                base = statistics.mean(one) if one else float("nan")
+                tail = (f"  {sum(r['satisfied'] == r['harvesters'] and r['completed'] for r in got['joint'])}"
+                        f"/{len(got['joint'])}" if part == "rounds"
+                        else f"  {statistics.mean(r['solve_s'] for r in got['joint']):7.1f}")
+                print(f"{name:>10} {n:>2} {mean['joint']:>9.1f} {mean['split']:>9.1f} {spent['joint']:>8.0f} "
+                      f"{spent['split']:>8.0f} {mean['joint'] / base - 1:>+7.1%} "
+                      f"{mean['joint'] / mean['split'] - 1:>+7.1%}" + tail)
+
+
+def main() -> None:
+    """Run what --rows does not hold yet, then print the tables."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--parts", nargs="+", default=["plans"], choices=["plans", "rounds"])
+    parser.add_argument("--scenarios", nargs="+", default=["paper20", "warehouse", "large"])
+    parser.add_argument("--robots", nargs="+", type=int, default=[1, 2, 3, 4])
+    parser.add_argument("--seeds", type=int, default=3, help="rounds: seeds 1..N")
+    add_rows_option(parser)
+    args = parser.parse_args()
+    print(f"machine: {platform.machine()}, cpu, python {platform.python_version()}")
+    rows = load_rows(args.rows)
+    done = {_key(r) for r in rows}
+    for part in args.parts:
+        for name in args.scenarios:
+            for n in args.robots:
+                for scheme in SCHEMES:
+                    for seed in ([None] if part == "plans" else range(1, args.seeds + 1)):
+                        key = (part, name, n, scheme, seed)
+                        if key in done:
+                            continue
+                        row = plan_row(name, n, scheme) if part == "plans" else round_row(name, n, scheme, seed)
+                        rows.append(row)
+                        save_rows(args.rows, rows)
+                        print(f"{part} {name} N={n} {scheme}" + (f" seed {seed}" if seed else "")
+                              + f": {row['makespan_s']:.1f} s", flush=True)
+    table(rows)
+
+
+if __name__ == "__main__":
+    main()
