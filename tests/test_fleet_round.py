@@ -61,3 +61,27 @@ def test_the_fleets_log_holds_plan2_and_each_robots_steps(fleet_round):
     assert homes == {"wet0", "wet1"}
     assert {"wet0", "wet1"} <= set(read.robot_ids())
     assert {e.robot for e in record_from_log(read).events if e.kind == "dwell_start"} == {"wet0", "wet1"}
+
+
+def test_a_fleet_under_closed_loop_charging_satisfies_what_open_loop_leaves_short(tmp_path):
+    # The world's harvesters yield a quarter of what the planner believes: the fleet's open-loop round
+    # leaves harvesters short; closed-loop, one robot at a time takes the re-plan of what is missing.
+    weak = small_scenario("weak-fleet", noncooperative=0, wet_robot={"starts": STARTS},
+                          world={"harvester_model": {"p_max_w": 1.2e-3}})
+    opened = scenario_from_dict(weak)
+    plan = plan_fleet(opened.problem(), np.array(STARTS), "joint")
+    record = execute_round(opened, plan, mode="centralized", seed=1, log_path=None, show_progress=False)
+    assert record.completed and not all(record.satisfied)
+    closed = scenario_from_dict(weak | {"wet_robot": {"starts": STARTS, "charging": "closed-loop"}})
+    log = tmp_path / "closed.mcap"
+    record = execute_round(closed, plan, mode="centralized", seed=1, log_path=str(log), show_progress=False)
+    assert record.completed and all(record.satisfied), record.energy_j
+    assert record.replans is not None and record.replans >= 1
+    # Every re-plan is some robot's: its stops are numbered on from that robot's tour, and it ends at
+    # that robot's start.
+    read = read_log(log)
+    replans = [m for _, m in read.topic("/plan")[1:]]
+    assert len(replans) == record.replans
+    assert all(tuple(p["end"]) in {tuple(s) for s in STARTS} for p in replans)
+    entry = record.to_json()
+    assert entry["mission_s"] == pytest.approx(max(r["mission_s"] for r in entry["robots"]))

@@ -77,9 +77,11 @@ def orca_params(scenario: Scenario, robot_id: str) -> OrcaParams:
     return OrcaParams(max_speed_mps=top)
 
 
-def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> dict[str, Any]:
+def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int,
+                 shared: Sequence[int] = ()) -> dict[str, Any]:
     """The keyword arguments a robot's agent class is constructed with: the built-in one's or a plug-in's.
-    A WET robot's `plan` is its own (a fleet's: its tour)."""
+    A WET robot's `plan` is its own (a fleet's: its tour); `shared`, the harvesters a fleet's other
+    robots also charge (see wet_stops)."""
     floor = floor_of(scenario)
     period = 1.0 / scenario.testbed.control_hz
     if is_wet(robot_id):
@@ -92,7 +94,7 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> di
         config = WetConfig(arrival_tolerance_m=scenario.testbed.arrival_tolerance_m,
                            orca=orca_params(scenario, robot_id), control_period_s=period)
         closed = scenario.wet_robot.charging == "closed-loop"
-        kwargs = {"stops": wet_stops(scenario, plan),
+        kwargs = {"stops": wet_stops(scenario, plan, shared=shared),
                   "start": tuple(scenario.wet_robot.homes[wet_ids(scenario).index(robot_id)]), "floor": floor, "config": config,
                   "responsibility": responsibility, "robot_id": robot_id,
                   "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
@@ -148,10 +150,12 @@ def check_agent_classes(scenario: Scenario) -> None:
         agent_class(scenario, robot_id)
 
 
-def wet_stops(scenario: Scenario, plan: Plan, need_j: np.ndarray | None = None) -> tuple:
+def wet_stops(scenario: Scenario, plan: Plan, need_j: np.ndarray | None = None, shared: Sequence[int] = ()) -> tuple:
     """The WET agent's stops for a plan; under closed-loop charging with each dwell's harvesters (the
     planner's energy model: whom each dwell is planned to charge, and for whom it is the last), against
-    what each harvester needs from the plan (`need_j`; default its requirement)."""
+    what each harvester needs from the plan (`need_j`; default its requirement). A harvester in
+    `shared` (a fleet's other robots charge it too) is never one a dwell finishes: the robot does not
+    hold for energy another robot is to bring."""
     beams = scenario.transmitter.codebook.sectors_deg
     if scenario.wet_robot.charging != "closed-loop" or not len(plan.anchors):
         return stops_from_plan(plan, beams)
@@ -159,7 +163,11 @@ def wet_stops(scenario: Scenario, plan: Plan, need_j: np.ndarray | None = None) 
     planning = replace(energy, codebook=energy.codebook.narrowed(scenario.planner.beam_margin_deg))
     table = planning.power_table(scenario.harvester_array(), plan.anchors) * plan.dwell_s[None]
     need = scenario.harvesters.requirement_j if need_j is None else need_j
-    return stops_from_plan(plan, beams, dwell_roles(table, need))
+    roles = dwell_roles(table, need)
+    if shared:
+        others = set(shared)
+        roles = [[(serves, tuple(k for k in finishes if k not in others)) for serves, finishes in stop] for stop in roles]
+    return stops_from_plan(plan, beams, roles)
 
 
 def missing_j(scenario: Scenario, energy_j: Sequence[float]) -> np.ndarray:
@@ -168,6 +176,14 @@ def missing_j(scenario: Scenario, energy_j: Sequence[float]) -> np.ndarray:
     return np.maximum(need - np.asarray(energy_j, float), 0.0)
 
 
-def make_agent(scenario: Scenario, plan: Plan, robot_id: str, seed: int) -> Agent:
+def make_agent(scenario: Scenario, plan: Plan, robot_id: str, seed: int, shared: Sequence[int] = ()) -> Agent:
     """The agent object for one robot: the same object in centralized and distributed mode."""
-    return agent_class(scenario, robot_id)(**agent_kwargs(scenario, plan, robot_id, seed))
+    return agent_class(scenario, robot_id)(**agent_kwargs(scenario, plan, robot_id, seed, shared))
+
+
+def shared_harvesters(tours: Sequence[Plan], robot: int) -> tuple[int, ...]:
+    """The harvesters a fleet's other robots' tours plan to charge (more than a millionth of a joule)."""
+    others = [t.energy_j for i, t in enumerate(tours) if i != robot and len(t.anchors)]
+    if not others:
+        return ()
+    return tuple(int(k) for k in np.nonzero(np.sum(others, axis=0) > 1e-6)[0])

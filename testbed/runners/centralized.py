@@ -10,7 +10,7 @@ from agents.interface import Agent
 from agents.wet import home_via
 from planner.fleet import FleetPlan
 from planner.plan import Plan
-from testbed.config.roster import WET_ID, make_agent, missing_j, wet_ids, wet_stops
+from testbed.config.roster import WET_ID, make_agent, missing_j, shared_harvesters, wet_ids, wet_stops
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
 from testbed.runners.replanner import replan
@@ -27,10 +27,12 @@ def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
                            gui=gui)
     physics.processes = (("centralized", os.getpid()),)
     own = dict(zip(wet_ids(scenario), plan.tours, strict=True)) if isinstance(plan, FleetPlan) else {WET_ID: plan}
+    shared = {i: shared_harvesters(list(own.values()), n) for n, i in enumerate(own)}
     try:
         # A noncooperative robot's agent is built with wet0's plan, which it ignores.
-        agents = {i: make_agent(scenario, own.get(i, own[WET_ID]), i, seed) for i in physics.ids}
+        agents = {i: make_agent(scenario, own.get(i, own[WET_ID]), i, seed, shared.get(i, ())) for i in physics.ids}
         wets = {i: agents[i] for i in own}
+        replanning: list[str] = []  # the WET robot driving a re-plan now (one at a time)
         every = max(1, physics.world.physics_hz // scenario.testbed.control_hz)
         limit = scenario.testbed.max_round_s
         while True:
@@ -46,7 +48,9 @@ def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
                     physics.command(i, agent.step(observations[i], t))
                 for i, wet in wets.items():
                     physics.agent_events(wet.drain_events(), robot=i)
-                    _answer_replan(scenario, physics, wet, i, seed)
+                    _answer_replan(scenario, physics, wet, i, seed, replanning)
+                    if replanning == [i] and wet.done:
+                        replanning.clear()
                 if progress is not None:
                     progress(t)
                 if all(wet.done for wet in wets.values()):
@@ -63,13 +67,18 @@ def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
         physics.close()
 
 
-def _answer_replan(scenario: Scenario, physics: PhysicsRound, wet: Agent, robot: str, seed: int) -> None:
-    """Closed loop: the round's planner answers a WET robot's request for a new plan at once (the robot
-    that asks takes the new plan); simulated time waits for it."""
+def _answer_replan(scenario: Scenario, physics: PhysicsRound, wet: Agent, robot: str, seed: int,
+                   replanning: list[str]) -> None:
+    """Closed loop: the round's planner answers a WET robot's request for a new plan at once; simulated
+    time waits for it. In a fleet one robot drives a re-plan at a time: the first to ask takes it, and
+    another asking meanwhile is told to go home (the re-plan covers all that is missing)."""
     if (request := getattr(wet, "replan_request", None)) is None:
         return
-    new = replan(scenario, request, seed + physics.replans + 1)
+    busy = bool(replanning) and replanning != [robot]
+    home = scenario.wet_robot.homes[wet_ids(scenario).index(robot)]
+    new = None if busy else replan(scenario, request, seed + physics.replans + 1, home=home)
     if new is not None:
         physics.replanned(new, robot)
+        replanning[:] = [robot]
     wet.replanned(wet_stops(scenario, new, missing_j(scenario, request.energy_j))  # type: ignore[attr-defined]
                   if new is not None else (), home_via(new) if new is not None else ())

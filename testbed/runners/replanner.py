@@ -18,9 +18,11 @@ from testbed.config.roster import missing_j
 from testbed.config.scenario import Scenario
 
 
-def replan(scenario: Scenario, request: ReplanRequest, seed: int) -> Plan | None:
-    """A joint plan (a `wetbed.plan/1` with `end`) from the robot's position to home for each harvester's
-    missing energy (requirement less its latest report); None when none is missing."""
+def replan(scenario: Scenario, request: ReplanRequest, seed: int,
+           home: tuple[float, float] | None = None) -> Plan | None:
+    """A joint plan (a `wetbed.plan/1` with `end`) from the robot's position to home (its start: `home`,
+    wet0's by default) for each harvester's missing energy (requirement less its latest report); None
+    when none is missing."""
     base = scenario.problem()
     missing = missing_j(scenario, request.energy_j)
     short = np.nonzero(missing > 1e-12)[0]
@@ -29,7 +31,8 @@ def replan(scenario: Scenario, request: ReplanRequest, seed: int) -> Plan | None
     start = np.asarray(request.position, float)
     # The workers of a sweep or of the CLI plan rounds; a re-plan is small and runs where it is asked.
     budget = dataclasses.replace(base.budget, workers=1)
-    whole = dataclasses.replace(base, start=start, end=base.home, budget=budget, seed=seed)
+    end = base.home if home is None else np.asarray(home, float)
+    whole = dataclasses.replace(base, start=start, end=end, budget=budget, seed=seed)
     part = dataclasses.replace(whole, harvesters=base.harvesters[short], requirement_j=missing[short])
     plan = plan_scheme("joint", part, seed=seed)
     # The same stops and dwell as a plan of the whole floor: energies for every harvester, scenario order.
