@@ -28,7 +28,6 @@ import numpy as np
 from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.fleet import FleetPlan, plan_fleet
 from testbed.config.scenario import Scenario, load
-from testbed.config.starts import fleet_starts
 from testbed.experiments.round import execute_round
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,9 +36,7 @@ SCHEMES = ("joint", "split")
 
 def fleet_scenario(name: str, robots: int) -> Scenario:
     """A library scenario with `robots` WET robots: its start, then starts spread along the walls."""
-    s = load(ROOT / "scenarios" / f"{name}.toml")
-    starts = fleet_starts(s.area.size_m, s.wet_robot.homes, robots, s.harvester_array(), s.obstacle_bodies())
-    return dataclasses.replace(s, wet_robot=dataclasses.replace(s.wet_robot, start=None, starts=tuple(starts)))
+    return load(ROOT / "scenarios" / f"{name}.toml").with_fleet(robots)
 
 
 def fleet_plan(s: Scenario, scheme: str) -> FleetPlan:

@@ -337,3 +337,19 @@ def test_run_of_a_fleet_in_centralized_mode(tmp_path, report_validator):
     assert [r["id"] for r in document["rounds"][0]["robots"]] == ["wet0", "wet1"]
     replayed = run("replay", str(log))
     assert replayed.returncode == 0 and "wet1:1" in replayed.stdout, replayed.stderr
+
+
+def test_compare_by_fleet_size(small, tmp_path):
+    out = tmp_path / "cmp"
+    res = run("compare", str(small), "--fleet", "1,2", "--modes", "perfect", "--seeds", "1", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "makespan by fleet size" in res.stdout
+    schemes = json.loads((out / "compare.json").read_text())["schemes"]
+    assert list(schemes) == ["joint x1", "joint x2", "split x1", "split x2"]
+    one, two = (schemes[f"joint x{n}"]["perfect"]["mission_s"]["mean"] for n in (1, 2))
+    assert two < one and schemes["joint x2"]["perfect"]["mission_s"]["mean"] <= schemes["split x2"]["perfect"][
+        "mission_s"]["mean"] + 1e-9
+    assert (out / "compare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for bad in (["--fleet", "0"], ["--fleet", "2", "--modes", "distributed"], ["--fleet", "2", "--schemes", "uav"]):
+        refused = run("compare", str(small), *bad, "--out", str(out))
+        assert refused.returncode == 2 and "--fleet" in refused.stderr, (bad, refused.stderr)

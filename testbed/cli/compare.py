@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 COMPARE_MODES = ("perfect", "centralized", "distributed")
 # testbed.experiments.compare.ROWS, written out so that parsing the command line imports no planner.
 ROWS = ("fixed", "visit-each", "sequential", "joint", "joint+hil", "exact", "uav")
+FLEET_ROWS = ("joint", "split")  # testbed.experiments.compare.FLEET_ROWS
 DESCRIPTION = ("Compare fixed, visit-each, sequential, joint, joint with HIL, exact (small instances) and the "
                "UAV (or the schemes of --schemes): in the perfect case (the plan's prediction), in centralized "
                "and in distributed mode (the UAV in the perfect case only); mission time mean and spread over "
@@ -46,6 +47,10 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
                         help=f"the rows, in order (default {','.join(ROWS)}): these, or any scheme "
                              f"`wetbed plan` takes (installed or plug-in)")
     parser.add_argument("--hil-rounds", type=int, default=2, help="HIL rounds for joint+hil (default 2)")
+    parser.add_argument("--fleet", metavar="N,...",
+                        help="compare fleet sizes instead: makespan and energy spent for N WET robots each (the "
+                             "scenario's starts first, then starts spread along the walls), joint fleet planning "
+                             "against the split baseline (or --schemes); perfect and centralized modes")
     return parser
 
 
@@ -56,21 +61,33 @@ def handle(args: argparse.Namespace) -> int:
     from testbed.viz.figures import plot_compare
 
     modes, schemes = _checked(args)
+    fleet = _fleet_sizes(args.fleet)
     scenario = load(args.scenario)
-    check_one_wet_robot(scenario, "compare")
-    if modes != ["perfect"]:
+    if fleet:
+        schemes = schemes if args.schemes != ",".join(ROWS) else list(FLEET_ROWS)
+        if unfit := [s for s in schemes if s in ("joint+hil", "uav", "exact")]:
+            raise BadInputError(f"--fleet compares fleet schemes (joint, split, single) or a scheme each robot "
+                                f"plans its region with; not {', '.join(unfit)}")
+        if "distributed" in modes:
+            raise BadInputError("--fleet runs in perfect and centralized modes so far: give --modes perfect,centralized")
+        for n in fleet:
+            check_floor(scenario.with_fleet(n), range(1, args.seeds + 1))
+    else:
+        check_one_wet_robot(scenario, "compare")
+    if modes != ["perfect"] and not fleet:
         check_floor(scenario, range(1, args.seeds + 1))
     out = Path(args.out or f"out/{scenario.name}-compare")
     out.mkdir(parents=True, exist_ok=True)
     with interruptible("comparison interrupted"):
         outcomes = compare(scenario, seeds=args.seeds, modes=modes, out_dir=out, hil_rounds=args.hil_rounds,
-                           speed=args.speed, progress=_progress, schemes=schemes)
+                           speed=args.speed, progress=_progress, schemes=schemes, fleet=fleet)
     summary = summarise(outcomes)
-    print(f"\n{scenario.name}: mission time (mean ± spread over {_seeds(args.seeds)}) and energy spent")
+    what = "makespan by fleet size" if fleet else "mission time"
+    print(f"\n{scenario.name}: {what} (mean ± spread over {_seeds(args.seeds)}) and energy spent")
     print(table_text(summary, modes))
     write_json(out / "compare.json", {"scenario": scenario.name, "seeds": args.seeds, "modes": modes,
                                       "schemes": summary})
-    plot_compare(summary, modes, out / "compare.png", title=f"{scenario.name}: mission time by scheme "
+    plot_compare(summary, modes, out / "compare.png", title=f"{scenario.name}: {what} by scheme "
                                                              f"({_seeds(args.seeds)})")
     print(f"table in {out / 'compare.json'}, chart in {out / 'compare.png'}, logs in {out / 'logs'}")
     return EXIT_OK
@@ -93,10 +110,23 @@ def _checked(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     return modes, schemes
 
 
+def _fleet_sizes(text: str | None) -> list[int]:
+    """--fleet N,... as a list of sizes (none without the flag), or a BadInputError."""
+    if text is None:
+        return []
+    try:
+        sizes = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        sizes = []
+    if not sizes or min(sizes) < 1:
+        raise BadInputError(f"--fleet takes fleet sizes of at least 1, as 1,2,3,4; got {text!r}")
+    return list(dict.fromkeys(sizes))
+
+
 def _progress(outcome: Outcome, done: int, total: int) -> None:
     j = outcome.job
     value = "-" if outcome.mission_s is None else f"{outcome.mission_s:.1f} s"
-    print(f"  [{done:>3}/{total}] {j.scheme:<11} {j.mode:<11} seed {j.seed}: {value} {outcome.note}", flush=True)
+    print(f"  [{done:>3}/{total}] {j.label:<11} {j.mode:<11} seed {j.seed}: {value} {outcome.note}", flush=True)
 
 
 def _seeds(n: int) -> str:

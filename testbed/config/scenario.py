@@ -47,7 +47,7 @@ from planner.radio import (
     nlos_pathloss_1m_db,
 )
 from testbed.config.bodies import HARVESTER_RADIUS_M, ROBOT_RADIUS_M
-from testbed.config.starts import START_GAP_M, NoRoom, noncooperative_starts
+from testbed.config.starts import START_GAP_M, NoRoom, fleet_starts, noncooperative_starts
 
 Point = tuple[float, float]
 
@@ -613,6 +613,13 @@ class Scenario:
         floor the obstacles leave free."""
         free = self.area.size_m[0] * self.area.size_m[1] - sum(body.area_m2() for body in self.obstacle_bodies())
         return traffic_fraction(self.noncooperative.count, max(free, 1.0))
+
+    def with_fleet(self, robots: int) -> Scenario:
+        """This scenario with `robots` WET robots: the first of its starts, and where it has fewer, more
+        spread along the walls (testbed.config.starts.fleet_starts); NoRoom if the walls hold no more."""
+        starts = fleet_starts(self.area.size_m, self.wet_robot.homes, robots, self.harvester_array(),
+                              self.obstacle_bodies())
+        return replace(self, wet_robot=replace(self.wet_robot, start=None, starts=tuple(starts)))
 
     def harvester_array(self) -> np.ndarray:
         """Harvester positions, shape (K, 2)."""

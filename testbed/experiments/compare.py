@@ -23,6 +23,7 @@ from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario, loads
 
 ROWS = ("fixed", "visit-each", "sequential", "joint", "joint+hil", "exact", "uav")
+FLEET_ROWS = ("joint", "split")  # a fleet comparison's schemes: planned together, or region by region
 MODES = ("perfect", "centralized", "distributed")
 EXACT_MAX_HARVESTERS = 30  # the MILP is tried up to this size, with EXACT_LIMIT_S
 EXACT_LIMIT_S = 60.0
@@ -30,11 +31,17 @@ EXACT_LIMIT_S = 60.0
 
 @dataclass(frozen=True)
 class Job:
-    """One cell sample: a scheme, a mode and a seed."""
+    """One cell sample: a scheme, a mode and a seed; for a fleet comparison, the fleet's size."""
 
     scheme: str
     mode: str
     seed: int
+    robots: int = 0  # 0: the scenario's own WET robot(s); N: a fleet of N (Scenario.with_fleet)
+
+    @property
+    def label(self) -> str:
+        """The row the job belongs to: its scheme, and a fleet's size."""
+        return self.scheme if not self.robots else f"{self.scheme} x{self.robots}"
 
 
 @dataclass(frozen=True)
@@ -64,6 +71,13 @@ def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str], schemes: Sequ
     return out
 
 
+def fleet_jobs(seeds: int, modes: Sequence[str], sizes: Sequence[int],
+               schemes: Sequence[str] = FLEET_ROWS) -> list[Job]:
+    """Every (scheme, fleet size, mode, seed) of a fleet comparison, by scheme then size."""
+    return [Job(scheme, mode, seed, n) for scheme in schemes for n in sizes for mode in modes
+            for seed in range(1, seeds + 1)]
+
+
 def run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int, speed: float) -> Outcome:
     """Execute one job (in a worker process or in this one); a distributed round whose processes
     did not come up is tried once more, then reported as not run."""
@@ -82,6 +96,8 @@ def run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_
 def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int,
              speed: float) -> Outcome:
     scenario = loads(scenario_text, scenario_file)
+    if job.robots:
+        return _run_fleet_job(scenario.with_fleet(job.robots), job, log_dir, speed)
     problem = dataclasses.replace(scenario.problem(), seed=job.seed)
     power = scenario.uav.power_w if job.scheme == "uav" else scenario.wet_robot.motion_power_w
     log = str(Path(log_dir) / f"{job.scheme}-{job.mode}-seed{job.seed}.mcap")
@@ -119,6 +135,36 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
     return _measured(job, record, power)
 
 
+def _run_fleet_job(scenario: Scenario, job: Job, log_dir: str, speed: float) -> Outcome:
+    """One fleet job: the fleet plan's makespan (perfect) or a round's; energy is motion power times
+    every robot's mission."""
+    import numpy as np
+
+    from planner.fleet import FLEET_SCHEMES, plan_fleet
+
+    problem = dataclasses.replace(scenario.problem(), seed=job.seed)
+    starts = np.array(scenario.wet_robot.homes, float)
+    power = scenario.wet_robot.motion_power_w
+    try:
+        plan = plan_fleet(problem, starts, job.scheme) if job.scheme in FLEET_SCHEMES else \
+            plan_fleet(problem, starts, "split", region_scheme=job.scheme)
+    except UnreachableHarvesterError as err:
+        return Outcome(job, None, None, None, f"beyond reach: {err}")
+    if job.mode == "perfect":
+        return Outcome(job, plan.makespan_s, power * sum(t.total_s for t in plan.tours), True)
+    from testbed.experiments.round import execute_round
+
+    log = str(Path(log_dir) / f"{job.scheme}-x{job.robots}-{job.mode}-seed{job.seed}.mcap")
+    record = execute_round(scenario, plan, mode=job.mode, seed=job.seed, log_path=log, speed=speed,
+                           show_progress=False)
+    entry = record.to_json()
+    missions = [r["mission_s"] for r in entry.get("robots", [{"mission_s": entry["mission_s"]}])]
+    satisfied = bool((record.energy_j >= record.requirement_j * (1 - 1e-6)).all())
+    done = record.completed
+    return Outcome(job, record.mission_s if done else None, power * sum(missions) if done else None, satisfied,
+                   "" if done else f"fault: {record.fault}")
+
+
 def _measured(job: Job, record, power_w: float) -> Outcome:
     from testbed.log.report import mission_times
 
@@ -132,11 +178,12 @@ def _measured(job: Job, record, power_w: float) -> Outcome:
 def compare(scenario: Scenario, *, seeds: int, modes: Sequence[str] = MODES, out_dir: str | Path | None = None,
             hil_rounds: int = 2, speed: float = 10.0, workers: int | None = None,
             progress: Callable[[Outcome, int, int], None] | None = None,
-            schemes: Sequence[str] = ROWS) -> list[Outcome]:
-    """Every job of the comparison; perfect and centralized ones in parallel processes."""
+            schemes: Sequence[str] = ROWS, fleet: Sequence[int] = ()) -> list[Outcome]:
+    """Every job of the comparison (with `fleet`, of each scheme at each fleet size); perfect and
+    centralized ones in parallel processes."""
     log_dir = Path(out_dir) / "logs" if out_dir else Path(tempfile.mkdtemp(prefix="wetbed-compare-"))
     log_dir.mkdir(parents=True, exist_ok=True)
-    jobs = jobs_for(scenario, seeds, modes, schemes)
+    jobs = fleet_jobs(seeds, modes, fleet, schemes) if fleet else jobs_for(scenario, seeds, modes, schemes)
     args = (scenario.text, scenario.path or f"{scenario.name}.toml")
     parallel = [j for j in jobs if j.mode != "distributed"]
     serial = [j for j in jobs if j.mode == "distributed"]
@@ -159,9 +206,9 @@ def summarise(outcomes: Sequence[Outcome]) -> dict:
     """Per scheme (in the outcomes' order) and mode: mean and spread of mission time and energy, and how
     many seeds succeeded."""
     table: dict[str, dict[str, dict]] = {}
-    for scheme in dict.fromkeys(o.job.scheme for o in outcomes):
+    for scheme in dict.fromkeys(o.job.label for o in outcomes):
         for mode in MODES:
-            cell = [o for o in outcomes if o.job.scheme == scheme and o.job.mode == mode]
+            cell = [o for o in outcomes if o.job.label == scheme and o.job.mode == mode]
             if not cell:
                 continue
             times = [o.mission_s for o in cell if o.mission_s is not None]
