@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.rows import add_rows_option, load_rows, save_rows
-from planner.fleet import FleetPlan, plan_fleet
+from planner.fleet import plan_fleet
+from planner.fleet_plan import FleetPlan
 from testbed.config.scenario import Scenario, load
 from testbed.experiments.round import execute_round
 

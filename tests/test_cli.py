@@ -318,11 +318,10 @@ def test_plan_of_a_fleet_writes_plan2_and_its_figure(tmp_path):
     assert plan["predicted"]["makespan_s"] <= json.loads((tmp_path / "split.json").read_text())[
         "predicted"]["makespan_s"] + 1e-9
     # What does not drive a fleet yet refuses it, in one line naming the key, before anything starts.
-    for command in (["run", "--mode", "distributed"], ["hil"], ["compare"]):
-        refused = run(command[0], str(path), *command[1:], "--log" if command[0] == "run" else "--seed",
-                      str(tmp_path / "r.mcap") if command[0] == "run" else "1")
+    for command in (["hil"], ["compare"]):
+        refused = run(command[0], str(path), "--seed" if command[0] == "hil" else "--seeds", "1")
         assert refused.returncode == 2 and "wet_robot.starts" in refused.stderr, (command, refused.stderr)
-        assert len(refused.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.mcap").exists()
+        assert len(refused.stderr.strip().splitlines()) == 1
 
 
 def test_run_of_a_fleet_in_centralized_mode(tmp_path, report_validator):
@@ -350,6 +349,6 @@ def test_compare_by_fleet_size(small, tmp_path):
     assert two < one and schemes["joint x2"]["perfect"]["mission_s"]["mean"] <= schemes["split x2"]["perfect"][
         "mission_s"]["mean"] + 1e-9
     assert (out / "compare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    for bad in (["--fleet", "0"], ["--fleet", "2", "--modes", "distributed"], ["--fleet", "2", "--schemes", "uav"]):
+    for bad in (["--fleet", "0"], ["--fleet", "2", "--schemes", "uav"]):
         refused = run("compare", str(small), *bad, "--out", str(out))
         assert refused.returncode == 2 and "--fleet" in refused.stderr, (bad, refused.stderr)

@@ -11,14 +11,8 @@ from conftest import SCHEMAS
 
 from planner.allocation import allocate_makespan
 from planner.errors import BadInputError
-from planner.fleet import (
-    FLEET_FORMAT,
-    balanced_regions,
-    fleet_from_json,
-    fleet_to_json,
-    match_regions,
-    plan_fleet,
-)
+from planner.fleet import balanced_regions, match_regions, plan_fleet
+from planner.fleet_plan import FLEET_FORMAT, fleet_from_json, fleet_to_json
 from planner.models import harvested_energy_j
 
 STARTS = np.array([[0.5, 0.5], [9.5, 7.5]])

@@ -85,3 +85,29 @@ def test_a_fleet_under_closed_loop_charging_satisfies_what_open_loop_leaves_shor
     assert all(tuple(p["end"]) in {tuple(s) for s in STARTS} for p in replans)
     entry = record.to_json()
     assert entry["mission_s"] == pytest.approx(max(r["mission_s"] for r in entry["robots"]))
+
+
+@pytest.mark.process
+def test_a_fleet_in_distributed_mode_each_wet_robot_its_own_process(tmp_path, report_validator,
+                                                                     no_leftover_processes):
+    from conftest import wetbed
+
+    from testbed.config.scenario import to_toml
+
+    path = tmp_path / "fleet.toml"
+    path.write_text(to_toml(small_scenario("fleet", noncooperative=2, wet_robot={"starts": STARTS})))
+    log, out = tmp_path / "fleet.mcap", tmp_path / "report.json"
+    done = wetbed("run", path, "--mode", "distributed", "--log", log, "--report", out)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(out.read_text())
+    report_validator.validate(report)
+    entry = report["rounds"][0]
+    assert entry["completed"] and all(entry["satisfied"]), entry["energy_j"]
+    assert entry["collisions"]["wet_robot"] == 0
+    pids = {p["name"]: p["pid"] for p in entry["processes"]}
+    assert {"wet0", "wet1", "nc0", "nc1", "physics", "orchestrator"} <= set(pids)
+    assert len(set(pids.values())) == len(pids)  # every robot a process of its own
+    assert [r["id"] for r in entry["robots"]] == ["wet0", "wet1"]
+    assert all(r["legs"] for r in entry["robots"])
+    steps = [m for _, m in read_log(log).topic("/round") if m["event"] == "dwell_start"]
+    assert {m["robot"] for m in steps} == {"wet0", "wet1"}

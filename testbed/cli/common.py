@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 from planner.errors import BadInputError, WetbedError
 
 if TYPE_CHECKING:
-    from planner.fleet import FleetPlan
+    from planner.fleet_plan import FleetPlan
     from planner.plan import Plan
     from planner.problem import Problem
     from testbed.config.scenario import Scenario
@@ -146,12 +146,13 @@ def fleet_plan_for(scenario: Scenario, problem: Problem, scheme: str) -> FleetPl
         return dataclasses.replace(plan_fleet(problem, starts, "split", region_scheme=scheme), scheme=scheme)
 
 
-def check_one_wet_robot(scenario: Scenario, command: str) -> None:
-    """A BadInputError naming wet_robot.starts for a fleet, which `command` does not drive yet."""
-    if len(scenario.wet_robot.homes) > 1:
-        raise BadInputError(f"{scenario.path or scenario.name}: wet_robot.starts: `wetbed {command}` drives one WET "
-                            f"robot so far (a fleet of {len(scenario.wet_robot.homes)} is planned by `wetbed plan`); "
-                            "give wet_robot.start")
+def check_one_wet_robot(scenario: Scenario, command: str, instead: str = "") -> None:
+    """A BadInputError naming wet_robot.starts for a fleet, which `command` does not take (`instead`: what does)."""
+    n = len(scenario.wet_robot.homes)
+    if n > 1:
+        instead = instead or "a fleet is planned by `wetbed plan` and run by `wetbed run`"
+        raise BadInputError(f"{scenario.path or scenario.name}: wet_robot.starts: `wetbed {command}` takes one WET "
+                            f"robot so far ({instead}); give wet_robot.start")
 
 
 def check_floor(scenario: Scenario, seeds: Iterable[int]) -> None:

@@ -50,7 +50,7 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
     parser.add_argument("--fleet", metavar="N,...",
                         help="compare fleet sizes instead: makespan and energy spent for N WET robots each (the "
                              "scenario's starts first, then starts spread along the walls), joint fleet planning "
-                             "against the split baseline (or --schemes); perfect and centralized modes")
+                             "against the split baseline (or --schemes)")
     return parser
 
 
@@ -68,12 +68,10 @@ def handle(args: argparse.Namespace) -> int:
         if unfit := [s for s in schemes if s in ("joint+hil", "uav", "exact")]:
             raise BadInputError(f"--fleet compares fleet schemes (joint, split, single) or a scheme each robot "
                                 f"plans its region with; not {', '.join(unfit)}")
-        if "distributed" in modes:
-            raise BadInputError("--fleet runs in perfect and centralized modes so far: give --modes perfect,centralized")
         for n in fleet:
             check_floor(scenario.with_fleet(n), range(1, args.seeds + 1))
     else:
-        check_one_wet_robot(scenario, "compare")
+        check_one_wet_robot(scenario, "compare", "fleet sizes are compared with --fleet N,...")
     if modes != ["perfect"] and not fleet:
         check_floor(scenario, range(1, args.seeds + 1))
     out = Path(args.out or f"out/{scenario.name}-compare")

@@ -22,7 +22,7 @@ from testbed.cli.common import (
 )
 
 if TYPE_CHECKING:
-    from planner.fleet import FleetPlan
+    from planner.fleet_plan import FleetPlan
     from planner.plan import Plan
     from planner.problem import Problem
     from testbed.config.scenario import Scenario
@@ -93,7 +93,7 @@ def handle(args: argparse.Namespace) -> int:
 
 def _handle_fleet(args: argparse.Namespace, scenario: Scenario, problem: Problem) -> int:
     """Plan a fleet (`wet_robot.starts`): print its summary, write its wetbed.plan/2, draw its tours."""
-    from planner.fleet import fleet_to_json
+    from planner.fleet_plan import fleet_to_json
 
     plan = fleet_plan_for(scenario, problem, args.scheme)
     print(fleet_summary(problem, plan))

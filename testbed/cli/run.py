@@ -33,7 +33,7 @@ from testbed.cli.common import (
 )
 
 if TYPE_CHECKING:
-    from planner.fleet import FleetPlan
+    from planner.fleet_plan import FleetPlan
     from planner.plan import Plan
     from testbed.config.scenario import Scenario
     from testbed.log.report import RoundRecord
@@ -85,8 +85,6 @@ def handle(args: argparse.Namespace) -> int:
     scenario = load(args.scenario)
     check_fleet_scheme(scenario, args.scheme)
     fleet = len(scenario.wet_robot.homes) > 1
-    if fleet and args.mode != "centralized":
-        raise BadInputError(f"{args.scenario}: wet_robot.starts: a fleet runs in --mode centralized so far")
     check_external(scenario, external)
     seed = seed_of(scenario, args)
     check_floor(scenario, [seed])

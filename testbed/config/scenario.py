@@ -31,8 +31,9 @@ import numpy as np
 
 from planner import floor
 from planner.errors import BadInputError
+from planner.fleet_plan import FLEET_FORMAT, FleetPlan, fleet_from_json
 from planner.kinematic import Kinematics, traffic_fraction
-from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel
+from planner.models import Channel, Codebook, EnergyModel, HarvesterCurve, MotionModel, harvested_energy_j
 from planner.plan import Plan, plan_from_json
 from planner.plugins import PluginError, split_reference
 from planner.problem import Problem, SearchBudget
@@ -599,6 +600,21 @@ class Scenario:
             raise BadInputError(f"plan for {self.name}: the scenario has obstacles, so the plan needs paths "
                                 "(one polyline per leg round them)")
         return plan
+
+    def round_plan_from_json(self, data: Mapping) -> Plan | FleetPlan:
+        """What a round drives: a `wetbed.plan/1` (plan_from_json), or a fleet's `wetbed.plan/2` with each
+        tour's own energy computed by the planning model (plan/2 carries only the fleet's)."""
+        if data.get("format") != FLEET_FORMAT:
+            return self.plan_from_json(data)
+        fleet = fleet_from_json(data, beams=self.transmitter.codebook.size, harvesters=len(self.harvesters.positions))
+        if self.obstacles and not all(t.paths for t in fleet.tours if len(t.anchors)):
+            raise BadInputError(f"plan for {self.name}: the scenario has obstacles, so every tour needs paths "
+                                "(one polyline per leg round them)")
+        problem = self.problem()
+        tours = tuple(replace(t, energy_j=harvested_energy_j(problem.planning_energy, problem.harvesters, t.anchors,
+                                                             t.dwell_s) if len(t.anchors) else np.zeros(len(t.energy_j)))
+                      for t in fleet.tours)
+        return replace(fleet, tours=tours)
 
     def base_dir(self) -> Path:
         """Where a relative plug-in file is looked for: the scenario file's directory, else "."."""

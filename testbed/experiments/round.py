@@ -9,8 +9,7 @@ from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
-from planner.errors import BadInputError
-from planner.fleet import FleetPlan
+from planner.fleet_plan import FleetPlan
 from planner.plan import Plan
 from testbed.config.roster import check_agent_classes, robot_ids
 from testbed.config.scenario import Scenario
@@ -42,9 +41,6 @@ def execute_round(scenario: Scenario, plan: Plan | FleetPlan, *, mode: str, seed
             record = run_centralized(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                                      run_meta=meta, gui=gui, progress=bar.update if bar else None)
         elif mode == "distributed":
-            if isinstance(plan, FleetPlan):
-                raise BadInputError(f"{scenario.path or scenario.name}: wet_robot.starts: a fleet runs in "
-                                    "--mode centralized so far")
             record = run_distributed(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                                      run_meta=meta, speed=speed, external=external, listen=listen,
                                      progress=bar.update if bar else None,

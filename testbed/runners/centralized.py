@@ -8,7 +8,7 @@ from dataclasses import replace
 
 from agents.interface import Agent
 from agents.wet import home_via
-from planner.fleet import FleetPlan
+from planner.fleet_plan import FleetPlan
 from planner.plan import Plan
 from testbed.config.roster import WET_ID, make_agent, missing_j, shared_harvesters, wet_ids, wet_stops
 from testbed.config.scenario import Scenario
@@ -32,7 +32,7 @@ def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
         # A noncooperative robot's agent is built with wet0's plan, which it ignores.
         agents = {i: make_agent(scenario, own.get(i, own[WET_ID]), i, seed, shared.get(i, ())) for i in physics.ids}
         wets = {i: agents[i] for i in own}
-        replanning: list[str] = []  # the WET robot driving a re-plan now (one at a time)
+        replanning: list[str] = []  # the WET robot that takes the round's re-plans, once one has asked
         every = max(1, physics.world.physics_hz // scenario.testbed.control_hz)
         limit = scenario.testbed.max_round_s
         while True:
@@ -49,8 +49,6 @@ def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
                 for i, wet in wets.items():
                     physics.agent_events(wet.drain_events(), robot=i)
                     _answer_replan(scenario, physics, wet, i, seed, replanning)
-                    if replanning == [i] and wet.done:
-                        replanning.clear()
                 if progress is not None:
                     progress(t)
                 if all(wet.done for wet in wets.values()):
@@ -70,8 +68,8 @@ def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
 def _answer_replan(scenario: Scenario, physics: PhysicsRound, wet: Agent, robot: str, seed: int,
                    replanning: list[str]) -> None:
     """Closed loop: the round's planner answers a WET robot's request for a new plan at once; simulated
-    time waits for it. In a fleet one robot drives a re-plan at a time: the first to ask takes it, and
-    another asking meanwhile is told to go home (the re-plan covers all that is missing)."""
+    time waits for it. In a fleet the first WET robot to ask takes every re-plan of the round (each
+    covers all that is missing); another that asks is told to go home, as the orchestrator does."""
     if (request := getattr(wet, "replan_request", None)) is None:
         return
     busy = bool(replanning) and replanning != [robot]

@@ -34,7 +34,6 @@ from typing import TYPE_CHECKING, Generic, TypeVar
 import numpy as np
 import zenoh
 
-from testbed.config.roster import WET_ID
 from testbed.config.scenario import Scenario, loads, scenario_text
 from testbed.log.report import record_to_json
 from testbed.sim.clocks import LocalClock, clock_seed
@@ -181,7 +180,7 @@ def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
 
         config = fetch_config(bus, robot_id)
         scenario = loads(config["scenario"], config["scenario_file"])
-        expected = "wet" if robot_id == WET_ID else "noncooperative"
+        expected = "wet" if robot_id.startswith("wet") else "noncooperative"
         if role != expected:
             print(f"wetbed agent: {robot_id} is a {expected} robot, not {role}", file=sys.stderr)
             return 2

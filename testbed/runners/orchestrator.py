@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from planner.errors import BadInputError, FaultError
+from planner.fleet_plan import FleetPlan, fleet_to_json
 from planner.plan import Plan, plan_to_json
-from testbed.config.roster import WET_ID, robot_ids
+from testbed.config.roster import WET_ID, is_wet, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord, record_from_json
 from testbed.runners.distributed import PHYSICS, REPLAN, REPLANNED, process_config
@@ -55,12 +56,12 @@ def run_name(scenario: Scenario, seed: int, round_no: int) -> str:
 
 def agent_command(robot_id: str, connect: str, run: str) -> list[str]:
     """The command line of a robot's process (also what a user types for an external robot)."""
-    role = "wet" if robot_id == WET_ID else "noncooperative"
+    role = "wet" if is_wet(robot_id) else "noncooperative"
     return [sys.executable, "-m", "testbed", "agent", "--role", role, "--id", robot_id,
             "--connect", connect, "--run", run]
 
 
-def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int = 1,
+def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, round_no: int = 1,
                     log_path: str | None = None, run_meta: Mapping | None = None, speed: float = 10.0,
                     external: Sequence[str] = (), listen: str | None = None,
                     progress: Callable[[float], None] | None = None,
@@ -73,7 +74,7 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         raise BadInputError(f"--external names robots this scenario does not have: {', '.join(unknown)} "
                          f"(robots: {', '.join(ids)})")
     run = run_name(scenario, seed, round_no)
-    config = process_config(scenario, plan_to_json(plan, scenario.name), seed=seed, round_no=round_no, speed=speed, log_path=log_path,
+    config = process_config(scenario, _plan_json(scenario, plan), seed=seed, round_no=round_no, speed=speed, log_path=log_path,
                             run_meta=dict(run_meta or {}, run=run))
     result: dict[str, dict] = {}
     got_result = threading.Event()
@@ -89,14 +90,19 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         bus.queryable("config/*", lambda path, request: config if path.split("/", 1)[1] in (PHYSICS, *ids)
                       else None)
         bus.queryable("result", on_result)
-        replans = {"n": 0}
+        replans: dict = {"n": 0, "robot": None}
 
         def on_replan(path: str, request: dict | None) -> dict:
             # Closed loop: the round's planner, here; the physics server logs what the robot will drive.
+            # In a fleet the first WET robot to ask takes every re-plan of the round; another goes home.
+            robot = (request or {}).get("robot", WET_ID)
+            if replans["robot"] not in (None, robot):
+                return {"plan": None}
             replans["n"] += 1
             data = replan_json(scenario, request or {}, seed + replans["n"])
             if data is not None:
-                bus.publish(REPLANNED, {"plan": data})
+                replans["robot"] = robot
+                bus.publish(REPLANNED, {"plan": data, "robot": robot})
             return {"plan": data}
 
         bus.queryable(REPLAN, on_replan)
@@ -116,7 +122,7 @@ def run_distributed(scenario: Scenario, plan: Plan, *, seed: int, round_no: int 
         for robot_id in external:
             if announce is not None:
                 announce(f"waiting for {robot_id}: start it with\n  wetbed agent --role "
-                         f"{'wet' if robot_id == WET_ID else 'noncooperative'} --id {robot_id} "
+                         f"{'wet' if is_wet(robot_id) else 'noncooperative'} --id {robot_id} "
                          f"--connect {connect} --run {run}")
         spawned = [PHYSICS, *(i for i in ids if i not in external)]
         _wait_up(alive, supervisor, spawned, START_TIMEOUT_S + START_TIMEOUT_PER_PROCESS_S * len(spawned))
@@ -181,7 +187,12 @@ class _Starter:
             self.bus.publish("/ctl/start", self.message)
 
 
-def _record_from_log(scenario: Scenario, plan: Plan, round_no: int, log_path: str | None, fault: str,
+def _plan_json(scenario: Scenario, plan: Plan | FleetPlan) -> dict:
+    """The plan as the round's processes and its record carry it: plan/1, or a fleet's plan/2."""
+    return fleet_to_json(plan, scenario.name) if isinstance(plan, FleetPlan) else plan_to_json(plan, scenario.name)
+
+
+def _record_from_log(scenario: Scenario, plan: Plan | FleetPlan, round_no: int, log_path: str | None, fault: str,
                      processes: tuple) -> RoundRecord:
     """What can be said of a round whose physics server died: its log up to the last flush."""
     from testbed.log.reader import LogError, read_log
@@ -193,7 +204,7 @@ def _record_from_log(scenario: Scenario, plan: Plan, round_no: int, log_path: st
         record = None
     if record is None:
         k = len(scenario.harvesters.positions)
-        record = RoundRecord(round=round_no, plan=plan_to_json(plan, scenario.name), events=(), energy_j=np.zeros(k),
+        record = RoundRecord(round=round_no, plan=_plan_json(scenario, plan), events=(), energy_j=np.zeros(k),
                              requirement_j=np.full(k, scenario.harvesters.requirement_j),
                              collisions={"wet_robot": 0, "total": 0}, min_clearance_m=0.0, sim_s=0.0, wall_s=0.0,
                              completed=False, fault=fault, log=log_path)

@@ -52,7 +52,7 @@ def open_round(scenario: Scenario, config: Mapping) -> PhysicsRound:
     # The log is written here, not by a recorder process: every core is already busy with a
     # robot process, so the offload gains little, and with one more process competing two
     # rounds of a demo's ten lost a lease.
-    return PhysicsRound(scenario, scenario.plan_from_json(config["plan"]), seed=config["seed"], round_no=config["round"],
+    return PhysicsRound(scenario, scenario.round_plan_from_json(config["plan"]), seed=config["seed"], round_no=config["round"],
                         log_path=config["log"], run_meta=config["run_meta"], recorder_process=False)
 
 
@@ -77,15 +77,16 @@ class PhysicsServer:
         self.sensors = {i: UwbSensor(scenario.uwb, rng_for(seed, f"uwb/{i}")) for i in self.ids}
         self.compasses = {i: Compass(rng_for(seed, f"compass/{i}")) for i in self.ids}
         self.uwb_every = max(1, round(self.world.physics_hz / scenario.uwb.rate_hz))
-        # The proximity ring is read once per control tick; only the WET robot carries one.
-        self.proximity = {WET_ID: ProximitySensor(rng_for(seed, f"proximity/{WET_ID}"))}
+        # The proximity ring is read once per control tick; only WET robots carry one.
+        self.proximity = {i: ProximitySensor(rng_for(seed, f"proximity/{i}")) for i in physics.wet_ids}
+        self.home: set[str] = set()  # the WET robots back at their starts
         self.proximity_every = max(1, self.world.physics_hz // scenario.testbed.control_hz)
         self.clock_every = max(1, self.world.physics_hz // CLOCK_HZ)
         self.limit_s = scenario.testbed.max_round_s
         # What arrived, held back until its emulated arrival (simulated time).
         self.commands: Inbox[tuple[str, CmdVel]] = Inbox()  # (robot, its command)
         self.estimates: Inbox[tuple[str, Estimate]] = Inbox()  # (robot, its estimate)
-        self.events: Inbox[AgentEventMessage] = Inbox()
+        self.events: Inbox[tuple[str, AgentEventMessage]] = Inbox()  # (WET robot, its event)
         self.last_sent: dict[str, float] = {}  # robot -> simulated time its latest command was sent
         self.started = threading.Event()
         self.stop: str | None = None  # why the orchestrator stopped the round, once it has
@@ -121,7 +122,9 @@ class PhysicsServer:
         if self._take_events(t):
             return self.physics.finish(True)
         if t >= self.limit_s:
-            return self.physics.finish(False, f"the WET robot was not back at the start after "
+            late = [i for i in self.physics.wet_ids if i not in self.home]
+            what = "the WET robot was" if len(self.physics.wet_ids) == 1 else f"{', '.join(late)} were"
+            return self.physics.finish(False, f"{what} not back at the start after "
                                               f"testbed.max_round_s = {self.limit_s:g} s")
         if self.world.steps % self.proximity_every == 0 and (stall := self.physics.stalled()) is not None:
             return self.physics.finish(False, stall)
@@ -139,7 +142,7 @@ class PhysicsServer:
         bus = self.bus
         self._command_box = bus.mailbox("/robots/*/cmd_vel")
         self._estimate_box = bus.mailbox("/robots/*/estimate")
-        self._event_box = bus.mailbox(AgentEventMessage.topic(WET_ID))
+        self._event_box = bus.mailbox(AgentEventMessage.topic("*"))  # the WET robots' (others send none)
         self._replanned_box = bus.mailbox(REPLANNED)
         bus.subscribe("/ctl/stop", self._on_stop)
         bus.subscribe("/ctl/start", self._on_start)
@@ -173,10 +176,10 @@ class PhysicsServer:
         for topic, data in self._estimate_box.drain():
             estimate = Envelope.from_json(data, Estimate)
             self.estimates.put(estimate.arrive_s, (topic.split("/")[2], estimate.msg))
-        for _, data in self._event_box.drain():
-            self.events.put(self.sim_s, AgentEventMessage.from_json(data))
+        for topic, data in self._event_box.drain():
+            self.events.put(self.sim_s, (topic.split("/")[2], AgentEventMessage.from_json(data)))
         for _, data in self._replanned_box.drain():
-            self.physics.replanned(self.scenario.plan_from_json(data["plan"]))
+            self.physics.replanned(self.scenario.plan_from_json(data["plan"]), data.get("robot", WET_ID))
 
     def _wait_for_robots(self, t: float) -> None:
         """Hold the world while a robot's latest command is more than MAX_ROBOT_LAG_S old."""
@@ -203,12 +206,14 @@ class PhysicsServer:
                 recorder.record(t, Estimate.topic(robot_id), estimate)
 
     def _take_events(self, t: float) -> bool:
-        """Record the WET robot's events arrived by `t`; whether it is back home."""
-        home = False
-        for _, event in self.events.due(t):
-            self.physics.agent_events([AgentEvent(event.kind, event.stop, event.detail)])
-            home = home or (event.kind == "arrive" and event.stop is None)
-        return home
+        """Record the WET robots' events arrived by `t`; whether every one is back home."""
+        for _, (robot, event) in self.events.due(t):
+            if robot not in self.physics.stalls:
+                continue  # not a WET robot of this round
+            self.physics.agent_events([AgentEvent(event.kind, event.stop, event.detail)], robot=robot)
+            if event.kind == "arrive" and event.stop is None:
+                self.home.add(robot)
+        return self.home >= set(self.physics.wet_ids)
 
     def _publish_clock(self, t: float) -> None:
         """/clock at CLOCK_HZ (simulated), with the speed the world achieves."""

@@ -40,6 +40,10 @@ def replan(scenario: Scenario, request: ReplanRequest, seed: int,
 
 
 def replan_json(scenario: Scenario, request: dict, seed: int) -> dict | None:
-    """replan() for a request as JSON ({"position": [x, y], "energy_j": [...]}): the plan's JSON, or None."""
-    plan = replan(scenario, ReplanRequest(tuple(request["position"]), tuple(request["energy_j"])), seed)
+    """replan() for a request as JSON ({"position": [x, y], "energy_j": [...], "robot": "wet1"}, the robot
+    wet0 when not named; it goes home to its own start): the plan's JSON, or None."""
+    robots = [f"wet{i}" for i in range(len(scenario.wet_robot.homes))]
+    robot = request.get("robot", "wet0")
+    home = scenario.wet_robot.homes[robots.index(robot)] if robot in robots else None
+    plan = replan(scenario, ReplanRequest(tuple(request["position"]), tuple(request["energy_j"])), seed, home=home)
     return None if plan is None else plan_to_json(plan, scenario.name)

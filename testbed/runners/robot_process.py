@@ -19,9 +19,19 @@ import time
 from collections.abc import Callable, Mapping
 
 from agents.estimator import UwbFilter, largest_sigma
-from agents.interface import Command, Neighbour, Observation, Report
+from agents.interface import Agent, Command, Neighbour, Observation, Report
 from agents.wet import home_via
-from testbed.config.roster import WET_ID, make_agent, missing_j, orca_params, wet_stops
+from planner.fleet_plan import FleetPlan
+from planner.plan import Plan
+from testbed.config.roster import (
+    is_wet,
+    make_agent,
+    missing_j,
+    orca_params,
+    shared_harvesters,
+    wet_ids,
+    wet_stops,
+)
 from testbed.config.scenario import Scenario
 from testbed.log.messages import (
     AgentEventMessage,
@@ -96,6 +106,16 @@ class SimClock:
             return self._sim + min(elapsed * self._speed, CLOCK_AHEAD_S)
 
 
+def _agent(scenario: Scenario, plan: Plan | FleetPlan, robot_id: str, seed: int) -> Agent:
+    """The robot's agent: a fleet's WET robot drives its own tour (noncooperative robots ignore plans)."""
+    if not isinstance(plan, FleetPlan):
+        return make_agent(scenario, plan, robot_id, seed)
+    ids = wet_ids(scenario)
+    index = ids.index(robot_id) if robot_id in ids else 0
+    return make_agent(scenario, plan.tours[index], robot_id, seed,
+                      shared_harvesters(plan.tours, index) if robot_id in ids else ())
+
+
 class RobotProcess:
     """One robot's loop: `run()` is `_initialize`, then `step()` until the orchestrator's stop.
 
@@ -110,9 +130,9 @@ class RobotProcess:
         self.bus = bus
         self.robot_id = robot_id
         self.scenario = scenario
-        self.agent = make_agent(scenario, scenario.plan_from_json(config["plan"]), robot_id, seed)
-        # Closed-loop charging (the WET robot): harvesters' reports heard, and the new plan asked for.
-        self.closed_loop = robot_id == WET_ID and scenario.wet_robot.charging == "closed-loop"
+        self.agent = _agent(scenario, scenario.round_plan_from_json(config["plan"]), robot_id, seed)
+        # Closed-loop charging (a WET robot): harvesters' reports heard, and the new plan asked for.
+        self.closed_loop = is_wet(robot_id) and scenario.wet_robot.charging == "closed-loop"
         self.reports: list[Report] = []
         self._asking: threading.Thread | None = None
         self._answer: list[dict | None] = []
@@ -275,7 +295,7 @@ class RobotProcess:
         request = getattr(self.agent, "replan_request", None)
         if request is None or self._asking is not None:
             return
-        asked = {"position": list(request.position), "energy_j": list(request.energy_j)}
+        asked = {"position": list(request.position), "energy_j": list(request.energy_j), "robot": self.robot_id}
 
         def ask() -> None:
             try:

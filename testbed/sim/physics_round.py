@@ -9,7 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from agents.interface import AgentEvent, Command, Neighbour, Observation, Report
-from planner.fleet import FleetPlan, fleet_to_json
+from planner.fleet_plan import FleetPlan, fleet_to_json
 from planner.plan import Plan, plan_to_json
 from testbed.config.roster import WET_ID, is_wet, orca_params, robot_ids, robot_starts, wet_ids
 from testbed.config.scenario import Scenario

@@ -19,7 +19,7 @@ from matplotlib.patches import Polygon as PolygonPatch
 from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
-from planner.fleet import FleetPlan
+from planner.fleet_plan import FleetPlan
 from planner.floor import Obstacle
 from planner.plan import Plan
 from planner.problem import Problem
