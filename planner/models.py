@@ -51,6 +51,11 @@ class Codebook:
         """The same beams, each `margin_deg` narrower on both sides."""
         return Codebook(tuple((lo + margin_deg, hi - margin_deg) for lo, hi in self.sectors_deg))
 
+    @property
+    def half_width_rad(self) -> float:
+        """Half the narrowest sector's width: the beam one fixed antenna forms, whichever way it faces."""
+        return math.radians(min(hi - lo for lo, hi in self.sectors_deg) / 2.0)
+
     def middles_deg(self) -> np.ndarray:
         """Direction the robot faces to realise each beam."""
         return np.array([(lo + hi) / 2.0 for lo, hi in self.sectors_deg])

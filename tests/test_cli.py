@@ -318,10 +318,10 @@ def test_plan_of_a_fleet_writes_plan2_and_its_figure(tmp_path):
     assert plan["predicted"]["makespan_s"] <= json.loads((tmp_path / "split.json").read_text())[
         "predicted"]["makespan_s"] + 1e-9
     # What does not drive a fleet yet refuses it, in one line naming the key, before anything starts.
-    for command in (["hil"], ["compare"]):
-        refused = run(command[0], str(path), "--seed" if command[0] == "hil" else "--seeds", "1")
-        assert refused.returncode == 2 and "wet_robot.starts" in refused.stderr, (command, refused.stderr)
-        assert len(refused.stderr.strip().splitlines()) == 1
+    # The scheme comparison of single robots refuses a fleet, in one line naming the key and --fleet.
+    refused = run("compare", str(path), "--seeds", "1")
+    assert refused.returncode == 2 and "wet_robot.starts" in refused.stderr and "--fleet" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
 
 
 def test_run_of_a_fleet_in_centralized_mode(tmp_path, report_validator):

@@ -111,3 +111,32 @@ def test_a_fleet_in_distributed_mode_each_wet_robot_its_own_process(tmp_path, re
     assert all(r["legs"] for r in entry["robots"])
     steps = [m for _, m in read_log(log).topic("/round") if m["event"] == "dwell_start"]
     assert {m["robot"] for m in steps} == {"wet0", "wet1"}
+
+
+def test_hil_measurements_of_a_fleet_keep_the_samples_one_transmitter_explains(fleet_round):
+    from planner.models import received_power_w
+    from testbed.log.replay import measurements
+
+    scenario, plan, record, log = fleet_round
+    m = measurements(read_log(log), scenario.harvester_array(), scenario.world_energy().codebook.half_width_rad)
+    assert len(m.legs) == sum(len(t.anchors) + 1 for t in plan.tours)
+    assert len(m.p_in_w) > 100
+    # The ideal radio: a sample one robot's beam alone explains has that robot's power at its distance.
+    expected = received_power_w(scenario.transmitter.power_w, scenario.channel, m.distances_m)
+    np.testing.assert_allclose(m.p_in_w, expected, rtol=0.05)
+    # Both robots' samples are there (each robot charges near its own start on this floor).
+    for start in STARTS:
+        assert np.any(np.linalg.norm(m.tx_xy - start, axis=1) < 1.0)
+
+
+def test_hil_of_a_fleet_replans_the_fleet_from_what_it_measured(tmp_path):
+    from testbed.experiments.hil import run_hil
+
+    scenario = scenario_from_dict(small_scenario("fleet-hil", noncooperative=1, wet_robot={"starts": STARTS}))
+    result = run_hil(scenario, mode="centralized", rounds=2, seed=2, log_dir=tmp_path, show_progress=False)
+    assert len(result.rounds) == 2 and all(r.record.completed for r in result.rounds)
+    assert (tmp_path / "models-round1.json").exists()
+    second = result.rounds[1].record
+    assert second.plan["format"] == "wetbed.plan/2" and all(second.satisfied)
+    # Round 2 plans with round 1's measured legs: its legs' planned times are what round 1 drove.
+    assert result.rounds[1].problem.motion.edges

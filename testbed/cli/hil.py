@@ -11,8 +11,8 @@ from testbed.cli.common import (
     EXIT_FAULT,
     EXIT_OK,
     Subparsers,
+    check_fleet_scheme,
     check_floor,
-    check_one_wet_robot,
     check_scheme,
     check_speed,
     interruptible,
@@ -68,7 +68,7 @@ def handle(args: argparse.Namespace) -> int:
     check_speed(args.speed)
     check_scheme(args.scheme, testbed=True)
     scenario = load(args.scenario)
-    check_one_wet_robot(scenario, "hil")
+    check_fleet_scheme(scenario, args.scheme)
     seed = seed_of(scenario, args)
     check_floor(scenario, [seed])
     log_dir = Path(args.log_dir or f"out/{scenario.name}-hil-{args.mode}")
@@ -83,14 +83,15 @@ def handle(args: argparse.Namespace) -> int:
 
 
 def _show(scenario: Scenario, args: argparse.Namespace, seed: int, result: HilResult, log_dir: Path) -> None:
-    from testbed.log.report import report
+    from testbed.log.report import planned_mission_s, report, tours
     from testbed.viz.figures import plot_hil
 
     document = report(scenario.name, args.mode, seed, [r.record for r in result.rounds])
     print(f"\n{len(result.rounds)} HIL rounds in {args.mode} mode ({result.stopped})")
     print(f"  {'round':>5}  {'stops':>5}  {'planned s':>9}  {'measured s':>10}  {'motion s':>8}  {'satisfied':>9}")
     for entry in document["rounds"]:
-        print(f"  {entry['round']:>5}  {len(entry['plan']['stops']):>5}  {entry['plan']['predicted']['total_s']:9.1f}"
+        stops = sum(len(t["stops"]) for _, t in tours(entry["plan"]))
+        print(f"  {entry['round']:>5}  {stops:>5}  {planned_mission_s(entry['plan']):9.1f}"
               f"  {entry['mission_s']:10.1f}  {entry['motion_s']:8.1f}  "
               f"{sum(entry['satisfied']):>4}/{len(entry['satisfied'])}")
     if args.report:

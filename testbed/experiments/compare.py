@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from planner.allocation import UnreachableHarvesterError
+from planner.plan import Plan
 from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario, loads
 
@@ -114,6 +115,7 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
                 # The perfect case of HIL: what its last plan predicts under the ideal models.
                 from planner.plan import make_plan
 
+                assert isinstance(last.plan, Plan)  # one WET robot here: fleets compare with --fleet
                 ideal = make_plan(problem, "joint+hil", last.plan.anchors, last.plan.dwell_s)
                 return Outcome(job, ideal.total_s, ideal.total_s * power, True)
             return _measured(job, last.record, power)

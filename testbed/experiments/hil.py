@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.anchors import Candidates, candidate_anchors
+from planner.fleet_plan import FleetPlan
 from planner.hil import (
     Measurements,
     combine,
@@ -41,7 +42,7 @@ from testbed.log.report import RoundRecord
 class HilRound:
     """One round: the plan it ran (as planned, with the models of that round) and what it measured."""
 
-    plan: Plan
+    plan: Plan | FleetPlan
     record: RoundRecord
     problem: Problem
 
@@ -77,9 +78,13 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
             announce: Callable[[str], None] | None = None, scheme: str = "joint") -> HilResult:
     """HIL rounds until `rounds` have run or the plan stops changing (never fewer than two, unless one).
 
-    The first round runs `scheme`'s plan; every re-plan is the joint planner's over the refined candidates."""
+    The first round runs `scheme`'s plan; every re-plan is the joint planner's over the refined candidates.
+    A fleet (`[wet_robot] starts`) plans every round with the fleet planner instead (run_fleet_hil)."""
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
+    if len(scenario.wet_robot.homes) > 1:
+        return run_fleet_hil(scenario, mode=mode, rounds=rounds, seed=seed, log_dir=log_dir, from_log=from_log,
+                             speed=speed, show_progress=show_progress, announce=announce, scheme=scheme)
     base = dataclasses.replace(scenario.problem(), seed=seed)
     harvesters = scenario.harvester_array()
     problem = base
@@ -117,3 +122,52 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
             break
         plan = following
     return HilResult(tuple(done), stopped)
+
+
+def run_fleet_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: Path,
+                  from_log: str | None = None, speed: float = 10.0, show_progress: bool = True,
+                  announce: Callable[[str], None] | None = None, scheme: str = "joint") -> HilResult:
+    """HIL rounds of a fleet: every round's fleet plan made with the models refitted from all rounds so
+    far (legs of every robot; power samples where one robot's beam alone holds a harvester)."""
+    from planner.fleet import FLEET_SCHEMES, plan_fleet
+
+    base = dataclasses.replace(scenario.problem(), seed=seed)
+    starts = np.array(scenario.wet_robot.homes, float)
+    harvesters = scenario.harvester_array()
+    half = scenario.world_energy().codebook.half_width_rad
+    problem = base
+    measured: Measurements | None = None
+    if from_log is not None:
+        measured = measurements(read_log(from_log), harvesters, half)
+        problem = refit_through_file(base, measured, log_dir / "models-round0.json")
+    plan = plan_fleet(problem, starts, scheme) if scheme in FLEET_SCHEMES else \
+        plan_fleet(problem, starts, "split", region_scheme=scheme)
+    done: list[HilRound] = []
+    stopped = f"{rounds} rounds run"
+    for number in range(1, rounds + 1):
+        if announce is not None:
+            announce(f"round {number}: {len(plan.tours)} robots, {sum(len(t.anchors) for t in plan.tours)} stops, "
+                     f"{plan.makespan_s:.1f} s planned")
+        log_path = str(log_dir / f"round{number}.mcap")
+        record = execute_round(scenario, plan, mode=mode, seed=seed, log_path=log_path, round_no=number,
+                               speed=speed, show_progress=show_progress)
+        done.append(HilRound(plan, record, problem))
+        if not record.completed:
+            stopped = f"round {number} did not complete: {record.fault}"
+            break
+        if number == rounds:
+            break
+        this = measurements(read_log(log_path), harvesters, half)
+        measured = this if measured is None else combine(measured, this)
+        problem = refit_through_file(base, measured, log_dir / f"models-round{number}.json")
+        following = plan_fleet(problem, starts, "joint")
+        if number >= 2 and not fleet_changed(plan, following):
+            stopped = f"the plan stopped changing after round {number}"
+            break
+        plan = following
+    return HilResult(tuple(done), stopped)
+
+
+def fleet_changed(a: FleetPlan, b: FleetPlan) -> bool:
+    """Whether two fleet plans differ: in any tour, as plan_changed has it."""
+    return len(a.tours) != len(b.tours) or any(plan_changed(x, y) for x, y in zip(a.tours, b.tours, strict=True))

@@ -25,7 +25,7 @@ from testbed.log.messages import (
     UwbFix,
 )
 from testbed.log.reader import Log
-from testbed.log.report import Event, RoundRecord, leg_points, leg_spans
+from testbed.log.report import Event, RoundRecord, leg_points, leg_spans, tours
 
 SUMMARY_TOPIC = RoundSummary.TOPIC
 
@@ -86,32 +86,61 @@ def _xy(point: Sequence[float]) -> tuple[float, float]:
     return point[0], point[1]
 
 
-def measurements(log: Log, harvesters: np.ndarray) -> Measurements:
-    """What HIL refits its models from: every leg's measured time and driven path, and the
-    received and harvested power of every harvester inside the beam against its true distance."""
+def measurements(log: Log, harvesters: np.ndarray, half_width_rad: float | None = None) -> Measurements:
+    """What HIL refits its models from: every leg's measured time and driven path (a fleet's: every
+    robot's), and the received and harvested power of every harvester inside the beam against its
+    true distance. In a fleet's round a sample counts only where exactly one WET robot's beam (half
+    width `half_width_rad`, needed then) holds the harvester: the power is then that robot's alone."""
     record = record_from_log(log)
-    truth = log.poses("wet0")
-    spans = leg_spans(record)
-    ends = leg_points(record.plan)
-    legs = tuple((_xy(ends[i][0]), _xy(ends[i][1]), b - a) for i, (a, b) in enumerate(spans))
-    paths = tuple(truth[(truth[:, 0] >= a) & (truth[:, 0] <= b), 1:3] for a, b in spans)
+    legs: list[tuple] = []
+    paths: list[np.ndarray] = []
+    for robot, tour in tours(record.plan):
+        truth = log.poses(robot)
+        spans = leg_spans(record, robot)
+        ends = leg_points(tour)
+        legs += [(_xy(ends[i][0]), _xy(ends[i][1]), b - a) for i, (a, b) in enumerate(spans)]
+        paths += [truth[(truth[:, 0] >= a) & (truth[:, 0] <= b), 1:3] for a, b in spans]
     samples = log.typed(HarvesterPower.TOPIC, HarvesterPower)
     h = np.asarray(harvesters, float).reshape(-1, 2)
-    if not samples or len(truth) < 2 or not len(h):
-        return Measurements(legs=legs, paths=paths)
+    robots = record.robots
+    poses = [log.poses(robot) for robot in robots]
+    if not samples or any(len(p) < 2 for p in poses) or not len(h):
+        return Measurements(legs=tuple(legs), paths=tuple(paths))
     t = np.array([ts for ts, _ in samples])
     p_in = np.array([m.p_in_w for _, m in samples], float)
     p_dc = np.array([m.p_dc_w for _, m in samples], float)
     # Logs from before the radio model carry no line of sight: every link was open.
     los = np.array([m.los if len(m.los) else (True,) * len(m.p_in_w) for _, m in samples], bool)
-    x = np.interp(t, truth[:, 0], truth[:, 1])
-    y = np.interp(t, truth[:, 0], truth[:, 2])
-    d = np.hypot(h[None, :, 0] - x[:, None], h[None, :, 1] - y[:, None])
-    seen = p_in > 0
-    tx = np.broadcast_to(np.stack([x, y], axis=-1)[:, None, :], (*d.shape, 2))
+    at = [_pose_at(p, t) for p in poses]  # each robot's (x, y, yaw) at every sample, (S,)
+    if len(robots) == 1:
+        owner = np.zeros(p_in.shape, int)
+        seen = p_in > 0
+    else:
+        if half_width_rad is None:
+            raise ValueError("a fleet's measurements need the beam's half width")
+        inside = np.stack([_in_beam(x, y, yaw, h, half_width_rad) for x, y, yaw in at])  # (R, S, K)
+        owner = np.argmax(inside, axis=0)
+        seen = (p_in > 0) & (inside.sum(axis=0) == 1)
+    xs = np.stack([x for x, _, _ in at])[owner, np.arange(len(t))[:, None]]  # (S, K): the owner's x
+    ys = np.stack([y for _, y, _ in at])[owner, np.arange(len(t))[:, None]]
+    d = np.hypot(h[None, :, 0] - xs, h[None, :, 1] - ys)
+    tx = np.stack([xs, ys], axis=-1)
     rx = np.broadcast_to(h[None, :, :], (*d.shape, 2))
-    return Measurements(legs=legs, distances_m=d[seen], p_in_w=p_in[seen], p_dc_w=p_dc[seen], paths=paths,
-                        los=los[seen], tx_xy=tx[seen], rx_xy=rx[seen])
+    return Measurements(legs=tuple(legs), distances_m=d[seen], p_in_w=p_in[seen], p_dc_w=p_dc[seen],
+                        paths=tuple(paths), los=los[seen], tx_xy=tx[seen], rx_xy=rx[seen])
+
+
+def _pose_at(truth: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A robot's true x, y and yaw interpolated at times t (yaw unwrapped first)."""
+    return (np.interp(t, truth[:, 0], truth[:, 1]), np.interp(t, truth[:, 0], truth[:, 2]),
+            np.interp(t, truth[:, 0], np.unwrap(truth[:, 3])))
+
+
+def _in_beam(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, h: np.ndarray, half_rad: float) -> np.ndarray:
+    """Whether each harvester (K, 2) lies in the beam of a transmitter at each (x, y, yaw) (S,): (S, K)."""
+    dx, dy = h[None, :, 0] - x[:, None], h[None, :, 1] - y[:, None]
+    d = np.hypot(dx, dy)
+    return dx * np.cos(yaw)[:, None] + dy * np.sin(yaw)[:, None] >= d * math.cos(half_rad) - 1e-12
 
 
 @dataclass(frozen=True)

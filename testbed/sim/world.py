@@ -115,7 +115,7 @@ def _yaw(quaternion: tuple[float, float, float, float]) -> float:
 
 def beam_half_width_rad(energy: EnergyModel) -> float:
     """Half the beam's width: the narrowest codebook sector's, since one fixed antenna forms every beam."""
-    return math.radians(min(hi - lo for lo, hi in energy.codebook.sectors_deg) / 2.0)
+    return energy.codebook.half_width_rad
 
 
 class World:

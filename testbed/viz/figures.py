@@ -419,20 +419,22 @@ def plot_hil(area_m: tuple[float, float], harvesters: np.ndarray, entries: list[
                label="harvester")
     colours = plt.cm.viridis(np.linspace(0.0, 0.85, max(len(entries), 1)))
     for entry, colour in zip(entries, colours, strict=False):
-        plan = entry["plan"]
-        start = np.asarray(plan["start"], float)
-        anchors = np.array([s["anchor"] for s in plan["stops"]], float).reshape(-1, 2)
-        route = _route(start, anchors, plan.get("paths"))
-        ax.plot(anchors[:, 0], anchors[:, 1], "o", color=colour, markersize=5)
-        ax.plot(route[:, 0], route[:, 1], "-", color=colour, linewidth=1.5,
-                label=f"round {entry['round']}: {len(anchors)} stops")
-    if entries:
-        start = entries[0]["plan"]["start"]
-        ax.plot(start[0], start[1], marker="*", markersize=15, color="black", zorder=8)
+        stops = 0
+        for n, (_, tour) in enumerate(tours(entry["plan"])):  # a fleet's every tour, in the round's colour
+            start = np.asarray(tour["start"], float)
+            anchors = np.array([s["anchor"] for s in tour["stops"]], float).reshape(-1, 2)
+            route = _route(start, anchors, tour.get("paths"))
+            stops += len(anchors)
+            ax.plot(anchors[:, 0], anchors[:, 1], "o", color=colour, markersize=5)
+            ax.plot(route[:, 0], route[:, 1], "-", color=colour, linewidth=1.5,
+                    label=f"round {entry['round']}: {sum(len(t['stops']) for _, t in tours(entry['plan']))} stops"
+                    if n == 0 else None)
+    for _, tour in tours(entries[0]["plan"]) if entries else ():
+        ax.plot(tour["start"][0], tour["start"][1], marker="*", markersize=15, color="black", zorder=8)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_title("planned route per round", fontsize=10)
     rounds = np.arange(1, len(entries) + 1)
-    planned = [e["plan"]["predicted"]["total_s"] for e in entries]
+    planned = [planned_mission_s(e["plan"]) for e in entries]
     measured = [e["mission_s"] for e in entries]
     ax_t.bar(rounds - 0.18, planned, width=0.36, color="lightgrey", edgecolor="grey", label="planned")
     ax_t.bar(rounds + 0.18, measured, width=0.36, color="tab:blue", label="measured")
