@@ -6,11 +6,13 @@ start and, beyond it, starts spread along the walls: testbed.config.starts.fleet
 fleet plan and the split baseline (one balanced k-means region of harvesters per robot, each planned
 alone with the joint scheme). The perfect case (`--parts plans`): the plans' makespan, energy spent
 (motion power times every robot's mission, the paper's accounting) and planning time. Rounds
-(`--parts rounds`, centralized mode, `--seeds` seeds): the same measured.
+(`--parts rounds`, `--modes centralized distributed`, `--seeds` seeds): the same measured, the
+harvesters satisfied, and the share of energy harvested while two or more beams held a harvester
+(the curve bends down there: two charges at once give less than the two one after the other).
 
 Run from the repository root:
     .venv/bin/python -m benchmarks.fleet [--parts plans rounds] [--scenarios paper20 warehouse large]
-        [--robots 1 2 3 4] [--seeds 3] [--rows fleet.json]
+        [--robots 1 2 3 4] [--modes centralized distributed] [--seeds 3] [--rows fleet.json]
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ from planner.fleet import plan_fleet
 from planner.fleet_plan import FleetPlan
 from testbed.config.scenario import Scenario, load
 from testbed.experiments.round import execute_round
+from testbed.log.messages import HarvesterPower
+from testbed.log.reader import Log, read_log
+from testbed.log.replay import beams_holding
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMES = ("joint", "split")
@@ -58,38 +63,51 @@ def plan_row(name: str, robots: int, scheme: str) -> dict:
             "starts": [list(p) for p in s.wet_robot.homes]}
 
 
-def round_row(name: str, robots: int, scheme: str, seed: int) -> dict:
-    """One centralized round of the scheme's fleet plan: makespan, energy spent, harvesters, contacts."""
+def overlap(log: Log, s: Scenario) -> float:
+    """The share of the energy harvested while two or more WET robots' beams held the harvester
+    (logged /harvesters/power samples, each robot's true pose)."""
+    samples = log.typed(HarvesterPower.TOPIC, HarvesterPower)
+    robots = [f"wet{i}" for i in range(len(s.wet_robot.homes))]
+    if len(robots) < 2 or not samples:
+        return 0.0
+    t = np.array([ts for ts, _ in samples])
+    p_dc = np.array([m.p_dc_w for _, m in samples], float)
+    held = beams_holding(log, robots, s.harvester_array(), s.world_energy().codebook.half_width_rad, t).sum(axis=0)
+    return float(p_dc[held >= 2].sum() / max(p_dc.sum(), 1e-300))
+
+
+def round_row(name: str, robots: int, scheme: str, seed: int, mode: str = "centralized") -> dict:
+    """One round of the scheme's fleet plan: makespan, energy spent, harvesters, contacts, overlap."""
     s = fleet_scenario(name, robots)
     s = dataclasses.replace(s, seed=seed)
     plan = fleet_plan(s, scheme)
     with tempfile.TemporaryDirectory() as tmp:
-        record = execute_round(s, plan, mode="centralized", seed=seed, log_path=str(Path(tmp) / "r.mcap"),
+        record = execute_round(s, plan, mode=mode, seed=seed, log_path=str(Path(tmp) / "r.mcap"),
                                show_progress=False)
+        together = overlap(read_log(str(Path(tmp) / "r.mcap")), s)
     entry = record.to_json()
     missions = [r["mission_s"] for r in entry.get("robots", [{"mission_s": entry["mission_s"]}])]
     return {"part": "rounds", "scenario": name, "robots": robots, "scheme": scheme, "seed": seed,
-            "mode": "centralized", "planned_s": plan.makespan_s, "makespan_s": record.mission_s,
+            "mode": mode, "planned_s": plan.makespan_s, "makespan_s": record.mission_s, "overlap": together,
             "spent_j": s.wet_robot.motion_power_w * sum(missions), "completed": record.completed,
             "fault": record.fault, "satisfied": int(sum(record.satisfied)), "harvesters": len(record.satisfied),
             "wet_collisions": int(record.collisions["wet_robot"]), "rtf": record.realtime_factor}
 
 
 def _key(row: dict) -> tuple:
-    return (row["part"], row["scenario"], row["robots"], row["scheme"], row.get("seed"))
+    return (row["part"], row.get("mode"), row["scenario"], row["robots"], row["scheme"], row.get("seed"))
 
 
 def table(rows: list[dict]) -> None:
     """Makespan and energy against fleet size, joint against split, and against one robot."""
-    for part in ("plans", "rounds"):
-        mine = [r for r in rows if r["part"] == part]
-        if not mine:
-            continue
-        print(f"\n{part}: makespan s, energy spent J (means over seeds), vs 1 robot, joint vs split")
+    for part, mode in dict.fromkeys((r["part"], r.get("mode")) for r in rows):
+        mine = [r for r in rows if r["part"] == part and r.get("mode") == mode]
+        print(f"\n{part if mode is None else f'{mode} rounds'}: makespan s, energy spent J (means over seeds), "
+              "vs 1 robot, joint vs split" + ("; overlap: energy harvested under two beams or more" if mode else ""))
         print(f"{'scenario':>10} {'N':>2} {'joint s':>9} {'split s':>9} {'joint J':>8} {'split J':>8} "
-              f"{'vs N=1':>7} {'j vs s':>7}" + ("  all sat." if part == "rounds" else "  solve s"))
+              f"{'vs N=1':>7} {'j vs s':>7}" + ("  all sat.  overlap" if mode else "  solve s"))
         for name in dict.fromkeys(r["scenario"] for r in mine):
-            one = [r["makespan_s"] for r in mine if r["scenario"] == name and r["robots"] == 1]
+            one = [r["makespan_s"] for r in mine if r["scenario"] == name and r["robots"] == 1 and r["scheme"] == "joint"]
             for n in sorted({r["robots"] for r in mine if r["scenario"] == name}):
                 got = {s: [r for r in mine if r["scenario"] == name and r["robots"] == n and r["scheme"] == s]
                        for s in SCHEMES}
@@ -98,8 +116,9 @@ def table(rows: list[dict]) -> None:
                 mean = {s: statistics.mean(r["makespan_s"] for r in g) for s, g in got.items()}
                 spent = {s: statistics.mean(r["spent_j"] for r in g) for s, g in got.items()}
                 base = statistics.mean(one) if one else float("nan")
-                tail = (f"  {sum(r['satisfied'] == r['harvesters'] and r['completed'] for r in got['joint'])}"
-                        f"/{len(got['joint'])}" if part == "rounds"
+                rounds = got["joint"] + got["split"]
+                tail = (f"  {sum(r['satisfied'] == r['harvesters'] and r['completed'] for r in rounds):>4}/{len(rounds):<4}"
+                        f"  {statistics.mean(r['overlap'] for r in got['joint']):>6.1%}" if mode
                         else f"  {statistics.mean(r['solve_s'] for r in got['joint']):7.1f}")
                 print(f"{name:>10} {n:>2} {mean['joint']:>9.1f} {mean['split']:>9.1f} {spent['joint']:>8.0f} "
                       f"{spent['split']:>8.0f} {mean['joint'] / base - 1:>+7.1%} "
@@ -110,6 +129,8 @@ def main() -> None:
     """Run what --rows does not hold yet, then print the tables."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--parts", nargs="+", default=["plans"], choices=["plans", "rounds"])
+    parser.add_argument("--modes", nargs="+", default=["centralized"], choices=["centralized", "distributed"],
+                        help="rounds: the modes (distributed rounds one at a time, alone on the machine)")
     parser.add_argument("--scenarios", nargs="+", default=["paper20", "warehouse", "large"])
     parser.add_argument("--robots", nargs="+", type=int, default=[1, 2, 3, 4])
     parser.add_argument("--seeds", type=int, default=3, help="rounds: seeds 1..N")
@@ -118,19 +139,19 @@ def main() -> None:
     print(f"machine: {platform.machine()}, cpu, python {platform.python_version()}")
     rows = load_rows(args.rows)
     done = {_key(r) for r in rows}
-    for part in args.parts:
-        for name in args.scenarios:
-            for n in args.robots:
-                for scheme in SCHEMES:
-                    for seed in ([None] if part == "plans" else range(1, args.seeds + 1)):
-                        key = (part, name, n, scheme, seed)
-                        if key in done:
-                            continue
-                        row = plan_row(name, n, scheme) if part == "plans" else round_row(name, n, scheme, seed)
-                        rows.append(row)
-                        save_rows(args.rows, rows)
-                        print(f"{part} {name} N={n} {scheme}" + (f" seed {seed}" if seed else "")
-                              + f": {row['makespan_s']:.1f} s", flush=True)
+    jobs = [("plans", None, name, n, scheme, None) for name in args.scenarios for n in args.robots
+            for scheme in SCHEMES] if "plans" in args.parts else []
+    if "rounds" in args.parts:
+        jobs += [("rounds", mode, name, n, scheme, seed) for mode in args.modes for name in args.scenarios
+                 for n in args.robots for scheme in SCHEMES for seed in range(1, args.seeds + 1)]
+    for part, mode, name, n, scheme, seed in jobs:
+        if (part, mode, name, n, scheme, seed) in done:
+            continue
+        row = plan_row(name, n, scheme) if part == "plans" else round_row(name, n, scheme, seed, mode)
+        rows.append(row)
+        save_rows(args.rows, rows)
+        print(f"{part} {mode or ''} {name} N={n} {scheme}" + (f" seed {seed}" if seed else "")
+              + f": {row['makespan_s']:.1f} s", flush=True)
     table(rows)
 
 

@@ -130,6 +130,13 @@ def measurements(log: Log, harvesters: np.ndarray, half_width_rad: float | None 
                         paths=tuple(paths), los=los[seen], tx_xy=tx[seen], rx_xy=rx[seen])
 
 
+def beams_holding(log: Log, robots: Sequence[str], harvesters: np.ndarray, half_width_rad: float,
+                  t: np.ndarray) -> np.ndarray:
+    """Whether each robot's beam holds each harvester at times t, by the robots' true poses: (R, S, K)."""
+    h = np.asarray(harvesters, float).reshape(-1, 2)
+    return np.stack([_in_beam(*_pose_at(log.poses(robot), t), h, half_width_rad) for robot in robots])
+
+
 def _pose_at(truth: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A robot's true x, y and yaw interpolated at times t (yaw unwrapped first)."""
     return (np.interp(t, truth[:, 0], truth[:, 1]), np.interp(t, truth[:, 0], truth[:, 2]),
