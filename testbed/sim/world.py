@@ -424,19 +424,18 @@ class World:
 
     def _compute_links(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         k = len(self._hx)
-        if not self.wet_bodies:
+        bodies = list(self.wet_bodies.values())
+        if not bodies:
             return np.zeros(k), np.zeros(k), np.ones(k, dtype=bool)
-        p_in, los, strongest = np.zeros(k), np.ones(k, dtype=bool), np.zeros(k)
-        for n, body in enumerate(self.wet_bodies.values()):
-            p, open_ = self._transmitter_links(body)
+        p_in, los = self._transmitter_links(bodies[0])
+        strongest = p_in
+        for body in bodies[1:]:
             # Incoherent transmitters: their RF powers add at the harvester, before its curve. A
             # harvester's line of sight is that of the link bringing it most power (wet0's if none).
-            if n == 0:
-                los = open_
-            else:
-                los = np.where(p > strongest, open_, los)
+            p, open_ = self._transmitter_links(body)
+            los = np.where(p > strongest, open_, los)
             strongest = np.maximum(strongest, p)
-            p_in = p_in + p if n else p
+            p_in = p_in + p
         return p_in, harvested_power_w(self.energy_model.curve, p_in), los
 
     def _transmitter_links(self, body: int) -> tuple[np.ndarray, np.ndarray]:
