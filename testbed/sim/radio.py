@@ -37,9 +37,11 @@ RAY_MARGIN_M = 0.05
 # blocker's own mask is untouched; the bit is one that Bullet's default masks already accept, so no
 # contact changes (dynamic bodies default to group 1, mask all; static ones group 2, mask all but 2).
 BLOCKER_GROUP = 1 << 5
-# Links are ray-tested at this rate and hold their state between (robots move 2 cm in 0.1 s); power,
-# distance and fading are computed whenever asked.
+# Links the caller needs (those in the beam) are ray-tested at this rate and hold their state between
+# (robots move 2 cm in 0.1 s); every link, the others too, at the slower rate. Power, distance and
+# fading are computed whenever asked.
 BLOCKAGE_HZ = 10.0
+ALL_LINKS_HZ = 2.0
 # The shadowing fields are looked up again once the transmitter has moved this far (they change over
 # metres: 1 cm moves a fade by about 0.01 sigma), so a dwelling robot costs no lookups.
 SHADOW_MOVE_M = 0.01
@@ -113,7 +115,8 @@ class _Transmitter:
 
     index: int  # its place among the world's transmitters: which small-scale fades it draws
     blockage: tuple[np.ndarray, np.ndarray] | None = None
-    tested_s: float = 0.0
+    tested_s: float = 0.0  # when the wanted links were last ray-tested
+    tested_all_s: float = 0.0  # when every link was
     shadow_at: tuple[float, float, list[np.ndarray | None]] | None = None
     fade_epoch: int = -1
     fade: dict[bool, np.ndarray] | None = None
@@ -148,13 +151,22 @@ class Radio:
                         for s in (0, 1)]
         self._transmitters: dict[int | None, _Transmitter] = {b: _Transmitter(i) for i, b in enumerate(transmitters)}
 
-    def links(self, x: float, y: float, t_s: float, transmitter_body: int | None = None) -> Links:
-        """Every link from a transmitter at (x, y), at simulated time t_s."""
+    def links(self, x: float, y: float, t_s: float, transmitter_body: int | None = None,
+              wanted: np.ndarray | None = None) -> Links:
+        """Every link from a transmitter at (x, y), at simulated time t_s. `wanted` (bool per link, the
+        ones inside the beam) are ray-tested at BLOCKAGE_HZ, the others at ALL_LINKS_HZ (all of them
+        at BLOCKAGE_HZ without it)."""
         tx = self._transmitters.setdefault(transmitter_body, _Transmitter(len(self._transmitters)))
         dx, dy = self.harvesters[:, 0] - x, self.harvesters[:, 1] - y
         d2 = np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
-        if tx.blockage is None or t_s < tx.tested_s or t_s - tx.tested_s >= 1.0 / BLOCKAGE_HZ - 1e-9:
+        if tx.blockage is None or t_s < tx.tested_s or t_s - tx.tested_all_s >= 1.0 / ALL_LINKS_HZ - 1e-9 or (
+                wanted is None and t_s - tx.tested_s >= 1.0 / BLOCKAGE_HZ - 1e-9):
             tx.blockage = self.crossings(x, y, dx, dy, np.sqrt(d2), transmitter_body)
+            tx.tested_s = tx.tested_all_s = t_s
+            tx.gain = None
+        elif wanted is not None and t_s - tx.tested_s >= 1.0 / BLOCKAGE_HZ - 1e-9:
+            loss, crossed = self.crossings(x, y, dx, dy, np.sqrt(d2), transmitter_body, wanted)
+            tx.blockage = (np.where(wanted, loss, tx.blockage[0]), np.where(wanted, crossed, tx.blockage[1]))
             tx.tested_s = t_s
             tx.gain = None
         loss, crossed = tx.blockage
@@ -203,13 +215,14 @@ class Radio:
         return los_line, nlos_line
 
     def crossings(self, x: float, y: float, dx: np.ndarray, dy: np.ndarray, d: np.ndarray,
-                  transmitter_body: int | None) -> tuple[np.ndarray, np.ndarray]:
-        """Per link, the summed loss of the blockers its ray crosses and whether it crosses any."""
+                  transmitter_body: int | None, only: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Per link (of those in `only`, when given; the others read as open), the summed loss of the
+        blockers its ray crosses and whether it crosses any."""
         k = len(d)
         loss, crossed = np.zeros(k), np.zeros(k, dtype=bool)
         origin = np.array([x, y])
         near = self._near_blockers(origin, self.harvesters, transmitter_body)
-        rays = np.nonzero(near)[0]
+        rays = np.nonzero(near if only is None else near * only)[0]
         # A ray runs from the transmitter's footprint to the harvester's surface (fractions of the link):
         # neither body is a blocker.
         own = ROBOT_RADIUS_M + 1e-3 if transmitter_body is not None else 0.0

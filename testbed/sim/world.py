@@ -454,7 +454,7 @@ class World:
             p = np.where(inside, self._p_1m * np.maximum(dx * dx + dy * dy, MIN_DISTANCE_M ** 2)
                          ** self._half_exponent, 0.0)
             return p, np.ones(len(d), dtype=bool)
-        links = self.radio.links(position[0], position[1], self.time_s, body)
+        links = self.radio.links(position[0], position[1], self.time_s, body, wanted=inside)
         return np.where(inside, links.p_w, 0.0), links.los
 
     def _make_radio(self, seed: int) -> Radio:
