@@ -104,24 +104,30 @@ def table(rows: list[dict]) -> None:
 
 
 def speed(repeats: int) -> None:
-    """Real-time factor of a centralized paper20 round under each radio, interleaved, medians."""
+    """Real-time factor of a centralized paper20 round under each radio, interleaved, medians; and the
+    round's CPU time in this process (steadier than wall time on a shared machine)."""
     radios = {"ideal": RfConfig(), "3gpp-inh": RfConfig(model="3gpp-inh"),
               "3gpp-inh rician": RfConfig(model="3gpp-inh", small_scale="rician")}
     base = load(ROOT / "scenarios" / "paper20.toml")
     plan = plan_scheme("joint", base.problem())
     factors: dict[str, list[float]] = {name: [] for name in radios}
+    cpu: dict[str, list[float]] = {name: [] for name in radios}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeats):
             for name, rf in radios.items():
                 s = dataclasses.replace(base, world=dataclasses.replace(base.world, rf=rf))
+                c0 = time.process_time()
                 record = execute_round(s, plan, mode="centralized", seed=1, log_path=str(Path(tmp) / "speed.mcap"),
                                        show_progress=False)
+                cpu[name].append(record.sim_s / (time.process_time() - c0))
                 factors[name].append(record.realtime_factor)
-    ideal = statistics.median(factors["ideal"])
-    print(f"\n{'radio':>16} {'real-time factor (median)':>26} {'each':>24} {'vs ideal':>9}")
+    ideal, ideal_cpu = statistics.median(factors["ideal"]), statistics.median(cpu["ideal"])
+    print(f"\n{'radio':>16} {'real-time factor (median)':>26} {'each':>30} {'vs ideal':>9} "
+          f"{'sim s per CPU s':>16} {'vs ideal':>9}")
     for name, got in factors.items():
-        print(f"{name:>16} {statistics.median(got):>26.2f} {' '.join(f'{f:.2f}' for f in got):>24} "
-              f"{statistics.median(got) / ideal - 1:>+9.1%}")
+        print(f"{name:>16} {statistics.median(got):>26.2f} {' '.join(f'{f:.2f}' for f in got):>30} "
+              f"{statistics.median(got) / ideal - 1:>+9.1%} {statistics.median(cpu[name]):>16.2f} "
+              f"{statistics.median(cpu[name]) / ideal_cpu - 1:>+9.1%}")
 
 
 def main() -> None:
