@@ -244,6 +244,13 @@ def test_stall_watch_counts_events_dwells_and_getting_closer_as_progress():
     assert watch.goal == (0.0, 0.0)  # the last dwell done: home next
     assert not watch.stalled((3.0, 0.0), 101.5)
     assert watch.stalled((3.0, 0.0), 112.0)
+    # Home after its last stop, a fleet's robot waits for the others: standing still is no stall.
+    watch.event("arrive", None, "", 113.0)
+    assert not watch.stalled((0.0, 0.0), 500.0)
+    # An arrival at the start before the last stop (passing through) does not end the watch.
+    early = StallWatch([(3.0, 0.0)], (0.0, 0.0), stall_s=10.0)
+    early.event("arrive", None, "", 1.0)
+    assert early.stalled((0.0, 0.0), 20.0)
 
 
 def rammed(tmp_path, mode, wet_agent=None):

@@ -26,6 +26,7 @@ class StallWatch:
         self.dwelling = False
         self.mark_s = 0.0  # simulated time of the latest progress
         self.best_m = math.inf  # least distance to the goal since the latest event
+        self.home = False  # arrived back at the start after its last stop
 
     @property
     def goal(self) -> Vec:
@@ -36,13 +37,17 @@ class StallWatch:
         """An agent event: always progress; it may change the goal."""
         self.mark_s, self.best_m = t_s, math.inf
         if stop is None:
+            # Back at the start: nothing more to make progress on (a fleet's other robots may go on).
+            self.home = self.home or (kind == "arrive" and self.goal_stop >= len(self.anchors))
             return
         self.dwelling = kind == "dwell_start"
         # After the last dwell of a stop the next stop is the goal; until another dwell_start follows.
         self.goal_stop = stop + 1 if kind == "dwell_end" and detail != "interrupted" else stop
 
     def stalled(self, position: Vec, t_s: float) -> bool:
-        """Whether no progress has been made for stall_s (never while dwelling)."""
+        """Whether no progress has been made for stall_s (never while dwelling, nor once home)."""
+        if self.home:
+            return False
         distance = math.dist(position, self.goal)
         if self.dwelling or distance < self.best_m - IMPROVE_M:
             self.mark_s, self.best_m = t_s, min(distance, self.best_m)
