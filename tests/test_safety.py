@@ -250,6 +250,7 @@ def test_stall_watch_counts_events_dwells_and_getting_closer_as_progress():
     # An arrival at the start before the last stop (passing through) does not end the watch.
     early = StallWatch([(3.0, 0.0)], (0.0, 0.0), stall_s=10.0)
     early.event("arrive", None, "", 1.0)
+    assert not early.stalled((0.0, 0.0), 2.0)
     assert early.stalled((0.0, 0.0), 20.0)
 
 
