@@ -44,21 +44,8 @@ def allocate_normalised(rate: np.ndarray, shape: tuple[int, int]) -> Allocation:
     # Rows are scaled to a requirement of 1 so that HiGHS sees coefficients near one.
     k, cols = rate.shape
     csc = sparse.csc_matrix(rate)
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = cols, k
-    lp.col_cost_ = np.ones(cols)
-    lp.col_lower_ = np.zeros(cols)
-    lp.col_upper_ = np.full(cols, highspy.kHighsInf)
-    lp.row_lower_ = np.ones(k)
-    lp.row_upper_ = np.full(k, highspy.kHighsInf)
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-    lp.a_matrix_.start_ = csc.indptr.astype(np.int32)
-    lp.a_matrix_.index_ = csc.indices.astype(np.int32)
-    lp.a_matrix_.value_ = csc.data
-    solver = shared_highs()
-    solver.passModel(lp)
-    solver.run()
-    if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+    solver = _solve(csc, np.ones(cols), np.ones(k), np.full(k, highspy.kHighsInf))
+    if solver is None:
         return Allocation(np.full(shape, np.nan), float("inf"), np.zeros(k))
     solution = solver.getSolution()
     dwell = np.maximum(np.asarray(solution.col_value), 0.0).reshape(shape)
@@ -80,13 +67,27 @@ def allocate_makespan(rate: np.ndarray, owner: np.ndarray, motion_s: np.ndarray,
                                              shape=(robots, cols))])
     tail = sparse.csr_matrix(np.concatenate([np.zeros(k), -np.ones(robots)])[:, None])
     csc = sparse.hstack([block, tail]).tocsc()
+    solver = _solve(csc, np.concatenate([np.full(cols, dwell_weight), [1.0]]),
+                    np.concatenate([np.ones(k), np.full(robots, -highspy.kHighsInf)]),
+                    np.concatenate([np.full(k, highspy.kHighsInf), -np.asarray(motion_s, float)]))
+    if solver is None:
+        return float("inf"), np.full(cols, np.nan)
+    values = np.maximum(np.asarray(solver.getSolution().col_value), 0.0)
+    return float(values[-1]), values[:-1]
+
+
+def _solve(csc: sparse.csc_matrix, cost: np.ndarray, row_lower: np.ndarray,
+           row_upper: np.ndarray) -> highspy.Highs | None:
+    """min cost.x s.t. row_lower <= A x <= row_upper, x >= 0, A column-wise: the shared solver holding
+    the optimum, or None when there is none."""
+    rows, cols = csc.shape
     lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = cols + 1, k + robots
-    lp.col_cost_ = np.concatenate([np.full(cols, dwell_weight), [1.0]])
-    lp.col_lower_ = np.zeros(cols + 1)
-    lp.col_upper_ = np.full(cols + 1, highspy.kHighsInf)
-    lp.row_lower_ = np.concatenate([np.ones(k), np.full(robots, -highspy.kHighsInf)])
-    lp.row_upper_ = np.concatenate([np.full(k, highspy.kHighsInf), -np.asarray(motion_s, float)])
+    lp.num_col_, lp.num_row_ = cols, rows
+    lp.col_cost_ = np.asarray(cost, float)
+    lp.col_lower_ = np.zeros(cols)
+    lp.col_upper_ = np.full(cols, highspy.kHighsInf)
+    lp.row_lower_ = np.asarray(row_lower, float)
+    lp.row_upper_ = np.asarray(row_upper, float)
     lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
     lp.a_matrix_.start_ = csc.indptr.astype(np.int32)
     lp.a_matrix_.index_ = csc.indices.astype(np.int32)
@@ -94,10 +95,7 @@ def allocate_makespan(rate: np.ndarray, owner: np.ndarray, motion_s: np.ndarray,
     solver = shared_highs()
     solver.passModel(lp)
     solver.run()
-    if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-        return float("inf"), np.full(cols, np.nan)
-    values = np.maximum(np.asarray(solver.getSolution().col_value), 0.0)
-    return float(values[-1]), values[:-1]
+    return solver if solver.getModelStatus() == highspy.HighsModelStatus.kOptimal else None
 
 
 class DwellLp:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from planner.errors import BadInputError
@@ -25,7 +26,6 @@ if TYPE_CHECKING:
     from planner.fleet_plan import FleetPlan
     from planner.plan import Plan
     from planner.problem import Problem
-    from testbed.config.scenario import Scenario
 
 SCHEME_HELP = ("joint (default): K-Chebyshev DBSCAN candidates + local search; sequential: k-means anchors, "
                "visit all; visit-each: stop beside every harvester; fixed: never leave the start; exact: "
@@ -77,33 +77,34 @@ def handle(args: argparse.Namespace) -> int:
     if args.time_limit is not None:
         problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, time_limit_s=args.time_limit))
     if len(scenario.wet_robot.homes) > 1:
-        return _handle_fleet(args, scenario, problem)
+        from planner.fleet_plan import fleet_to_json
+
+        fleet = fleet_plan_for(scenario, problem, args.scheme)
+
+        def draw_fleet(path: str) -> None:
+            from testbed.viz.figures import plot_fleet  # matplotlib only when a figure is asked for
+
+            plot_fleet(problem, fleet, path, title=f"{scenario.name}: {fleet.scheme}")
+
+        return _emit(args, fleet_summary(problem, fleet), fleet_to_json(fleet, scenario.name), draw_fleet)
     plan = plan_for(scenario, problem, args.scheme)
-    print(summary(problem, plan))
-    if args.out:
-        write_json(args.out, plan_to_json(plan, scenario.name))
-        print(f"plan written to {args.out}")
-    if args.plot:
+
+    def draw(path: str) -> None:
         from testbed.viz.figures import plot_plan
 
-        plot_plan(problem, plan, args.plot, title=f"{scenario.name}: {plan.scheme}")
-        print(f"route figure written to {args.plot}")
-    return EXIT_OK
+        plot_plan(problem, plan, path, title=f"{scenario.name}: {plan.scheme}")
+
+    return _emit(args, summary(problem, plan), plan_to_json(plan, scenario.name), draw)
 
 
-def _handle_fleet(args: argparse.Namespace, scenario: Scenario, problem: Problem) -> int:
-    """Plan a fleet (`wet_robot.starts`): print its summary, write its wetbed.plan/2, draw its tours."""
-    from planner.fleet_plan import fleet_to_json
-
-    plan = fleet_plan_for(scenario, problem, args.scheme)
-    print(fleet_summary(problem, plan))
+def _emit(args: argparse.Namespace, table: str, document: dict, draw: Callable[[str], object]) -> int:
+    """Print the plan's table, write its JSON (--out) and its figure (--plot)."""
+    print(table)
     if args.out:
-        write_json(args.out, fleet_to_json(plan, scenario.name))
+        write_json(args.out, document)
         print(f"plan written to {args.out}")
     if args.plot:
-        from testbed.viz.figures import plot_fleet
-
-        plot_fleet(problem, plan, args.plot, title=f"{scenario.name}: {plan.scheme}")
+        draw(args.plot)
         print(f"route figure written to {args.plot}")
     return EXIT_OK
 
