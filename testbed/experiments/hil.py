@@ -33,7 +33,7 @@ from planner.problem import Problem
 from planner.schemes import plan_scheme
 from testbed.config.scenario import Scenario
 from testbed.experiments.round import execute_round
-from testbed.log.reader import read_log
+from testbed.log.reader import Log, read_log
 from testbed.log.replay import measurements, record_from_log
 from testbed.log.report import RoundRecord
 
@@ -79,29 +79,27 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
     """HIL rounds until `rounds` have run or the plan stops changing (never fewer than two, unless one).
 
     The first round runs `scheme`'s plan; every re-plan is the joint planner's over the refined candidates.
-    A fleet (`[wet_robot] starts`) plans every round with the fleet planner instead (run_fleet_hil)."""
+    A fleet (`[wet_robot] starts`) is planned every round by the fleet planner instead, with the models
+    refitted from every robot's legs and the power samples one robot's beam alone explains."""
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    if len(scenario.wet_robot.homes) > 1:
-        return run_fleet_hil(scenario, mode=mode, rounds=rounds, seed=seed, log_dir=log_dir, from_log=from_log,
-                             speed=speed, show_progress=show_progress, announce=announce, scheme=scheme)
     base = dataclasses.replace(scenario.problem(), seed=seed)
     harvesters = scenario.harvester_array()
-    problem = base
-    candidates: Candidates = candidate_anchors(problem)
-    measured: Measurements | None = None
-    if from_log is not None:
-        log = read_log(from_log)
-        measured = measurements(log, harvesters)
+    fleet = len(scenario.wet_robot.homes) > 1
+    half = scenario.world_energy().codebook.half_width_rad if fleet else None
+    problem, measured = base, None
+    log = read_log(from_log) if from_log is not None else None
+    if log is not None:
+        measured = measurements(log, harvesters, half)
         problem = refit_through_file(base, measured, log_dir / "models-round0.json")
-        candidates = refine_candidates(problem, plan_from_json(problem, record_from_log(log).plan), measured,
-                                       candidates)
+    rounds_of: _FleetRounds | _OneRobotRounds = (_FleetRounds(scenario, scheme) if fleet
+                                                 else _OneRobotRounds(scheme, problem, log, measured))
+    plan: Plan | FleetPlan = rounds_of.first(problem)
     done: list[HilRound] = []
-    plan = plan_joint(problem, candidates) if scheme == "joint" else plan_scheme(scheme, problem)
     stopped = f"{rounds} rounds run"
     for number in range(1, rounds + 1):
         if announce is not None:
-            announce(f"round {number}: {len(plan.anchors)} stops, {plan.total_s:.1f} s planned")
+            announce(f"round {number}: {rounds_of.describe(plan)}")
         log_path = str(log_dir / f"round{number}.mcap")
         record = execute_round(scenario, plan, mode=mode, seed=seed,
                                log_path=log_path, round_no=number, speed=speed, show_progress=show_progress)
@@ -111,63 +109,76 @@ def run_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: s
             break
         if number == rounds:
             break
-        this = measurements(read_log(log_path), harvesters)
+        this = measurements(read_log(log_path), harvesters, half)
         measured = this if measured is None else combine(measured, this)
         # Refit from the scenario's own problem with everything measured so far: edges accumulate.
         problem = refit_through_file(base, measured, log_dir / f"models-round{number}.json")
-        candidates = refine_candidates(problem, plan, this, candidates)
-        following = plan_joint(problem, candidates)
-        if number >= 2 and not plan_changed(plan, following):
+        following = rounds_of.next(problem, plan, this)
+        if number >= 2 and not rounds_of.changed(plan, following):
             stopped = f"the plan stopped changing after round {number}"
             break
         plan = following
     return HilResult(tuple(done), stopped)
 
 
-def run_fleet_hil(scenario: Scenario, *, mode: str, rounds: int, seed: int, log_dir: Path,
-                  from_log: str | None = None, speed: float = 10.0, show_progress: bool = True,
-                  announce: Callable[[str], None] | None = None, scheme: str = "joint") -> HilResult:
-    """HIL rounds of a fleet: every round's fleet plan made with the models refitted from all rounds so
-    far (legs of every robot; power samples where one robot's beam alone holds a harvester)."""
-    from planner.fleet import FLEET_SCHEMES, plan_fleet
+class _OneRobotRounds:
+    """One WET robot's plans: the scheme's first, then the joint planner's over candidates refined
+    around each plan and away from its slow legs."""
 
-    base = dataclasses.replace(scenario.problem(), seed=seed)
-    starts = np.array(scenario.wet_robot.homes, float)
-    harvesters = scenario.harvester_array()
-    half = scenario.world_energy().codebook.half_width_rad
-    problem = base
-    measured: Measurements | None = None
-    if from_log is not None:
-        measured = measurements(read_log(from_log), harvesters, half)
-        problem = refit_through_file(base, measured, log_dir / "models-round0.json")
-    plan = plan_fleet(problem, starts, scheme) if scheme in FLEET_SCHEMES else \
-        plan_fleet(problem, starts, "split", region_scheme=scheme)
-    done: list[HilRound] = []
-    stopped = f"{rounds} rounds run"
-    for number in range(1, rounds + 1):
-        if announce is not None:
-            announce(f"round {number}: {len(plan.tours)} robots, {sum(len(t.anchors) for t in plan.tours)} stops, "
-                     f"{plan.makespan_s:.1f} s planned")
-        log_path = str(log_dir / f"round{number}.mcap")
-        record = execute_round(scenario, plan, mode=mode, seed=seed, log_path=log_path, round_no=number,
-                               speed=speed, show_progress=show_progress)
-        done.append(HilRound(plan, record, problem))
-        if not record.completed:
-            stopped = f"round {number} did not complete: {record.fault}"
-            break
-        if number == rounds:
-            break
-        this = measurements(read_log(log_path), harvesters, half)
-        measured = this if measured is None else combine(measured, this)
-        problem = refit_through_file(base, measured, log_dir / f"models-round{number}.json")
-        following = plan_fleet(problem, starts, "joint")
-        if number >= 2 and not fleet_changed(plan, following):
-            stopped = f"the plan stopped changing after round {number}"
-            break
-        plan = following
-    return HilResult(tuple(done), stopped)
+    def __init__(self, scheme: str, problem: Problem, log: Log | None, measured: Measurements | None) -> None:
+        self.scheme = scheme
+        self.candidates: Candidates = candidate_anchors(problem)
+        if log is not None and measured is not None:
+            self.candidates = refine_candidates(problem, plan_from_json(problem, record_from_log(log).plan), measured,
+                                                self.candidates)
+
+    def first(self, problem: Problem) -> Plan:
+        return plan_joint(problem, self.candidates) if self.scheme == "joint" else plan_scheme(self.scheme, problem)
+
+    def next(self, problem: Problem, plan: Plan | FleetPlan, this: Measurements) -> Plan:
+        assert isinstance(plan, Plan)
+        self.candidates = refine_candidates(problem, plan, this, self.candidates)
+        return plan_joint(problem, self.candidates)
+
+    @staticmethod
+    def changed(a: Plan | FleetPlan, b: Plan | FleetPlan) -> bool:
+        assert isinstance(a, Plan) and isinstance(b, Plan)
+        return plan_changed(a, b)
+
+    @staticmethod
+    def describe(plan: Plan | FleetPlan) -> str:
+        assert isinstance(plan, Plan)
+        return f"{len(plan.anchors)} stops, {plan.total_s:.1f} s planned"
 
 
-def fleet_changed(a: FleetPlan, b: FleetPlan) -> bool:
-    """Whether two fleet plans differ: in any tour, as plan_changed has it."""
-    return len(a.tours) != len(b.tours) or any(plan_changed(x, y) for x, y in zip(a.tours, b.tours, strict=True))
+class _FleetRounds:
+    """A fleet's plans: the scheme's first (a fleet scheme, or another per region), then the joint
+    fleet planner's with the refitted models."""
+
+    def __init__(self, scenario: Scenario, scheme: str) -> None:
+        self.starts = np.array(scenario.wet_robot.homes, float)
+        self.scheme = scheme
+
+    def first(self, problem: Problem) -> FleetPlan:
+        from planner.fleet import FLEET_SCHEMES, plan_fleet
+
+        if self.scheme in FLEET_SCHEMES:
+            return plan_fleet(problem, self.starts, self.scheme)
+        return plan_fleet(problem, self.starts, "split", region_scheme=self.scheme)
+
+    def next(self, problem: Problem, plan: Plan | FleetPlan, this: Measurements) -> FleetPlan:
+        from planner.fleet import plan_fleet
+
+        return plan_fleet(problem, self.starts, "joint")
+
+    @staticmethod
+    def changed(a: Plan | FleetPlan, b: Plan | FleetPlan) -> bool:
+        """In any tour, as plan_changed has it."""
+        assert isinstance(a, FleetPlan) and isinstance(b, FleetPlan)
+        return len(a.tours) != len(b.tours) or any(plan_changed(x, y) for x, y in zip(a.tours, b.tours, strict=True))
+
+    @staticmethod
+    def describe(plan: Plan | FleetPlan) -> str:
+        assert isinstance(plan, FleetPlan)
+        return (f"{len(plan.tours)} robots, {sum(len(t.anchors) for t in plan.tours)} stops, "
+                f"{plan.makespan_s:.1f} s planned")
