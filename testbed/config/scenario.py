@@ -985,14 +985,18 @@ def _first_overlap(points: tuple[Point, ...], gap: float) -> tuple[int, int] | N
 
 def _harvesters_apart(s: Scenario) -> Conflict | None:
     """No two harvesters on one spot or overlapping."""
-    gap = 2 * HARVESTER_RADIUS_M
-    pair = _first_overlap(s.harvesters.positions, gap)
+    return _apart(s.harvesters.positions, "harvesters.positions", 2 * HARVESTER_RADIUS_M,
+                  f"two harvesters' {HARVESTER_RADIUS_M:g} m radii")
+
+
+def _apart(points: tuple[Point, ...], key: str, gap: float, why: str) -> Conflict | None:
+    """The first point of `key` nearer than `gap` to an earlier one, as a conflict naming both."""
+    pair = _first_overlap(points, gap)
     if pair is None:
         return None
     i, j = pair
-    return Conflict(f"harvesters.positions[{j}]", f"a point at least {gap:g} m from harvesters.positions[{i}] "
-                    f"{_show(list(s.harvesters.positions[i]))} (two harvesters' {HARVESTER_RADIUS_M:g} m radii)",
-                    list(s.harvesters.positions[j]))
+    return Conflict(f"{key}[{j}]", f"a point at least {gap:g} m from {key}[{i}] {_show(list(points[i]))} ({why})",
+                    list(points[j]))
 
 
 def _control_in_physics_steps(s: Scenario) -> Conflict | None:
@@ -1030,13 +1034,8 @@ def _home_key(s: Scenario, index: int) -> str:
 
 def _wet_starts_apart(s: Scenario) -> Conflict | None:
     """A fleet's robots start apart, as the roster places the noncooperative ones."""
-    pair = _first_overlap(s.wet_robot.homes, 2 * START_GAP_M)
-    if pair is None:
-        return None
-    i, j = pair
-    return Conflict(f"wet_robot.starts[{j}]", f"a point at least {2 * START_GAP_M:g} m from wet_robot.starts[{i}] "
-                    f"{_show(list(s.wet_robot.homes[i]))} (two robots start twice {START_GAP_M:g} m apart)",
-                    list(s.wet_robot.homes[j]))
+    return _apart(s.wet_robot.homes, "wet_robot.starts", 2 * START_GAP_M,
+                  f"two robots start twice {START_GAP_M:g} m apart")
 
 
 def _one_world_channel(s: Scenario) -> Conflict | None:
