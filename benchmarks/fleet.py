@@ -30,6 +30,7 @@ import numpy as np
 from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.fleet import plan_fleet
 from planner.fleet_plan import FleetPlan
+from testbed.config.roster import wet_ids
 from testbed.config.scenario import Scenario, load
 from testbed.experiments.round import execute_round
 from testbed.log.messages import HarvesterPower
@@ -58,7 +59,7 @@ def plan_row(name: str, robots: int, scheme: str) -> dict:
     t0 = time.perf_counter()
     plan = fleet_plan(s, scheme)
     return {"part": "plans", "scenario": name, "robots": robots, "scheme": scheme, "makespan_s": plan.makespan_s,
-            "spent_j": s.wet_robot.motion_power_w * sum(t.total_s for t in plan.tours),
+            "spent_j": s.wet_robot.motion_power_w * plan.robots_total_s,
             "stops": [len(t.anchors) for t in plan.tours], "solve_s": time.perf_counter() - t0,
             "starts": [list(p) for p in s.wet_robot.homes]}
 
@@ -67,7 +68,7 @@ def overlap(log: Log, s: Scenario) -> float:
     """The share of the energy harvested while two or more WET robots' beams held the harvester
     (logged /harvesters/power samples, each robot's true pose)."""
     samples = log.typed(HarvesterPower.TOPIC, HarvesterPower)
-    robots = [f"wet{i}" for i in range(len(s.wet_robot.homes))]
+    robots = wet_ids(s)
     if len(robots) < 2 or not samples:
         return 0.0
     t = np.array([ts for ts, _ in samples])
@@ -85,11 +86,9 @@ def round_row(name: str, robots: int, scheme: str, seed: int, mode: str = "centr
         record = execute_round(s, plan, mode=mode, seed=seed, log_path=str(Path(tmp) / "r.mcap"),
                                show_progress=False)
         together = overlap(read_log(str(Path(tmp) / "r.mcap")), s)
-    entry = record.to_json()
-    missions = [r["mission_s"] for r in entry.get("robots", [{"mission_s": entry["mission_s"]}])]
     return {"part": "rounds", "scenario": name, "robots": robots, "scheme": scheme, "seed": seed,
             "mode": mode, "planned_s": plan.makespan_s, "makespan_s": record.mission_s, "overlap": together,
-            "spent_j": s.wet_robot.motion_power_w * sum(missions), "completed": record.completed,
+            "spent_j": s.wet_robot.motion_power_w * record.robots_mission_s, "completed": record.completed,
             "fault": record.fault, "satisfied": int(sum(record.satisfied)), "harvesters": len(record.satisfied),
             "wet_collisions": int(record.collisions["wet_robot"]), "rtf": record.realtime_factor}
 

@@ -42,6 +42,11 @@ class FleetPlan:
         return max(t.total_s for t in self.tours)
 
     @property
+    def robots_total_s(self) -> float:
+        """Every robot's planned mission summed: what moving costs energy for."""
+        return sum(t.total_s for t in self.tours)
+
+    @property
     def motion_s(self) -> float:
         """Planned time in motion, all robots."""
         return sum(t.motion_s for t in self.tours)

@@ -115,7 +115,7 @@ def fleet_summary(problem: Problem, plan: FleetPlan) -> str:
 
     margin = float(np.min(plan.energy_j / problem.requirement_j)) - 1.0
     margin = 0.0 if abs(margin) < 5e-5 else margin
-    spent = problem.motion_power_w * sum(t.total_s for t in plan.tours)
+    spent = problem.motion_power_w * plan.robots_total_s
     lines = [f"{problem.name}: scheme {plan.scheme}, {len(plan.tours)} WET robots, {len(problem.harvesters)} harvesters",
              f"  {'robot':>5}  {'stops':>5}  {'motion s':>9}  {'charging s':>10}  {'total s':>8}"]
     for robot, tour in zip(plan.robots, plan.tours, strict=True):

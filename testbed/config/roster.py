@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Sequence
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -33,8 +32,13 @@ def wet_ids(scenario: Scenario) -> list[str]:
 
 
 def is_wet(robot_id: str) -> bool:
-    """Whether a robot id names a WET robot."""
+    """Whether a robot id names a WET robot (wet0, wet1, ...: a fleet's)."""
     return robot_id.startswith("wet")
+
+
+def home_of(scenario: Scenario, robot_id: str) -> tuple[float, float]:
+    """Where a WET robot starts and ends: its entry of `[wet_robot] starts`, or `start`."""
+    return scenario.wet_robot.homes[wet_ids(scenario).index(robot_id)]
 
 
 def robot_ids(scenario: Scenario) -> list[str]:
@@ -95,7 +99,7 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int,
                            orca=orca_params(scenario, robot_id), control_period_s=period)
         closed = scenario.wet_robot.charging == "closed-loop"
         kwargs = {"stops": wet_stops(scenario, plan, shared=shared),
-                  "start": tuple(scenario.wet_robot.homes[wet_ids(scenario).index(robot_id)]), "floor": floor, "config": config,
+                  "start": tuple(home_of(scenario, robot_id)), "floor": floor, "config": config,
                   "responsibility": responsibility, "robot_id": robot_id,
                   "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
                   "home_via": home_via(plan)}
@@ -159,9 +163,7 @@ def wet_stops(scenario: Scenario, plan: Plan, need_j: np.ndarray | None = None, 
     beams = scenario.transmitter.codebook.sectors_deg
     if scenario.wet_robot.charging != "closed-loop" or not len(plan.anchors):
         return stops_from_plan(plan, beams)
-    energy = scenario.energy()
-    planning = replace(energy, codebook=energy.codebook.narrowed(scenario.planner.beam_margin_deg))
-    table = planning.power_table(scenario.harvester_array(), plan.anchors) * plan.dwell_s[None]
+    table = scenario.planning_energy().power_table(scenario.harvester_array(), plan.anchors) * plan.dwell_s[None]
     need = scenario.harvesters.requirement_j if need_j is None else need_j
     roles = dwell_roles(table, need)
     if shared:

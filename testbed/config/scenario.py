@@ -610,10 +610,9 @@ class Scenario:
         if self.obstacles and not all(t.paths for t in fleet.tours if len(t.anchors)):
             raise BadInputError(f"plan for {self.name}: the scenario has obstacles, so every tour needs paths "
                                 "(one polyline per leg round them)")
-        problem = self.problem()
-        tours = tuple(replace(t, energy_j=harvested_energy_j(problem.planning_energy, problem.harvesters, t.anchors,
-                                                             t.dwell_s) if len(t.anchors) else np.zeros(len(t.energy_j)))
-                      for t in fleet.tours)
+        energy, harvesters = self.planning_energy(), self.harvester_array()
+        tours = tuple(replace(t, energy_j=harvested_energy_j(energy, harvesters, t.anchors, t.dwell_s)
+                              if len(t.anchors) else np.zeros(len(t.energy_j))) for t in fleet.tours)
         return replace(fleet, tours=tours)
 
     def base_dir(self) -> Path:
@@ -629,6 +628,11 @@ class Scenario:
         floor the obstacles leave free."""
         free = self.area.size_m[0] * self.area.size_m[1] - sum(body.area_m2() for body in self.obstacle_bodies())
         return traffic_fraction(self.noncooperative.count, max(free, 1.0))
+
+    def planning_energy(self) -> EnergyModel:
+        """The energy model plans are made with (Problem.planning_energy), without building the problem."""
+        energy = self.energy()
+        return replace(energy, codebook=energy.codebook.narrowed(self.planner.beam_margin_deg))
 
     def with_fleet(self, robots: int) -> Scenario:
         """This scenario with `robots` WET robots: the first of its starts, and where it has fewer, more

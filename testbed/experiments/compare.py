@@ -153,18 +153,15 @@ def _run_fleet_job(scenario: Scenario, job: Job, log_dir: str, speed: float) -> 
     except UnreachableHarvesterError as err:
         return Outcome(job, None, None, None, f"beyond reach: {err}")
     if job.mode == "perfect":
-        return Outcome(job, plan.makespan_s, power * sum(t.total_s for t in plan.tours), True)
+        return Outcome(job, plan.makespan_s, power * plan.robots_total_s, True)
     from testbed.experiments.round import execute_round
 
     log = str(Path(log_dir) / f"{job.scheme}-x{job.robots}-{job.mode}-seed{job.seed}.mcap")
     record = execute_round(scenario, plan, mode=job.mode, seed=job.seed, log_path=log, speed=speed,
                            show_progress=False)
-    entry = record.to_json()
-    missions = [r["mission_s"] for r in entry.get("robots", [{"mission_s": entry["mission_s"]}])]
-    satisfied = bool((record.energy_j >= record.requirement_j * (1 - 1e-6)).all())
     done = record.completed
-    return Outcome(job, record.mission_s if done else None, power * sum(missions) if done else None, satisfied,
-                   "" if done else f"fault: {record.fault}")
+    return Outcome(job, record.mission_s if done else None, power * record.robots_mission_s if done else None,
+                   all(record.satisfied), "" if done else f"fault: {record.fault}")
 
 
 def _measured(job: Job, record, power_w: float) -> Outcome:

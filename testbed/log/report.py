@@ -64,6 +64,11 @@ class RoundRecord:
         return mission_times(self)[2]
 
     @property
+    def robots_mission_s(self) -> float:
+        """Every WET robot's own mission summed (one robot's: its mission): what moving costs energy for."""
+        return sum(robot_times(self, robot)[0] for robot in self.robots)
+
+    @property
     def robots(self) -> list[str]:
         """The WET robots of the round's plan: wet0, or a fleet's."""
         return [robot for robot, _ in tours(self.plan)]

@@ -10,7 +10,15 @@ from agents.interface import Agent
 from agents.wet import home_via
 from planner.fleet_plan import FleetPlan
 from planner.plan import Plan
-from testbed.config.roster import WET_ID, make_agent, missing_j, shared_harvesters, wet_ids, wet_stops
+from testbed.config.roster import (
+    WET_ID,
+    home_of,
+    make_agent,
+    missing_j,
+    shared_harvesters,
+    wet_ids,
+    wet_stops,
+)
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
 from testbed.runners.replanner import replan
@@ -73,8 +81,7 @@ def _answer_replan(scenario: Scenario, physics: PhysicsRound, wet: Agent, robot:
     if (request := getattr(wet, "replan_request", None)) is None:
         return
     busy = bool(replanning) and replanning != [robot]
-    home = scenario.wet_robot.homes[wet_ids(scenario).index(robot)]
-    new = None if busy else replan(scenario, request, seed + physics.replans + 1, home=home)
+    new = None if busy else replan(scenario, request, seed + physics.replans + 1, home=home_of(scenario, robot))
     if new is not None:
         physics.replanned(new, robot)
         replanning[:] = [robot]

@@ -180,7 +180,9 @@ def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
 
         config = fetch_config(bus, robot_id)
         scenario = loads(config["scenario"], config["scenario_file"])
-        expected = "wet" if robot_id.startswith("wet") else "noncooperative"
+        from testbed.config.roster import is_wet
+
+        expected = "wet" if is_wet(robot_id) else "noncooperative"
         if role != expected:
             print(f"wetbed agent: {robot_id} is a {expected} robot, not {role}", file=sys.stderr)
             return 2

@@ -14,7 +14,7 @@ import numpy as np
 from agents.wet import ReplanRequest
 from planner.plan import Plan, make_plan, plan_to_json
 from planner.schemes import plan_scheme
-from testbed.config.roster import missing_j
+from testbed.config.roster import WET_ID, home_of, missing_j, wet_ids
 from testbed.config.scenario import Scenario
 
 
@@ -42,8 +42,7 @@ def replan(scenario: Scenario, request: ReplanRequest, seed: int,
 def replan_json(scenario: Scenario, request: dict, seed: int) -> dict | None:
     """replan() for a request as JSON ({"position": [x, y], "energy_j": [...], "robot": "wet1"}, the robot
     wet0 when not named; it goes home to its own start): the plan's JSON, or None."""
-    robots = [f"wet{i}" for i in range(len(scenario.wet_robot.homes))]
-    robot = request.get("robot", "wet0")
-    home = scenario.wet_robot.homes[robots.index(robot)] if robot in robots else None
+    robot = request.get("robot", WET_ID)
+    home = home_of(scenario, robot) if robot in wet_ids(scenario) else None
     plan = replan(scenario, ReplanRequest(tuple(request["position"]), tuple(request["energy_j"])), seed, home=home)
     return None if plan is None else plan_to_json(plan, scenario.name)

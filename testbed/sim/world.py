@@ -27,6 +27,7 @@ from agents.interface import Command
 from planner.floor import Obstacle
 from planner.models import MIN_DISTANCE_M, EnergyModel, harvested_power_w
 from testbed.config.bodies import WALL_HEIGHT_M, WALL_THICKNESS_M
+from testbed.config.roster import is_wet
 from testbed.config.scenario import Scenario
 from testbed.sim.radio import Radio, ray_height_m
 
@@ -61,12 +62,6 @@ pb = _import_pybullet()
 URDF_DIR = Path(__file__).resolve().parents[2] / "robots" / "urdf"
 
 WET_ROBOT_ID = "wet0"
-
-
-def is_wet(robot_id: str) -> bool:
-    """Whether a robot id names a WET robot (wet0, wet1, ...: a fleet's)."""
-    return robot_id.startswith("wet")
-
 WHEEL_RADIUS_M = DriveLimits.wheel_radius_m
 AXLE_M = DriveLimits.axle_m
 
