@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import platform
 import statistics
 import tempfile
@@ -29,7 +30,7 @@ import numpy as np
 
 from benchmarks.rows import add_rows_option, load_rows, save_rows
 from planner.fleet import plan_fleet
-from planner.fleet_plan import FleetPlan
+from planner.fleet_plan import FleetPlan, fleet_to_json
 from testbed.config.roster import wet_ids
 from testbed.config.scenario import Scenario, load
 from testbed.experiments.round import execute_round
@@ -46,11 +47,33 @@ def fleet_scenario(name: str, robots: int) -> Scenario:
     return load(ROOT / "scenarios" / f"{name}.toml").with_fleet(robots)
 
 
-def fleet_plan(s: Scenario, scheme: str) -> FleetPlan:
-    """The fleet plan of one scheme (one robot: its joint plan, either way)."""
+@dataclasses.dataclass(frozen=True)
+class PlanCache:
+    """Where rounds find their plans: a directory of plan/2 files (None: plan every time), whether a
+    round waits for another process to write its plan, and the planner's workers."""
+
+    folder: Path | None = None
+    wait: bool = False
+    workers: int = 2
+
+
+def fleet_plan(s: Scenario, scheme: str, cache: PlanCache = PlanCache()) -> FleetPlan:
+    """The fleet plan of one scheme (one robot: its joint plan, either way), from the cache if it holds it."""
+    path = None if cache.folder is None else cache.folder / f"{s.name}-{len(s.wet_robot.homes)}-{scheme}.json"
+    while path is not None and cache.wait and not path.exists():
+        time.sleep(10.0)
+    if path is not None and path.exists():
+        plan = s.round_plan_from_json(json.loads(path.read_text()))
+        assert isinstance(plan, FleetPlan)
+        return plan
     problem = s.problem()
-    problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=2))
-    return plan_fleet(problem, np.array(s.wet_robot.homes, float), scheme)
+    problem = dataclasses.replace(problem, budget=dataclasses.replace(problem.budget, workers=cache.workers))
+    plan = plan_fleet(problem, np.array(s.wet_robot.homes, float), scheme)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.with_suffix(".tmp").write_text(json.dumps(fleet_to_json(plan, s.name)))
+        path.with_suffix(".tmp").replace(path)
+    return plan
 
 
 def plan_row(name: str, robots: int, scheme: str) -> dict:
@@ -77,11 +100,12 @@ def overlap(log: Log, s: Scenario) -> float:
     return float(p_dc[held >= 2].sum() / max(p_dc.sum(), 1e-300))
 
 
-def round_row(name: str, robots: int, scheme: str, seed: int, mode: str = "centralized") -> dict:
+def round_row(name: str, robots: int, scheme: str, seed: int, mode: str = "centralized",
+              cache: PlanCache = PlanCache()) -> dict:
     """One round of the scheme's fleet plan: makespan, energy spent, harvesters, contacts, overlap."""
     s = fleet_scenario(name, robots)
     s = dataclasses.replace(s, seed=seed)
-    plan = fleet_plan(s, scheme)
+    plan = fleet_plan(s, scheme, cache)
     with tempfile.TemporaryDirectory() as tmp:
         record = execute_round(s, plan, mode=mode, seed=seed, log_path=str(Path(tmp) / "r.mcap"),
                                show_progress=False)
@@ -133,8 +157,22 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=["paper20", "warehouse", "large"])
     parser.add_argument("--robots", nargs="+", type=int, default=[1, 2, 3, 4])
     parser.add_argument("--seeds", type=int, default=3, help="rounds: seeds 1..N")
+    parser.add_argument("--plans", type=Path, default=None, metavar="DIR",
+                        help="rounds: keep each plan in DIR as plan/2 and drive the kept one (both modes the same plan)")
+    parser.add_argument("--wait-plans", action="store_true",
+                        help="rounds: wait for another process (--parts plans-only) to write each plan in --plans")
+    parser.add_argument("--plans-only", action="store_true", help="only write the rounds' plans into --plans")
+    parser.add_argument("--plan-workers", type=int, default=2, help="the planner's worker processes")
     add_rows_option(parser)
     args = parser.parse_args()
+    cache = PlanCache(args.plans, args.wait_plans, args.plan_workers)
+    if args.plans_only:
+        for name in args.scenarios:
+            for n in args.robots:
+                for scheme in SCHEMES:
+                    fleet_plan(fleet_scenario(name, n), scheme, cache)
+                    print(f"planned {name} N={n} {scheme}", flush=True)
+        return
     print(f"machine: {platform.machine()}, cpu, python {platform.python_version()}")
     rows = load_rows(args.rows)
     done = {_key(r) for r in rows}
@@ -146,7 +184,7 @@ def main() -> None:
     for part, mode, name, n, scheme, seed in jobs:
         if (part, mode, name, n, scheme, seed) in done:
             continue
-        row = plan_row(name, n, scheme) if part == "plans" else round_row(name, n, scheme, seed, mode)
+        row = plan_row(name, n, scheme) if part == "plans" else round_row(name, n, scheme, seed, mode, cache)
         rows.append(row)
         save_rows(args.rows, rows)
         print(f"{part} {mode or ''} {name} N={n} {scheme}" + (f" seed {seed}" if seed else "")
