@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from planner.errors import WetbedError
-from testbed.cli import agent, compare, demo, generate, hil, plan, replay, run
+from testbed.cli import agent, compare, demo, generate, hil, plan, replay, run, sweep
 from testbed.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAULT,
@@ -39,7 +39,8 @@ order, beam and dwell time at each anchor) from a TOML scenario; `wetbed run` ex
 the PyBullet testbed (centralized, or distributed: every robot its own process on Zenoh) and
 measures what really happens; `wetbed replay` rebuilds a round from its MCAP log; `wetbed hil`
 refits the models from each round's log and plans again; `wetbed compare` compares the schemes;
-`wetbed demo` runs the paper's scenario end to end.
+`wetbed sweep` runs scenarios x schemes x modes x seeds x keys on Dask; `wetbed demo` runs the
+paper's scenario end to end.
 """
 
 # Command name -> (its subparser, its handler), in the order `wetbed --help` lists them.
@@ -48,6 +49,7 @@ COMMANDS: dict[str, tuple[Configure, Handler]] = {
     "run": (run.configure, run.handle),
     "hil": (hil.configure, hil.handle),
     "compare": (compare.configure, compare.handle),
+    "sweep": (sweep.configure, sweep.handle),
     "demo": (demo.configure, demo.handle),
     "generate": (generate.configure, generate.handle),
     "agent": (agent.configure_agent, agent.agent),

@@ -1118,6 +1118,24 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<dict>") -> Scenari
     return replace(_build(data, file, None, ""), text=to_toml(data))
 
 
+def with_overrides(scenario: Scenario, overrides: Mapping[str, Any], file: str | None = None) -> Scenario:
+    """The scenario with dotted keys set (`{"noncooperative.count": 2}`), validated as a whole; an
+    unknown key or a bad value is a ScenarioError naming `file` (default: the scenario's) and the key."""
+    data = tomllib.loads(scenario.text)
+    where = file or scenario.path or f"<{scenario.name}>"
+    for dotted, value in overrides.items():
+        *tables, key = dotted.split(".")
+        table = data
+        for i, name in enumerate(tables):
+            inner = table.setdefault(name, {})
+            if not isinstance(inner, dict):
+                raise ScenarioError(where, ".".join(tables[: i + 1]), "a table to set a key in", inner)
+            table = inner
+        table[key] = value
+    text = to_toml(data)
+    return replace(_build(data, where, scenario.path, text), text=text)
+
+
 # --- the list of keys -------------------------------------------------------------------------
 
 

@@ -3,46 +3,32 @@
 Rows: fixed transmitter, visit-each, sequential, joint without HIL, joint with HIL, exact (small instances
 only) and the UAV (perfect case only). Columns: the perfect case (the plan's own prediction), centralized
 mode and distributed mode; mission time mean and spread over the seeds, and energy spent (the robot's
-motion power, or the UAV's propulsion power, times its mission time). Perfect-case and centralized jobs
-run in parallel processes; distributed rounds, which are many processes each, run one at a time.
+motion power, or the UAV's propulsion power, times its mission time). The jobs are a sweep on Dask
+(testbed.experiments.sweep): in parallel on a LocalCluster or any scheduler, distributed rounds no more
+at once than a host's cores hold.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
 import statistics
 import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 from planner.allocation import UnreachableHarvesterError
-from planner.plan import Plan
+from planner.plan import Plan, plan_to_json
 from planner.schemes import plan_scheme
-from testbed.config.scenario import Scenario, loads
+from testbed.config.scenario import Scenario
+from testbed.experiments.sweep_spec import Job, SweepJob
+from testbed.log.report import RoundRecord
 
 ROWS = ("fixed", "visit-each", "sequential", "joint", "joint+hil", "exact", "uav")
 FLEET_ROWS = ("joint", "split")  # a fleet comparison's schemes: planned together, or region by region
 MODES = ("perfect", "centralized", "distributed")
 EXACT_MAX_HARVESTERS = 30  # the MILP is tried up to this size, with EXACT_LIMIT_S
 EXACT_LIMIT_S = 60.0
-
-
-@dataclass(frozen=True)
-class Job:
-    """One cell sample: a scheme, a mode and a seed; for a fleet comparison, the fleet's size."""
-
-    scheme: str
-    mode: str
-    seed: int
-    robots: int = 0  # 0: the scenario's own WET robot(s); N: a fleet of N (Scenario.with_fleet)
-
-    @property
-    def label(self) -> str:
-        """The row the job belongs to: its scheme, and a fleet's size."""
-        return self.scheme if not self.robots else f"{self.scheme} x{self.robots}"
 
 
 @dataclass(frozen=True)
@@ -54,6 +40,9 @@ class Outcome:
     energy_j: float | None
     satisfied: bool | None = None
     note: str = ""
+    completed: bool = False
+    wet_collisions: int | None = None  # a round's contacts of the WET robot(s); None in the perfect case
+    report: dict | None = None  # a round's report (docs/formats.md), or the perfect case's plan summary
 
 
 def jobs_for(scenario: Scenario, seeds: int, modes: Sequence[str], schemes: Sequence[str] = ROWS) -> list[Job]:
@@ -79,46 +68,31 @@ def fleet_jobs(seeds: int, modes: Sequence[str], sizes: Sequence[int],
             for seed in range(1, seeds + 1)]
 
 
-def run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int, speed: float) -> Outcome:
-    """Execute one job (in a worker process or in this one); a distributed round whose processes
+def run_job(job: SweepJob, log_dir: str) -> Outcome:
+    """Execute one job (on a Dask worker or in this process); a distributed round whose processes
     did not come up is tried once more, then reported as not run."""
     from testbed.runners.orchestrator import RoundSetupError
 
     try:
-        return _run_job(scenario_text, scenario_file, job, log_dir, hil_rounds, speed)
+        return _run_job(job, log_dir)
     except RoundSetupError:
         pass
     try:
-        return _run_job(scenario_text, scenario_file, job, log_dir, hil_rounds, speed)
+        return _run_job(job, log_dir)
     except RoundSetupError as err:
-        return Outcome(job, None, None, None, f"round did not start (twice): {err}")
+        return Outcome(job.job, None, None, None, f"round did not start (twice): {err}")
 
 
-def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil_rounds: int,
-             speed: float) -> Outcome:
-    scenario = loads(scenario_text, scenario_file)
+def _run_job(sweep: SweepJob, log_dir: str) -> Outcome:
+    scenario, job = sweep.scenario(), sweep.job
     if job.robots:
-        return _run_fleet_job(scenario.with_fleet(job.robots), job, log_dir, speed)
+        return _run_fleet_job(scenario, job, log_dir, sweep.speed)
     problem = dataclasses.replace(scenario.problem(), seed=job.seed)
     power = scenario.uav.power_w if job.scheme == "uav" else scenario.wet_robot.motion_power_w
-    log = str(Path(log_dir) / f"{job.scheme}-{job.mode}-seed{job.seed}.mcap")
+    log = str(Path(log_dir) / f"{job.scheme}-{job.mode}-seed{job.seed}-{sweep.key[:8]}.mcap")
     try:
         if job.scheme == "joint+hil":
-            from testbed.experiments.hil import run_hil
-
-            mode = "centralized" if job.mode == "perfect" else job.mode
-            result = run_hil(scenario, mode=mode, rounds=hil_rounds, seed=job.seed,
-                             log_dir=Path(log_dir) / f"hil-{job.mode}-seed{job.seed}", speed=speed,
-                             show_progress=False)
-            last = result.rounds[-1]
-            if job.mode == "perfect":
-                # The perfect case of HIL: what its last plan predicts under the ideal models.
-                from planner.plan import make_plan
-
-                assert isinstance(last.plan, Plan)  # one WET robot here: fleets compare with --fleet
-                ideal = make_plan(problem, "joint+hil", last.plan.anchors, last.plan.dwell_s)
-                return Outcome(job, ideal.total_s, ideal.total_s * power, True)
-            return _measured(job, last.record, power)
+            return _run_hil_job(scenario, sweep, log_dir, power)
         if job.scheme == "exact":
             from planner.anchors import candidate_anchors, exact_candidates
             from planner.exact import solve_exact
@@ -129,12 +103,33 @@ def _run_job(scenario_text: str, scenario_file: str, job: Job, log_dir: str, hil
     except UnreachableHarvesterError as err:
         return Outcome(job, None, None, None, f"beyond reach: {err}")
     if job.mode == "perfect":
-        return Outcome(job, plan.total_s, plan.total_s * power, True)
+        return Outcome(job, plan.total_s, plan.total_s * power, True, completed=True,
+                       report={"plan": plan_to_json(plan, scenario.name)})
     from testbed.experiments.round import execute_round
 
     record = execute_round(scenario, plan, mode=job.mode, seed=job.seed,
-                           log_path=log, speed=speed, show_progress=False)
-    return _measured(job, record, power)
+                           log_path=log, speed=sweep.speed, show_progress=False)
+    return _measured(job, scenario, [record], power)
+
+
+def _run_hil_job(scenario: Scenario, sweep: SweepJob, log_dir: str, power: float) -> Outcome:
+    """HIL rounds; the perfect case of HIL is what its last plan predicts under the ideal models."""
+    from planner.plan import make_plan
+    from testbed.experiments.hil import run_hil
+
+    job = sweep.job
+    mode = "centralized" if job.mode == "perfect" else job.mode
+    result = run_hil(scenario, mode=mode, rounds=sweep.hil_rounds, seed=job.seed,
+                     log_dir=Path(log_dir) / f"hil-{job.mode}-seed{job.seed}-{sweep.key[:8]}", speed=sweep.speed,
+                     show_progress=False)
+    if job.mode != "perfect":
+        return _measured(job, scenario, [r.record for r in result.rounds], power)
+    last = result.rounds[-1]
+    assert isinstance(last.plan, Plan)  # one WET robot here: fleets compare by fleet size
+    problem = dataclasses.replace(scenario.problem(), seed=job.seed)
+    ideal = make_plan(problem, "joint+hil", last.plan.anchors, last.plan.dwell_s)
+    return Outcome(job, ideal.total_s, ideal.total_s * power, True, completed=True,
+                   report={"plan": plan_to_json(ideal, scenario.name)})
 
 
 def _run_fleet_job(scenario: Scenario, job: Job, log_dir: str, speed: float) -> Outcome:
@@ -143,6 +138,7 @@ def _run_fleet_job(scenario: Scenario, job: Job, log_dir: str, speed: float) -> 
     import numpy as np
 
     from planner.fleet import FLEET_SCHEMES, plan_fleet
+    from planner.fleet_plan import fleet_to_json
 
     problem = dataclasses.replace(scenario.problem(), seed=job.seed)
     starts = np.array(scenario.wet_robot.homes, float)
@@ -153,52 +149,45 @@ def _run_fleet_job(scenario: Scenario, job: Job, log_dir: str, speed: float) -> 
     except UnreachableHarvesterError as err:
         return Outcome(job, None, None, None, f"beyond reach: {err}")
     if job.mode == "perfect":
-        return Outcome(job, plan.makespan_s, power * plan.robots_total_s, True)
+        return Outcome(job, plan.makespan_s, power * plan.robots_total_s, True, completed=True,
+                       report={"plan": fleet_to_json(plan, scenario.name)})
     from testbed.experiments.round import execute_round
 
     log = str(Path(log_dir) / f"{job.scheme}-x{job.robots}-{job.mode}-seed{job.seed}.mcap")
     record = execute_round(scenario, plan, mode=job.mode, seed=job.seed, log_path=log, speed=speed,
                            show_progress=False)
-    done = record.completed
-    return Outcome(job, record.mission_s if done else None, power * record.robots_mission_s if done else None,
-                   all(record.satisfied), "" if done else f"fault: {record.fault}")
+    return _measured(job, scenario, [record], power)
 
 
-def _measured(job: Job, record, power_w: float) -> Outcome:
-    from testbed.log.report import mission_times
+def _measured(job: Job, scenario: Scenario, records: Sequence[RoundRecord], power_w: float) -> Outcome:
+    """What the last of a job's rounds measured: mission (a fleet's makespan), energy spent (motion
+    power times every robot's mission), harvesters satisfied, the WET robots' contacts; the report of all."""
+    from testbed.log.report import report
 
-    mission = mission_times(record)[0]
+    record = records[-1]
     satisfied = bool((record.energy_j >= record.requirement_j * (1 - 1e-6)).all())
-    note = "" if record.completed else f"fault: {record.fault}"
-    return Outcome(job, mission if record.completed else None, mission * power_w if record.completed else None,
-                   satisfied, note)
+    done = record.completed
+    return Outcome(job, record.mission_s if done else None, power_w * record.robots_mission_s if done else None,
+                   satisfied, "" if done else f"fault: {record.fault}", completed=done,
+                   wet_collisions=int(record.collisions["wet_robot"]),
+                   report=report(scenario.name, job.mode, job.seed, records))
 
 
 def compare(scenario: Scenario, *, seeds: int, modes: Sequence[str] = MODES, out_dir: str | Path | None = None,
-            hil_rounds: int = 2, speed: float = 10.0, workers: int | None = None,
+            hil_rounds: int = 2, speed: float = 10.0, workers: int | None = None, cluster: str | None = None,
             progress: Callable[[Outcome, int, int], None] | None = None,
             schemes: Sequence[str] = ROWS, fleet: Sequence[int] = ()) -> list[Outcome]:
-    """Every job of the comparison (with `fleet`, of each scheme at each fleet size); perfect and
-    centralized ones in parallel processes."""
-    log_dir = Path(out_dir) / "logs" if out_dir else Path(tempfile.mkdtemp(prefix="wetbed-compare-"))
-    log_dir.mkdir(parents=True, exist_ok=True)
+    """Every job of the comparison (with `fleet`, of each scheme at each fleet size) as a sweep on Dask
+    (testbed.experiments.sweep): a LocalCluster of `workers`, or the scheduler at `cluster`; the jobs
+    already in `out_dir/jobs/` are not run again."""
+    from testbed.experiments.sweep import outcome_of, run_sweep
+
+    out = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="wetbed-compare-"))
     jobs = fleet_jobs(seeds, modes, fleet, schemes) if fleet else jobs_for(scenario, seeds, modes, schemes)
-    args = (scenario.text, scenario.path or f"{scenario.name}.toml")
-    parallel = [j for j in jobs if j.mode != "distributed"]
-    serial = [j for j in jobs if j.mode == "distributed"]
-    outcomes: list[Outcome] = []
-    workers = workers or max(1, min(len(parallel), os.cpu_count() or 1))
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_job, *args, j, str(log_dir), hil_rounds, speed) for j in parallel]
-        for future in futures:
-            outcomes.append(future.result())
-            if progress is not None:
-                progress(outcomes[-1], len(outcomes), len(jobs))
-    for job in serial:
-        outcomes.append(run_job(*args, job, str(log_dir), hil_rounds, speed))
-        if progress is not None:
-            progress(outcomes[-1], len(outcomes), len(jobs))
-    return outcomes
+    file = scenario.path or f"{scenario.name}.toml"
+    sweep = [SweepJob(scenario.text, file, job, (), hil_rounds, speed, scenario.name) for job in jobs]
+    told = None if progress is None else (lambda data, done, total: progress(outcome_of(data), done, total))
+    return [outcome_of(data) for data in run_sweep(sweep, out, cluster=cluster, workers=workers, progress=told)]
 
 
 def summarise(outcomes: Sequence[Outcome]) -> dict:

@@ -451,6 +451,20 @@ def plot_hil(area_m: tuple[float, float], harvesters: np.ndarray, entries: list[
     return _save(fig, path)
 
 
+def plot_sweep(cells: Sequence[dict], modes: list[str], path: str | Path, *, vary: Sequence[str] = (),
+               title: str | None = None) -> Path:
+    """A sweep's mission time by cell: one group per scheme (and scenario, fleet size, varied values),
+    one bar per mode, with the spread over seeds."""
+    scenarios = {c["scenario"] for c in cells}
+    summary: dict[str, dict] = {}
+    for c in cells:
+        label = c["scheme"] if not c["robots"] else f"{c['scheme']} x{c['robots']}"
+        label += "".join(f"\n{key.rsplit('.', 1)[-1]}={c['vary'][key]}" for key in vary)
+        label = f"{c['scenario']}\n{label}" if len(scenarios) > 1 else label
+        summary.setdefault(label, {})[c["mode"]] = {"mission_s": {"mean": c["mission_s"], "sd": c["sd_s"]}}
+    return plot_compare(summary, modes, path, title=title)
+
+
 def plot_compare(summary: dict, modes: list[str], path: str | Path, *, title: str | None = None) -> Path:
     """Mission time by scheme, one bar per mode with the spread over seeds (the paper's Fig. 5)."""
     schemes = list(summary)

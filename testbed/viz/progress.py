@@ -41,3 +41,36 @@ class ProgressBar:
             self.update(sim_s, force=True)
             self.stream.write("\n")
             self.stream.flush()
+
+
+class JobsBar:
+    """Jobs done against jobs to run, with the time so far and an estimate of the time left."""
+
+    def __init__(self, total: int, label: str = "jobs", stream: TextIO | None = None, width: int = 30):
+        self.total = max(total, 1)
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.enabled = self.stream.isatty() and total > 0
+        self._t0 = time.monotonic()
+
+    def update(self, done: int, note: str = "") -> None:
+        """Redraw for `done` jobs finished; `note` says what the last one gave."""
+        if not self.enabled:
+            return
+        elapsed = time.monotonic() - self._t0
+        left = elapsed / done * (self.total - done) if done else float("nan")
+        bar = "#" * int(self.width * done / self.total) + "." * (self.width - int(self.width * done / self.total))
+        eta = "" if left != left else f", about {_duration(left)} left"
+        self.stream.write(f"\r{self.label} [{bar}] {done}/{self.total} in {_duration(elapsed)}{eta} {note[:40]:<40}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the line."""
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
