@@ -13,6 +13,7 @@ from planner.errors import BadInputError, FaultError, WetbedError
 from planner.plugins import PluginError
 from testbed.api import (
     Comparison,
+    Sweep,
     load_scenario,
     make_plan,
     plan_from_json,
@@ -22,6 +23,7 @@ from testbed.api import (
     run_compare,
     run_hil,
     run_round,
+    run_sweep,
 )
 from testbed.checks import AgentCheck, AgentCheckError, check_agent
 
@@ -43,4 +45,6 @@ __all__ = [
     "run_compare",
     "run_hil",
     "run_round",
+    "run_sweep",
+    "Sweep",
 ]

@@ -110,8 +110,10 @@ class Comparison:
 
 def run_compare(scenario: ScenarioLike, *, seeds: int = 3,
                 modes: Sequence[str] = ("perfect", "centralized", "distributed"),
-                out_dir: str | Path | None = None, speed: float = 10.0) -> Comparison:
-    """Every scheme in the perfect case and in the testbed, over seeds (the paper's Fig. 5)."""
+                out_dir: str | Path | None = None, speed: float = 10.0, cluster: str | None = None,
+                workers: int | None = None) -> Comparison:
+    """Every scheme in the perfect case and in the testbed, over seeds (the paper's Fig. 5), as a sweep
+    on Dask (a LocalCluster of `workers`, or the scheduler at `cluster`)."""
     from testbed.experiments.compare import MODES as COMPARE_MODES
     from testbed.experiments.compare import compare, summarise, table_text
 
@@ -120,9 +122,36 @@ def run_compare(scenario: ScenarioLike, *, seeds: int = 3,
     if unknown or seeds < 1:
         raise BadInputError(f"modes must be among {', '.join(COMPARE_MODES)} and seeds at least 1, "
                             f"got modes {list(modes)} and seeds {seeds}")
-    outcomes = compare(scenario, seeds=seeds, modes=modes, out_dir=out_dir, speed=speed)
+    outcomes = compare(scenario, seeds=seeds, modes=modes, out_dir=out_dir, speed=speed, cluster=cluster,
+                       workers=workers)
     summary = summarise(outcomes)
     return Comparison(tuple(outcomes), summary, table_text(summary, modes))
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep's results: every job's result document (jobs/<hash>.json), one flat row per job (the
+    columns of sweep.csv), and the cells over seeds with their table."""
+
+    results: tuple[dict, ...]
+    rows: tuple[dict, ...]
+    cells: tuple[dict, ...]
+    table: str
+
+
+def run_sweep(spec: str | Path, *, out_dir: str | Path, cluster: str | None = None,
+              workers: int | None = None) -> Sweep:
+    """Every job of a sweep spec (docs/sweeps.md) on Dask; the jobs already in `out_dir/jobs/` are kept."""
+    from testbed.experiments.sweep import run_sweep as run
+    from testbed.experiments.sweep_results import cells, job_rows, table_text
+    from testbed.experiments.sweep_spec import load_spec
+
+    loaded = load_spec(spec)
+    vary = [k for k, _ in loaded.vary]
+    results = run(loaded.jobs(), out_dir, cluster=cluster, workers=workers)
+    rows = job_rows(results, vary)
+    summary = cells(rows, vary)
+    return Sweep(tuple(results), tuple(rows), tuple(summary), table_text(summary, vary))
 
 
 def read_log(path: str | Path) -> Log:

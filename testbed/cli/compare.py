@@ -30,7 +30,8 @@ FLEET_ROWS = ("joint", "split")  # testbed.experiments.compare.FLEET_ROWS
 DESCRIPTION = ("Compare fixed, visit-each, sequential, joint, joint with HIL, exact (small instances) and the "
                "UAV (or the schemes of --schemes): in the perfect case (the plan's prediction), in centralized "
                "and in distributed mode (the UAV in the perfect case only); mission time mean and spread over "
-               "the seeds, and energy spent. Perfect and centralized jobs run in parallel processes.")
+               "the seeds, and energy spent. The jobs are a sweep on Dask (`wetbed sweep`): a LocalCluster, or --cluster; "
+               "those already in DIR/jobs are not run again.")
 
 
 def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
@@ -46,6 +47,9 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
     parser.add_argument("--schemes", default=",".join(ROWS), metavar="S,...",
                         help=f"the rows, in order (default {','.join(ROWS)}): these, or any scheme "
                              f"`wetbed plan` takes (installed or plug-in)")
+    parser.add_argument("--cluster", metavar="tcp://HOST:PORT",
+                        help="run the jobs on this Dask scheduler (default: a LocalCluster of this machine)")
+    parser.add_argument("--workers", type=int, metavar="N", help="the LocalCluster's workers (default one per core)")
     parser.add_argument("--hil-rounds", type=int, default=2, help="HIL rounds for joint+hil (default 2)")
     parser.add_argument("--fleet", metavar="N,...",
                         help="compare fleet sizes instead: makespan and energy spent for N WET robots each (the "
@@ -78,7 +82,8 @@ def handle(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with interruptible("comparison interrupted"):
         outcomes = compare(scenario, seeds=args.seeds, modes=modes, out_dir=out, hil_rounds=args.hil_rounds,
-                           speed=args.speed, progress=_progress, schemes=schemes, fleet=fleet)
+                           speed=args.speed, progress=_progress, schemes=schemes, fleet=fleet,
+                           cluster=args.cluster, workers=args.workers)
     summary = summarise(outcomes)
     what = "makespan by fleet size" if fleet else "mission time"
     print(f"\n{scenario.name}: {what} (mean ± spread over {_seeds(args.seeds)}) and energy spent")
@@ -96,6 +101,8 @@ def _checked(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     modes = [m for m in args.modes.split(",") if m]
     if any(m not in COMPARE_MODES for m in modes) or not modes or args.seeds < 1:
         raise BadInputError(f"--modes takes {','.join(COMPARE_MODES)} and --seeds at least 1")
+    if args.workers is not None and (args.workers < 1 or args.cluster):
+        raise BadInputError("--workers takes a count of at least 1, and only for the LocalCluster (not with --cluster)")
     if args.hil_rounds < 1:
         raise BadInputError(f"--hil-rounds must be at least 1, got {args.hil_rounds}")
     check_speed(args.speed)

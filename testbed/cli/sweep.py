@@ -46,7 +46,7 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
 
 def handle(args: argparse.Namespace) -> int:
     """Check the spec, run what is missing, write sweep.csv, the summary and the figure."""
-    from testbed.experiments.sweep import run_sweep
+    from testbed.experiments.sweep import kept_jobs, run_sweep
     from testbed.experiments.sweep_results import cells, job_rows, table_text, write_csv
     from testbed.experiments.sweep_spec import load_spec
     from testbed.viz.figures import plot_sweep
@@ -58,15 +58,16 @@ def handle(args: argparse.Namespace) -> int:
     jobs = spec.jobs()
     out = Path(args.out or f"out/{Path(args.spec).stem}-sweep")
     vary = [k for k, _ in spec.vary]
-    bar = JobsBar(len(jobs), "sweep")
-    print(f"{len(jobs)} jobs ({len(spec.scenarios)} scenarios x {len(spec.schemes)} schemes x {len(spec.modes)} "
+    kept = kept_jobs(jobs, out)
+    bar = JobsBar(len(jobs) - kept, "sweep")
+    print(f"{len(jobs)} jobs, {kept} already done ({len(spec.scenarios)} scenarios x {len(spec.schemes)} schemes x {len(spec.modes)} "
           f"modes x {len(spec.seeds)} seeds" + "".join(f" x {len(v)} {k}" for k, v in spec.vary)
           + (f" x {len(spec.robots)} fleet sizes" if spec.robots else "") + f") on "
           f"{args.cluster or 'a LocalCluster'}; results in {out}", flush=True)
 
     def progress(data: dict, done: int, total: int) -> None:
         value = "-" if data.get("mission_s") is None else f"{data['mission_s']:.1f} s"
-        bar.update(done, f"{data['job']['scheme']} {data['job']['mode']} seed {data['job']['seed']}: {value}")
+        bar.update(done - kept, f"{data['job']['scheme']} {data['job']['mode']} seed {data['job']['seed']}: {value}")
 
     with interruptible(f"sweep interrupted: the finished jobs are kept in {out / 'jobs'}; run again to go on"):
         docs = run_sweep(jobs, out, cluster=args.cluster, workers=args.workers, progress=progress)

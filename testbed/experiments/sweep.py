@@ -57,6 +57,11 @@ def outcome_of(data: dict) -> Outcome:
                    completed=data["completed"], wet_collisions=data["wet_collisions"], report=data["report"])
 
 
+def kept_jobs(jobs: Sequence[SweepJob], out: str | Path) -> int:
+    """How many of the jobs already have a result in `out/jobs/`."""
+    return sum(_read(Path(out) / "jobs" / f"{key}.json") is not None for key in {j.key for j in jobs})
+
+
 def run_sweep(jobs: Sequence[SweepJob], out: str | Path, *, cluster: str | None = None, workers: int | None = None,
               progress: Callable[[dict, int, int], None] | None = None) -> list[dict]:
     """Every job's result document, in the jobs' order: read from `out/jobs/` where there, the rest run on

@@ -110,7 +110,7 @@ def load_spec(path: str | Path) -> SweepSpec:
     spec = SweepSpec(
         scenarios=tuple(_scenario_path(file, s) for s in _strings(file, data, "scenarios")),
         schemes=tuple(_strings(file, data, "schemes")),
-        modes=tuple(_strings(file, data, "modes", MODES, choices=MODES)),
+        modes=tuple(_strings(file, data, "modes", list(MODES), choices=MODES)),
         seeds=tuple(_integers(file, data, "seeds", [1], least=0)),
         robots=tuple(_integers(file, data, "robots", [], least=1)),
         vary=_vary(file, data.get("vary", {})),

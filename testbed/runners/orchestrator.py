@@ -49,9 +49,9 @@ class RoundSetupError(FaultError):
 
 
 def run_name(scenario: Scenario, seed: int, round_no: int) -> str:
-    """A run name fit for Zenoh keys, unique to this orchestrator process."""
+    """A run name fit for Zenoh keys, unique on this host (two sweep jobs' rounds never share keys)."""
     base = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-") or "run"
-    return f"{base}-s{seed}-r{round_no}-{time.time_ns() % 10**9}"
+    return f"{base}-s{seed}-r{round_no}-{os.getpid()}-{time.time_ns() % 10**9}"
 
 
 def agent_command(robot_id: str, connect: str, run: str) -> list[str]:
