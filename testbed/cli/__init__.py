@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from planner.errors import WetbedError
-from testbed.cli import agent, compare, demo, generate, hil, plan, replay, run, sweep
+from testbed.cli import agent, compare, demo, doctor, generate, hil, plan, replay, run, sweep
 from testbed.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAULT,
@@ -54,6 +54,7 @@ COMMANDS: dict[str, tuple[Configure, Handler]] = {
     "generate": (generate.configure, generate.handle),
     "agent": (agent.configure_agent, agent.agent),
     "replay": (replay.configure, replay.handle),
+    "doctor": (doctor.configure, doctor.handle),
     "physics": (agent.configure_physics, agent.physics),
 }
 

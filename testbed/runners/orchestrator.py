@@ -119,13 +119,13 @@ def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
             if robot_id not in external:
                 supervisor.spawn(agent_command(robot_id, connect, run), robot_id, own_session=False,
                                  arms_deathsig=True)
-        for robot_id in external:
+        spawned = [PHYSICS, *(i for i in ids if i not in external)]
+        _wait_up(alive, supervisor, spawned, START_TIMEOUT_S + START_TIMEOUT_PER_PROCESS_S * len(spawned))
+        for robot_id in external:  # once the physics server is up: `wetbed doctor --run` then sees it all
             if announce is not None:
                 announce(f"waiting for {robot_id}: start it with\n  wetbed agent --role "
                          f"{'wet' if is_wet(robot_id) else 'noncooperative'} --id {robot_id} "
                          f"--connect {connect} --run {run}")
-        spawned = [PHYSICS, *(i for i in ids if i not in external)]
-        _wait_up(alive, supervisor, spawned, START_TIMEOUT_S + START_TIMEOUT_PER_PROCESS_S * len(spawned))
         if external:
             _wait_up(alive, supervisor, external, external_timeout_s)
         noted = _note_returns(alive, 0)

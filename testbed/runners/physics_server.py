@@ -146,7 +146,13 @@ class PhysicsServer:
         self._replanned_box = bus.mailbox(REPLANNED)
         bus.subscribe("/ctl/stop", self._on_stop)
         bus.subscribe("/ctl/start", self._on_start)
+        bus.queryable("time", self._on_time)
         bus.declare_alive(PHYSICS)
+
+    def _on_time(self, path: str, request: dict | None) -> dict:
+        """`wetbed doctor`'s probe: this host's wall clock, the round's simulated time and speed."""
+        return {"wall_s": time.time(), "sim_s": self._last_clock[0], "speed": self._achieved,
+                "started": self.started.is_set()}
 
     def _on_stop(self, topic: str, msg: dict) -> None:
         self.stop = msg.get("fault") or "stopped by the orchestrator"

@@ -381,6 +381,15 @@ class Bus:
                 names.add(str(reply.ok.key_expr)[len(prefix):])
         return names
 
+    def runs_alive(self, timeout_s: float = 1.0) -> dict[str, set[str]]:
+        """Every run at this router and the names alive in it (a liveliness query over all runs)."""
+        runs: dict[str, set[str]] = {}
+        for reply in self.session.liveliness().get("wetbed/*/alive/*", timeout=timeout_s):
+            if reply.ok is not None:
+                _, run, _, name = str(reply.ok.key_expr).split("/", 3)
+                runs.setdefault(run, set()).add(name)
+        return runs
+
     def queryable(self, path: str, handler: Callable[[str, dict | None], dict | None]) -> zenoh.Queryable:
         """Answer queries on `ctl/<path>` (wildcards allowed) with `handler(path, request) -> reply or None`."""
         prefix = f"{self.prefix}/ctl/"
