@@ -37,6 +37,7 @@ from testbed.experiments.round import execute_round
 from testbed.log.messages import HarvesterPower
 from testbed.log.reader import Log, read_log
 from testbed.log.replay import beams_holding
+from testbed.runners.orchestrator import RoundSetupError
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMES = ("joint", "split")
@@ -107,8 +108,12 @@ def round_row(name: str, robots: int, scheme: str, seed: int, mode: str = "centr
     s = dataclasses.replace(s, seed=seed)
     plan = fleet_plan(s, scheme, cache)
     with tempfile.TemporaryDirectory() as tmp:
-        record = execute_round(s, plan, mode=mode, seed=seed, log_path=str(Path(tmp) / "r.mcap"),
-                               show_progress=False)
+        try:
+            record = execute_round(s, plan, mode=mode, seed=seed, log_path=str(Path(tmp) / "r.mcap"),
+                                   show_progress=False)
+        except RoundSetupError:  # processes too slow to come up on a loaded machine: once more
+            record = execute_round(s, plan, mode=mode, seed=seed, log_path=str(Path(tmp) / "r.mcap"),
+                                   show_progress=False)
         together = overlap(read_log(str(Path(tmp) / "r.mcap")), s)
     return {"part": "rounds", "scenario": name, "robots": robots, "scheme": scheme, "seed": seed,
             "mode": mode, "planned_s": plan.makespan_s, "makespan_s": record.mission_s, "overlap": together,

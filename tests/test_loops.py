@@ -68,6 +68,7 @@ class MemoryBus:
         self.subscribers: list[tuple[str, Callable[[str, dict], None]]] = []
         self.boxes: list[MemoryMailbox] = []
         self.alive: list[str] = []
+        self.queryables: dict[str, Callable[[str, dict | None], dict | None]] = {}
         self.published: list[tuple[str, dict]] = []
         self.on_alive = on_alive
 
@@ -98,6 +99,10 @@ class MemoryBus:
         if self.on_alive is not None:
             self.on_alive(name)
         return name
+
+    def queryable(self, path: str, handler: Callable[[str, dict | None], dict | None]) -> object:
+        self.queryables[path] = handler
+        return handler
 
     def sent(self, pattern: str) -> list[tuple[str, dict]]:
         """Every message published on topics matching `pattern`, in order."""

@@ -69,6 +69,10 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
     parser.add_argument("--plot", metavar="ROUTE.png",
                         help="figure of driven against planned routes (default: beside the log, .png)")
     parser.add_argument("--gui", action="store_true", help="centralized mode: open PyBullet's own viewer")
+    parser.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                        help="serve the running round over Foxglove's WebSocket protocol (default 127.0.0.1:8765; "
+                             "port 0: any free one, printed): open it in Foxglove as a Foxglove WebSocket "
+                             "connection; the log's topics and schemas, in both modes")
     return parser
 
 
@@ -81,6 +85,10 @@ def handle(args: argparse.Namespace) -> int:
     if args.mode == "centralized" and (external or args.listen):
         raise BadInputError("--external and --listen are for --mode distributed")
     check_speed(args.speed)
+    if args.live is not None:
+        from testbed.viz.live import check_free
+
+        check_free(args.live)
     check_scheme(args.scheme, testbed=True)
     scenario = load(args.scenario)
     check_fleet_scheme(scenario, args.scheme)
@@ -103,7 +111,7 @@ def handle(args: argparse.Namespace) -> int:
     with interruptible(f"interrupted; the log written so far ({log}) stays readable"):
         record = execute_round(scenario, plan, mode=args.mode, seed=seed,
                                log_path=log, gui=args.gui, speed=args.speed, external=external,
-                               listen=args.listen)
+                               listen=args.listen, live=args.live)
     return _show(scenario, args, seed, record, log)
 
 

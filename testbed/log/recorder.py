@@ -184,7 +184,12 @@ class Recorder:
     def _write(self, t_ns: int, topic: str, schema_name: str, msg: Any) -> None:
         self._write_data(t_ns, topic, schema_name, _encode(msg).encode())
 
+    # A live view (testbed.viz.live.LiveView) that gets every message too; set by the round that owns it.
+    live: Any = None
+
     def _write_data(self, t_ns: int, topic: str, schema_name: str, data: bytes) -> None:
+        if self.live is not None:
+            self.live.message(t_ns, topic, schema_name, data)
         with self._lock:
             if self._closed:
                 raise ValueError(f"{self.path}: recorder is closed")

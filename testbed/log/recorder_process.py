@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from planner.errors import FaultError
-from testbed.log.recorder import Recorder, _ns, pose_json
+from testbed.log.recorder import Recorder, _encode, _ns, pose_json
 
 # Batches leave every this much simulated time, and the child flushes as often: a kill of both
 # processes loses at most one batch in the pipe plus one unflushed in the child, one second.
@@ -79,14 +79,21 @@ class PipedRecorder(Recorder):
     # which the child does instead. Each item: (t_ns, kind, topic or robot id, schema, payload).
 
     def _write_data(self, t_ns: int, topic: str, schema_name: str, data: bytes) -> None:
+        if self.live is not None:
+            self.live.message(t_ns, topic, schema_name, data)
         self._queue((t_ns, _BYTES, topic, schema_name, data))
 
     def _write(self, t_ns: int, topic: str, schema_name: str, msg: Any) -> None:
+        if self.live is not None:  # encoded here only for a live view: otherwise the child does it
+            self.live.message(t_ns, topic, schema_name, _encode(msg).encode())
         self._queue((t_ns, _OBJECT, topic, schema_name, msg))
 
     def pose(self, t_s: float, robot_id: str, x: float, y: float, yaw: float) -> None:
         """True pose from physics -> /truth/<id>/pose, encoded by the child."""
-        self._queue((_ns(t_s), _POSE, robot_id, "", (float(x), float(y), float(yaw))))
+        t_ns = _ns(t_s)
+        if self.live is not None:
+            self.live.message(t_ns, f"/truth/{robot_id}/pose", "foxglove.PoseInFrame", pose_json(t_ns, x, y, yaw))
+        self._queue((t_ns, _POSE, robot_id, "", (float(x), float(y), float(yaw))))
 
     def _queue(self, item: tuple) -> None:
         with self._lock:

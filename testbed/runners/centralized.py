@@ -28,11 +28,12 @@ from testbed.sim.physics_round import PhysicsRound
 def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, round_no: int = 1,
                     log_path: str | None = None, run_meta: Mapping | None = None,
                     physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
-                    progress: Callable[[float], None] | None = None) -> RoundRecord:
-    """Execute one round of a plan (a fleet's: every WET robot its tour) and measure it."""
+                    progress: Callable[[float], None] | None = None, live: str | None = None) -> RoundRecord:
+    """Execute one round of a plan (a fleet's: every WET robot its tour) and measure it; `live`: serve it
+    over Foxglove's WebSocket protocol at HOST:PORT while it runs."""
     physics = PhysicsRound(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                            run_meta=run_meta, physics_hz=physics_hz, solver_iterations=solver_iterations,
-                           gui=gui)
+                           gui=gui, live=live)
     physics.processes = (("centralized", os.getpid()),)
     own = dict(zip(wet_ids(scenario), plan.tours, strict=True)) if isinstance(plan, FleetPlan) else {WET_ID: plan}
     shared = {i: shared_harvesters(list(own.values()), n) for n, i in enumerate(own)}

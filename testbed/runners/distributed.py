@@ -93,12 +93,12 @@ def robot_clock(scenario: Scenario, seed: int, robot_id: str) -> LocalClock:
 
 
 def process_config(scenario: Scenario, plan: Mapping, *, seed: int, round_no: int, speed: float,
-                   log_path: str | None, run_meta: Mapping) -> dict:
+                   log_path: str | None, run_meta: Mapping, live: str | None = None) -> dict:
     """What the orchestrator hands every process of a round (over `ctl/config/<name>`)."""
     # The scenario as it is: one changed in Python runs as changed in every process.
     return {"scenario": scenario_text(scenario), "scenario_file": scenario.path or f"{scenario.name}.toml",
             "plan": dict(plan), "seed": seed, "round": round_no, "speed": speed, "log": log_path,
-            "run_meta": dict(run_meta)}
+            "run_meta": dict(run_meta), "live": live}
 
 
 def fetch_config(bus: Bus, name: str, timeout_s: float = CONFIG_TIMEOUT_S) -> dict:

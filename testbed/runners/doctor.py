@@ -94,7 +94,7 @@ def _timing(bus: Bus, pings: int, timeout_s: float) -> list[Finding]:
             continue
         rtts.append(t1 - t0)
         offsets.append(float(reply["wall_s"]) - (w0 + w1) / 2)
-        speed = float(reply.get("speed") or 1.0) if reply.get("started") else speed
+        speed = float(reply.get("speed") or 1.0)  # the asked speed before the round starts, then the achieved
     if not rtts:
         return [Finding("physics", False, f"the physics server did not answer {pings} probes within {timeout_s:g} s "
                                           "each: it is overloaded, or the network drops replies")]

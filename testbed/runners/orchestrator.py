@@ -66,8 +66,9 @@ def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
                     external: Sequence[str] = (), listen: str | None = None,
                     progress: Callable[[float], None] | None = None,
                     announce: Callable[[str], None] | None = None,
-                    external_timeout_s: float = EXTERNAL_TIMEOUT_S) -> RoundRecord:
-    """Execute one round with every robot its own process on Zenoh, and measure it."""
+                    external_timeout_s: float = EXTERNAL_TIMEOUT_S, live: str | None = None) -> RoundRecord:
+    """Execute one round with every robot its own process on Zenoh, and measure it; `live`: the physics
+    server serves it over Foxglove's WebSocket protocol at HOST:PORT."""
     ids = robot_ids(scenario)
     unknown = sorted(set(external) - set(ids))
     if unknown:
@@ -75,7 +76,7 @@ def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
                          f"(robots: {', '.join(ids)})")
     run = run_name(scenario, seed, round_no)
     config = process_config(scenario, _plan_json(scenario, plan), seed=seed, round_no=round_no, speed=speed, log_path=log_path,
-                            run_meta=dict(run_meta or {}, run=run))
+                            run_meta=dict(run_meta or {}, run=run), live=live)
     result: dict[str, dict] = {}
     got_result = threading.Event()
     sim = {"s": 0.0}

@@ -53,7 +53,8 @@ def open_round(scenario: Scenario, config: Mapping) -> PhysicsRound:
     # robot process, so the offload gains little, and with one more process competing two
     # rounds of a demo's ten lost a lease.
     return PhysicsRound(scenario, scenario.round_plan_from_json(config["plan"]), seed=config["seed"], round_no=config["round"],
-                        log_path=config["log"], run_meta=config["run_meta"], recorder_process=False)
+                        log_path=config["log"], run_meta=config["run_meta"], recorder_process=False,
+                        live=config.get("live"))
 
 
 class PhysicsServer:
@@ -151,8 +152,9 @@ class PhysicsServer:
 
     def _on_time(self, path: str, request: dict | None) -> dict:
         """`wetbed doctor`'s probe: this host's wall clock, the round's simulated time and speed."""
-        return {"wall_s": time.time(), "sim_s": self._last_clock[0], "speed": self._achieved,
-                "started": self.started.is_set()}
+        started = self.started.is_set()
+        return {"wall_s": time.time(), "sim_s": self._last_clock[0],
+                "speed": self._achieved if started else self.speed, "started": started}
 
     def _on_stop(self, topic: str, msg: dict) -> None:
         self.stop = msg.get("fault") or "stopped by the orchestrator"

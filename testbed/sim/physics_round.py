@@ -37,8 +37,9 @@ class PhysicsRound:
     def __init__(self, scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, round_no: int = 1,
                  log_path: str | None = None, run_meta: Mapping | None = None,
                  physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
-                 recorder_process: bool = True):
+                 recorder_process: bool = True, live: str | None = None):
         # recorder_process: write the log from a process of its own (PipedRecorder), or here.
+        # live: HOST:PORT to serve every logged message on (testbed.viz.live), from this process.
         self.scenario = scenario
         # As the log and the round's record carry it: plan/1, or a fleet's plan/2.
         self.plan = fleet_to_json(plan, scenario.name) if isinstance(plan, FleetPlan) else plan_to_json(plan, scenario.name)
@@ -60,6 +61,16 @@ class PhysicsRound:
         except BaseException:
             self.world.close()
             raise
+        self.live = None
+        if live is not None and self.recorder is not None:
+            from testbed.viz.live import LiveView
+
+            try:
+                self.live = self.recorder.live = LiveView(live, scenario.name)
+            except BaseException:
+                self.close()
+                raise
+            self.live.announce()
         hz = self.world.physics_hz
         # The slower rates are whole multiples of the pose period, and never below their own rate.
         self._pose_every = _every(hz, POSE_HZ)
@@ -261,7 +272,12 @@ class PhysicsRound:
             if self.recorder is not None:
                 self.recorder.close()
         finally:
-            self.world.close()
+            try:
+                live = getattr(self, "live", None)  # None too where __init__ failed before it
+                if live is not None:
+                    live.close()
+            finally:
+                self.world.close()
 
 
 def _route_of(tour: Mapping) -> tuple[list, list[float], list]:

@@ -527,3 +527,7 @@ class BusLike(Protocol):
     def get(self, path: str, timeout_s: float = 2.0, request: dict | None = None) -> dict | None:
         """Ask the queryable at `ctl/<path>`; its reply, or None if nobody answered in time."""
         ...
+
+    def queryable(self, path: str, handler: Callable[[str, dict | None], dict | None]) -> object:
+        """Answer queries at `ctl/<path>` with `handler(path, request)`."""
+        ...
