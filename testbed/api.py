@@ -67,8 +67,9 @@ def _check_mode(mode: str, speed: float) -> None:
 
 def run_round(scenario: ScenarioLike, plan: Plan | Mapping, *, mode: str = "distributed",
               seed: int | None = None, log: str | Path | None = None, speed: float = 10.0,
-              progress: bool = False) -> RoundRecord:
-    """Execute one round of a plan in the testbed and return what it measured.
+              progress: bool = False, live: str | None = None) -> RoundRecord:
+    """Execute one round of a plan in the testbed and return what it measured; `live` (HOST:PORT): serve
+    it over Foxglove's WebSocket protocol while it runs (it needs `log`: the view is the log's stream).
 
     The record has the report's round fields as attributes (completed, fault, mission_s, satisfied,
     collisions, min_clearance_m, realtime_factor, legs, ...) and `to_json()` for the report entry."""
@@ -76,11 +77,18 @@ def run_round(scenario: ScenarioLike, plan: Plan | Mapping, *, mode: str = "dist
 
     scenario = _scenario(scenario)
     _check_mode(mode, speed)
+    if live is not None:
+        from testbed.viz.live import check_free
+
+        if log is None:
+            raise BadInputError("live= serves the round's log as it is written: give log= too")
+        check_free(live)
     typed = plan if isinstance(plan, Plan) else scenario.plan_from_json(plan)
     if log is not None:
         Path(log).parent.mkdir(parents=True, exist_ok=True)
     return execute_round(scenario, typed, mode=mode, seed=_seed(scenario, seed),
-                         log_path=None if log is None else str(log), speed=speed, show_progress=progress)
+                         log_path=None if log is None else str(log), speed=speed, show_progress=progress,
+                         live=live)
 
 
 def run_hil(scenario: ScenarioLike, *, mode: str = "distributed", rounds: int = 3, seed: int | None = None,
