@@ -78,10 +78,7 @@ class FloorPaths:
         self.ys = np.arange(self.wall_m, h - self.wall_m + 1e-9, cell_m)
         gx, gy = np.meshgrid(self.xs, self.ys, indexing="ij")
         self.nodes = np.column_stack([gx.ravel(), gy.ravel()])
-        free = np.ones(len(self.nodes), bool)
-        if len(self.centres):
-            d = np.linalg.norm(self.nodes[:, None, :] - self.centres[None, :, :], axis=-1)
-            free = np.all(d >= self.keep_m[None, :], axis=1)
+        free = self._clear_of_discs().ravel()
         for polygon in self.polygons:
             free &= polygon.distance(self.nodes) >= self.wall_m
         self.free = free
@@ -99,6 +96,16 @@ class FloorPaths:
         self.graph = coo_matrix((np.concatenate([w_a, w_a]), (np.concatenate([rows_a, cols_a]),
                                                                np.concatenate([cols_a, rows_a]))),
                                 shape=(len(self.nodes), len(self.nodes))).tocsr()
+
+    def _clear_of_discs(self) -> np.ndarray:
+        """(nx, ny): whether each grid node keeps its distance from every disc; each disc looks only at
+        the nodes in its own box (a large floor's 200 discs against all its nodes at once took 300 MB)."""
+        free = np.ones((len(self.xs), len(self.ys)), bool)
+        for (cx, cy), keep in zip(self.centres, self.keep_m):
+            i = slice(*np.searchsorted(self.xs, [cx - keep, cx + keep], side="left"))
+            j = slice(*np.searchsorted(self.ys, [cy - keep, cy + keep], side="left"))
+            free[i, j] &= np.hypot(self.xs[i, None] - cx, self.ys[None, j] - cy) >= keep
+        return free
 
     def grown(self, margin_m: float) -> FloorPaths:
         """These paths for a robot keeping `margin_m` from every static body (rounded up to
