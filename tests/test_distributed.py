@@ -133,7 +133,8 @@ def find_process(*words):
     it): never a process of another run on the same machine."""
     for pid in descendants(os.getpid()):
         try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            # Split at spaces too: a forked robot's title is one string (setproctitle).
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").split()
         except OSError:
             continue
         if all(w.encode() in cmd for w in words):
@@ -239,12 +240,13 @@ def test_sigkill_of_the_orchestrator_ends_every_child(tmp_path):
                                      "distributed", "--speed", "5", "--log", str(tmp_path / "k.mcap")],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        def all_four():
-            found = children_of(orchestrator.pid)
-            return found if len(found) >= 4 else []
+        def all_five():
+            found = descendants(orchestrator.pid)
+            return found if len(found) >= 5 else []
 
-        kids = wait_until(all_four, 60)
-        assert len(kids) == 4, kids  # physics, wet0, nc0, nc1
+        kids = wait_until(all_five, 60)
+        # physics and the zygote its children, wet0, nc0, nc1 the zygote's
+        assert len(kids) == 5 and len(children_of(orchestrator.pid)) == 2, kids
         log_path = tmp_path / "k.mcap"
         assert wait_until(lambda: log_path.exists() and log_path.stat().st_size >= 20000, 60)
     finally:

@@ -54,12 +54,17 @@ def robot_process(robot_id: str) -> tuple[int, str, str] | None:
         if not entry.isdigit():
             continue
         try:
-            argv = Path(f"/proc/{entry}/cmdline").read_bytes().decode().split("\0")
+            # A robot the zygote forked shows its command line as one string (setproctitle).
+            argv = Path(f"/proc/{entry}/cmdline").read_bytes().decode().replace("\0", " ").split()
         except OSError:
             continue
-        if "agent" in argv and "--id" in argv and argv[argv.index("--id") + 1] == robot_id \
-                and parent_of(int(entry)) == os.getpid():  # this test's, not another run's
-            return int(entry), argv[argv.index("--connect") + 1], argv[argv.index("--run") + 1]
+        try:
+            if "agent" in argv and argv[argv.index("--id") + 1] == robot_id \
+                    and os.getpid() in (parent_of(int(entry)), parent_of(parent_of(int(entry)) or 0)):
+                # this test's (forked by its round's zygote), not another run's
+                return int(entry), argv[argv.index("--connect") + 1], argv[argv.index("--run") + 1]
+        except (ValueError, IndexError):  # a title caught while setproctitle writes it: not yet whole
+            continue
     return None
 
 

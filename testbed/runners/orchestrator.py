@@ -32,6 +32,9 @@ from testbed.transport.processes import Child, Supervisor
 START_TIMEOUT_S = 30.0
 START_TIMEOUT_PER_PROCESS_S = 2.0
 EXTERNAL_TIMEOUT_S = 120.0  # for robots started by hand
+# The zygote forks robots from itself: no thread may exist in it, so no BLAS thread team either (a robot
+# process's matrices are 4 x 4: one thread is what it wants anyway).
+ONE_THREAD = dict.fromkeys(("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"), "1")
 RESULT_TIMEOUT_S = 10.0
 STOP_GRACE_S = 2.0
 # ctl/start goes again this often until the first /clock: a start published while the physics server's
@@ -116,10 +119,15 @@ def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
         # the CPU between sessions first (autogroup), the server then gets a fair share against all
         # robots together, not one share in 42. At 40 robots on 2 cores that took the round from
         # 0.86 to about 1.0 times real time (BENCHMARKS.md).
-        for robot_id in ids:
-            if robot_id not in external:
-                supervisor.spawn(agent_command(robot_id, connect, run), robot_id, own_session=False,
-                                 arms_deathsig=True)
+        local = [i for i in ids if i not in external]
+        if local:
+            # One zygote imports what robots need once and forks them all (BENCHMARKS.md: start-up).
+            zygote = supervisor.zygote([sys.executable, "-m", "testbed.runners.zygote"], env={**os.environ, **ONE_THREAD})
+            for robot_id in local:
+                zygote.fork(robot_id, {"role": "wet" if is_wet(robot_id) else "noncooperative", "id": robot_id,
+                                       "connect": connect, "run": run,
+                                       "title": " ".join(agent_command(robot_id, connect, run))})
+            zygote.done()
         spawned = [PHYSICS, *(i for i in ids if i not in external)]
         _wait_up(alive, supervisor, spawned, START_TIMEOUT_S + START_TIMEOUT_PER_PROCESS_S * len(spawned))
         for robot_id in external:  # once the physics server is up: `wetbed doctor --run` then sees it all

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import os
 import signal
 import subprocess
@@ -116,11 +117,12 @@ class Child:
 
 def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = None,
           log_path: str | Path | None = None, cwd: str | Path | None = None,
-          deathsig: int = signal.SIGKILL, stdin: int = subprocess.DEVNULL,
+          deathsig: int = signal.SIGKILL, stdin: int = subprocess.DEVNULL, stdout: int | None = None,
           block_deathsig: bool = False, own_session: bool = True, arms_deathsig: bool = False) -> Child:
     """Start `argv` in its own session and process group, killed by `deathsig` when this process dies.
 
-    `stdin=subprocess.PIPE` gives the parent a pipe to the child in `child.popen.stdin`. With
+    `stdin=subprocess.PIPE` gives the parent a pipe to the child in `child.popen.stdin` (and
+    `stdout=subprocess.PIPE` one from it, without `log_path`). With
     `block_deathsig` the child starts with `deathsig` blocked, to unblock once it handles it.
     `own_session=False` keeps the child in this process's session, in its own process group (still
     out of the terminal's reach for Ctrl-C): Linux's autogroup scheduler shares the CPU between
@@ -150,7 +152,7 @@ def spawn(argv: Sequence[str], name: str, *, env: Mapping[str, str] | None = Non
                                                        background=not own_session)
         popen = subprocess.Popen(
             list(argv), env=None if env is None else dict(env), cwd=cwd,
-            stdin=stdin, stdout=log, stderr=subprocess.STDOUT if log else None,
+            stdin=stdin, stdout=log or stdout, stderr=subprocess.STDOUT if log else None,
             **({"start_new_session": True} if own_session else {"process_group": 0}),
             preexec_fn=preexec)  # noqa: PLW1509
     finally:
@@ -243,6 +245,13 @@ class Supervisor:
         self.children.append(child)
         return child
 
+    def zygote(self, argv: Sequence[str], env: Mapping[str, str] | None = None) -> Zygote:
+        """Spawn a zygote (see Zygote) in this session, supervised like any child; its forks too."""
+        child = spawn(argv, "zygote", env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, own_session=False,
+                      arms_deathsig=True)
+        self.children.append(child)
+        return Zygote(self, child)
+
     def add(self, child: Child) -> Child:
         """Supervise a child spawned elsewhere."""
         self.children.append(child)
@@ -280,6 +289,85 @@ class Supervisor:
                     c.popen.wait(timeout=1.0)
         self._stopping = False
         return {c.name: c.popen.returncode for c in self.children}
+
+
+class Zygote:
+    """A pre-imported process that forks children on request (testbed.runners.zygote): each fork is a
+    Child of the supervisor's, leader of its own group, whose exit the zygote reports."""
+
+    def __init__(self, supervisor: Supervisor, child: Child) -> None:
+        self.supervisor = supervisor
+        self.child = child
+        self._pids: dict[str, int] = {}
+        self._status: dict[str, int] = {}
+        self._changed = threading.Condition()
+        self._gone = False
+        threading.Thread(target=self._listen, name="zygote", daemon=True).start()
+
+    def fork(self, name: str, request: Mapping[str, str], timeout_s: float = 30.0) -> Child:
+        """Fork a child named `name` with `request` (the zygote's protocol) and supervise it."""
+        pipe = self.child.popen.stdin
+        assert pipe is not None  # spawned with stdin=subprocess.PIPE
+        try:
+            pipe.write((json.dumps({"name": name, **request}) + "\n").encode())
+            pipe.flush()
+        except (BrokenPipeError, OSError) as err:
+            raise RuntimeError(f"the zygote (pid {self.child.pid}) is gone: {err}") from None
+        with self._changed:
+            if not self._changed.wait_for(lambda: name in self._pids or self._gone, timeout_s) or self._gone:
+                raise RuntimeError(f"the zygote (pid {self.child.pid}) forked no {name} within {timeout_s:g} s")
+            pid = self._pids[name]
+        return self.supervisor.add(Child(name, _Forked(self, name, pid)))  # type: ignore[arg-type]
+
+    def done(self) -> None:
+        """No more forks: the zygote exits once its children have (closing its stdin says so)."""
+        pipe = self.child.popen.stdin
+        if pipe is not None and not pipe.closed:
+            with contextlib.suppress(OSError):
+                pipe.close()
+
+    def status(self, name: str) -> int | None:
+        """A forked child's exit status once the zygote has reported it (or gone: then SIGKILL's)."""
+        with self._changed:
+            return self._status.get(name, -signal.SIGKILL if self._gone else None)
+
+    def _listen(self) -> None:
+        out = self.child.popen.stdout
+        assert out is not None  # spawned with stdout=subprocess.PIPE
+        for line in out:
+            message = json.loads(line)
+            with self._changed:
+                if "status" in message:
+                    self._status[message["name"]] = int(message["status"])
+                else:
+                    self._pids[message["name"]] = int(message["pid"])
+                self._changed.notify_all()
+        with self._changed:  # the zygote ended: its children die with it (PR_SET_PDEATHSIG)
+            self._gone = True
+            self._changed.notify_all()
+
+
+class _Forked:
+    """What a Child needs of a Popen, for a process the zygote forked (not our child: the zygote reaps it)."""
+
+    def __init__(self, zygote: Zygote, name: str, pid: int) -> None:
+        self.zygote, self.name, self.pid = zygote, name, pid
+        self.stdin = self.stdout = None
+
+    @property
+    def returncode(self) -> int | None:
+        return self.zygote.status(self.name)
+
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while (rc := self.returncode) is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(str(self.pid), timeout or 0.0)
+            time.sleep(0.005)
+        return rc
 
 
 def _wait_groups(groups: list[int], timeout_s: float) -> bool:
