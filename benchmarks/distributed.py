@@ -3,13 +3,14 @@
 Part 1 (--seeds N): for each seed, the joint plan run in centralized mode and in distributed mode as
 the scenario has it, with UWB noise off, with clocks synchronised, and with both (and the network
 ideal: no latency, no drops); mission and motion time per variant, mean and spread.
-Part 2 (--robots 5 10 20 40): the real-time factor distributed mode reaches when asked for 10 times real
+Part 2 (--robots 5 10 20 40 60 80 100 150): the real-time factor distributed mode reaches when asked for 10 times real
 time, and whether it holds real time when asked for 1, against centralized mode, for a fixed stretch of
 simulated time, as the number of noncooperative robot processes grows (on a floor grown so they fit).
 Asking for far more than the machine can give makes every robot process spin to catch up, and on two
 cores that starves Zenoh's own threads until leases expire. Beside each distributed run, where the time
 went: the cores the physics server, the robot processes together and this process (the orchestrator,
-with the Zenoh router) used over the round, from /proc.
+with the Zenoh router) used over the round, from /proc, and the wall seconds outside the round (its
+processes' start-up, the zygote's forks included, and their stop: "up+down s").
 
 Run from the repository root: .venv/bin/python -m benchmarks.distributed [--seeds 5] [--robots 5 10 20 40]
 """
@@ -117,19 +118,26 @@ class CoreUse:
         tick = os.sysconf("SC_CLK_TCK")
         me = os.getpid()
         while not self._stop.is_set():
+            stats: dict[int, list[str]] = {}
             for name in os.listdir("/proc"):
-                if not name.isdigit():
+                if name.isdigit():
+                    try:
+                        stats[int(name)] = Path(f"/proc/{name}/stat").read_text().rsplit(")", 1)[1].split()
+                    except (OSError, IndexError):
+                        continue
+            for pid, stat in stats.items():
+                # This process's children and grandchildren (the robots are the zygote's children).
+                parent = int(stat[1])
+                if me not in (parent, int(stats.get(parent, ["", "0"])[1])):
                     continue
                 try:
-                    stat = Path(f"/proc/{name}/stat").read_text().rsplit(")", 1)[1].split()
-                    if int(stat[1]) != me:
-                        continue
-                    cmd = Path(f"/proc/{name}/cmdline").read_bytes().split(b"\0")
-                except (OSError, IndexError):
+                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").split()
+                except OSError:
                     continue
-                kind = "physics" if b"physics" in cmd else "robots" if b"agent" in cmd else None
+                kind = "physics" if b"physics" in cmd else "robots" if b"agent" in cmd or b"testbed.runners.zygote" in cmd \
+                    else None
                 if kind is not None:
-                    self._seen[int(name)] = (kind, (int(stat[11]) + int(stat[12])) / tick)
+                    self._seen[pid] = (kind, (int(stat[11]) + int(stat[12])) / tick)
             times = os.times()
             self.samples.append((time.monotonic(),
                                  sum(c for k, c in self._seen.values() if k == "physics"),
@@ -148,7 +156,7 @@ class CoreUse:
 def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
     """Real-time factor against the number of robot processes."""
     print(f"\n{'robots':>6} {'floor m':>7} {'centralized x':>13} {'asked':>5} {'distributed x':>13} "
-          f"{'completed':>9} {'wall s':>6} {'physics cores':>13} {'robot cores':>11} {'orchestrator':>12}")
+          f"{'completed':>9} {'wall s':>6} {'up+down s':>9} {'physics cores':>13} {'robot cores':>11} {'orchestrator':>12}")
     for count in robots:
         side = max(10.0, 10.0 * (count / 5) ** 0.5)
         data = with_tables(base, noncooperative={"count": count}, testbed={"max_round_s": sim_s},
@@ -169,6 +177,7 @@ def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
             ran = dist.fault is not None and "max_round_s" in dist.fault
             print(f"{count:>6} {side:7.1f} {central.sim_s / central.wall_s:13.1f} {asked:5.0f} "
                   f"{dist.sim_s / max(dist.wall_s, 1e-9):13.2f} {'yes' if ran else 'no':>9} {wall:6.1f} "
+                  f"{wall - dist.wall_s:9.1f} "
                   f"{physics:13.2f} {robot:11.2f} {orchestrator:12.2f}"
                   + ("" if ran else f"  ({dist.fault})"), flush=True)
 
