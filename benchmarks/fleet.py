@@ -162,6 +162,8 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=["paper20", "warehouse", "large"])
     parser.add_argument("--robots", nargs="+", type=int, default=[1, 2, 3, 4])
     parser.add_argument("--seeds", type=int, default=3, help="rounds: seeds 1..N")
+    parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=SCHEMES,
+                        help="rounds: which plans to drive (default both)")
     parser.add_argument("--plans", type=Path, default=None, metavar="DIR",
                         help="rounds: keep each plan in DIR as plan/2 and drive the kept one (both modes the same plan)")
     parser.add_argument("--wait-plans", action="store_true",
@@ -185,7 +187,7 @@ def main() -> None:
             for scheme in SCHEMES] if "plans" in args.parts else []
     if "rounds" in args.parts:
         jobs += [("rounds", mode, name, n, scheme, seed) for mode in args.modes for name in args.scenarios
-                 for n in args.robots for scheme in SCHEMES for seed in range(1, args.seeds + 1)]
+                 for n in args.robots for scheme in args.schemes for seed in range(1, args.seeds + 1)]
     for part, mode, name, n, scheme, seed in jobs:
         if (part, mode, name, n, scheme, seed) in done:
             continue
