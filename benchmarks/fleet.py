@@ -139,10 +139,11 @@ def table(rows: list[dict]) -> None:
             for n in sorted({r["robots"] for r in mine if r["scenario"] == name}):
                 got = {s: [r for r in mine if r["scenario"] == name and r["robots"] == n and r["scheme"] == s]
                        for s in SCHEMES}
-                if not all(got.values()):
+                if not got["joint"]:
                     continue
-                mean = {s: statistics.mean(r["makespan_s"] for r in g) for s, g in got.items()}
-                spent = {s: statistics.mean(r["spent_j"] for r in g) for s, g in got.items()}
+                nan = float("nan")  # a cell not driven (the large floor's N=1 split: one region, the joint plan)
+                mean = {s: statistics.mean(r["makespan_s"] for r in g) if g else nan for s, g in got.items()}
+                spent = {s: statistics.mean(r["spent_j"] for r in g) if g else nan for s, g in got.items()}
                 base = statistics.mean(one) if one else float("nan")
                 rounds = got["joint"] + got["split"]
                 tail = (f"  {sum(r['satisfied'] == r['harvesters'] and r['completed'] for r in rounds):>4}/{len(rounds):<4}"
