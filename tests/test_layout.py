@@ -19,7 +19,9 @@ ALLOWED = {
     "testbed.transport": {"planner"},
     "testbed.log": {"planner", "agents", "testbed.config", "testbed.transport"},
     "testbed.sim": {"planner", "agents", "testbed.config", "testbed.log"},
-    "testbed.runners": {"planner", "agents", "testbed.config", "testbed.transport", "testbed.log", "testbed.sim"},
+    # viz: the live view, served by the process that owns the physics (a runner)
+    "testbed.runners": {"planner", "agents", "testbed.config", "testbed.transport", "testbed.log", "testbed.sim",
+                        "testbed.viz"},
     "testbed.viz": {"planner", "agents", "testbed.config", "testbed.log"},
     "testbed.experiments": {"planner", "agents", "testbed.config", "testbed.log", "testbed.sim", "testbed.runners",
                             "testbed.viz"},

@@ -194,7 +194,7 @@ def _check_scenarios(file: str, spec: SweepSpec) -> None:
 
 def _check_schemes(file: str, spec: SweepSpec) -> None:
     """Every scheme exists: a fleet's (joint, split, single, or a scheme to plan regions with) or any other."""
-    from testbed.cli.common import check_scheme
+    from planner.schemes import resolve_scheme
     from testbed.experiments.compare import ROWS
 
     if spec.robots and (unfit := [s for s in spec.schemes if s in ("joint+hil", "uav", "exact")]):
@@ -204,6 +204,6 @@ def _check_schemes(file: str, spec: SweepSpec) -> None:
         if scheme in ROWS or (spec.robots and scheme in ("joint", "split", "single")):
             continue
         try:
-            check_scheme(scheme, testbed=False)
+            resolve_scheme(scheme, base_dir=Path.cwd())
         except BadInputError as err:
             raise BadInputError(f"{file}: schemes: {err}") from None

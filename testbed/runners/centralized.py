@@ -23,6 +23,7 @@ from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
 from testbed.runners.replanner import replan
 from testbed.sim.physics_round import PhysicsRound
+from testbed.viz.live import open_live
 
 
 def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, round_no: int = 1,
@@ -31,9 +32,15 @@ def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
                     progress: Callable[[float], None] | None = None, live: str | None = None) -> RoundRecord:
     """Execute one round of a plan (a fleet's: every WET robot its tour) and measure it; `live`: serve it
     over Foxglove's WebSocket protocol at HOST:PORT while it runs."""
-    physics = PhysicsRound(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
-                           run_meta=run_meta, physics_hz=physics_hz, solver_iterations=solver_iterations,
-                           gui=gui, live=live)
+    view = open_live(live, scenario.name)
+    try:
+        physics = PhysicsRound(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
+                               run_meta=run_meta, physics_hz=physics_hz, solver_iterations=solver_iterations,
+                               gui=gui, live=view)
+    except BaseException:
+        if view is not None:
+            view.close()
+        raise
     physics.processes = (("centralized", os.getpid()),)
     own = dict(zip(wet_ids(scenario), plan.tours, strict=True)) if isinstance(plan, FleetPlan) else {WET_ID: plan}
     shared = {i: shared_harvesters(list(own.values()), n) for n, i in enumerate(own)}

@@ -39,6 +39,7 @@ from testbed.runners.distributed import (
 from testbed.sim.physics_round import PhysicsRound
 from testbed.sim.sensors import PROXIMITY_RANGE_M, Compass, Network, ProximitySensor, UwbSensor
 from testbed.transport.bus import BusLike, MailboxLike
+from testbed.viz.live import open_live
 
 # Pacing sleeps only when the world is at least this far (wall seconds) ahead of its schedule.
 PACE_SLACK_S = 0.002
@@ -52,9 +53,15 @@ def open_round(scenario: Scenario, config: Mapping) -> PhysicsRound:
     # The log is written here, not by a recorder process: every core is already busy with a
     # robot process, so the offload gains little, and with one more process competing two
     # rounds of a demo's ten lost a lease.
-    return PhysicsRound(scenario, scenario.round_plan_from_json(config["plan"]), seed=config["seed"], round_no=config["round"],
-                        log_path=config["log"], run_meta=config["run_meta"], recorder_process=False,
-                        live=config.get("live"))
+    view = open_live(config.get("live"), scenario.name)
+    try:
+        return PhysicsRound(scenario, scenario.round_plan_from_json(config["plan"]), seed=config["seed"],
+                            round_no=config["round"], log_path=config["log"], run_meta=config["run_meta"],
+                            recorder_process=False, live=view)
+    except BaseException:
+        if view is not None:
+            view.close()
+        raise
 
 
 class PhysicsServer:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -37,9 +38,9 @@ class PhysicsRound:
     def __init__(self, scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, round_no: int = 1,
                  log_path: str | None = None, run_meta: Mapping | None = None,
                  physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
-                 recorder_process: bool = True, live: str | None = None):
+                 recorder_process: bool = True, live: Any = None):
         # recorder_process: write the log from a process of its own (PipedRecorder), or here.
-        # live: HOST:PORT to serve every logged message on (testbed.viz.live), from this process.
+        # live: a sink that gets every logged message too (testbed.viz.live.LiveView), closed with the round.
         self.scenario = scenario
         # As the log and the round's record carry it: plan/1, or a fleet's plan/2.
         self.plan = fleet_to_json(plan, scenario.name) if isinstance(plan, FleetPlan) else plan_to_json(plan, scenario.name)
@@ -61,16 +62,9 @@ class PhysicsRound:
         except BaseException:
             self.world.close()
             raise
-        self.live = None
+        self.live = live
         if live is not None and self.recorder is not None:
-            from testbed.viz.live import LiveView
-
-            try:
-                self.live = self.recorder.live = LiveView(live, scenario.name)
-            except BaseException:
-                self.close()
-                raise
-            self.live.announce()
+            self.recorder.live = live
         hz = self.world.physics_hz
         # The slower rates are whole multiples of the pose period, and never below their own rate.
         self._pose_every = _every(hz, POSE_HZ)

@@ -38,6 +38,15 @@ def check_free(text: str) -> None:
             raise BadInputError(f"--live {text}: {hint} ({err.strerror}); e.g. --live {host}:{port + 1}") from None
 
 
+def open_live(address: str | None, name: str) -> LiveView | None:
+    """A live view at `address` (None: none), announced on stderr."""
+    if address is None:
+        return None
+    view = LiveView(address, name)
+    view.announce()
+    return view
+
+
 class LiveView:
     """A Foxglove WebSocket server of its own (own SDK context); `message` sends one logged message."""
 
