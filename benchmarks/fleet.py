@@ -114,7 +114,8 @@ def round_row(name: str, robots: int, scheme: str, seed: int, mode: str = "centr
         except RoundSetupError:  # processes too slow to come up on a loaded machine: once more
             record = execute_round(s, plan, mode=mode, seed=seed, log_path=str(Path(tmp) / "r.mcap"),
                                    show_progress=False)
-        together = overlap(read_log(str(Path(tmp) / "r.mcap")), s)
+        # One robot has no overlap: its log (100 MB on the large floor) is not read a second time.
+        together = overlap(read_log(str(Path(tmp) / "r.mcap")), s) if robots > 1 else 0.0
     return {"part": "rounds", "scenario": name, "robots": robots, "scheme": scheme, "seed": seed,
             "mode": mode, "planned_s": plan.makespan_s, "makespan_s": record.mission_s, "overlap": together,
             "spent_j": s.wet_robot.motion_power_w * record.robots_mission_s, "completed": record.completed,
