@@ -1,5 +1,6 @@
 """Shared fixtures: the contract schemas and the paper scenario."""
 
+import inspect
 import json
 import os
 import select
@@ -60,11 +61,31 @@ FILE_TIERS = {
 }
 
 
+# Files whose every test runs Zenoh processes although not of the process tier (whole commands).
+ZENOH_FILES = {"test_sweep.py", "test_hosts.py", "test_live.py"}
+ZENOH_WORDS = ("distributed", "zenoh", "bus.", "--connect", "external")
+
+
 def pytest_collection_modifyitems(items):
-    """Give every test exactly one tier."""
+    """Give every test exactly one tier; put the tests that run Zenoh processes in one xdist group."""
     for item in items:
         if not any(item.get_closest_marker(tier) for tier in TIERS):
             item.add_marker(getattr(pytest.mark, FILE_TIERS.get(item.path.name, "unit")))
+        if runs_zenoh_processes(item):
+            item.add_marker(pytest.mark.xdist_group("zenoh"))
+
+
+def runs_zenoh_processes(item: pytest.Item) -> bool:
+    """Whether a test runs a distributed round or other Zenoh processes (by its tier, file or words).
+
+    `make test` runs the suite on two workers (pytest-xdist, `--dist loadgroup`): these run one at a
+    time on one of them, as a user's machine runs one round at a time, beside the other tests; two
+    rounds of a dozen processes each on two cores would starve each other's leases."""
+    if item.get_closest_marker("process") is not None or item.path.name in ZENOH_FILES:
+        return True
+    function = getattr(item, "function", None)
+    text = item.name + (inspect.getsource(function) if function is not None else "")
+    return any(word in text.lower() for word in ZENOH_WORDS)
 
 
 # --- Helpers shared by the test files: `from conftest import wetbed, wait_until, ...` ---------------

@@ -60,7 +60,7 @@ def _live_round(tmp_path: Path, mode: str) -> tuple[dict[str, list[dict]], subpr
     scenario.write_text(to_toml(small_scenario("live", noncooperative=1)))
     run = subprocess.Popen([sys.executable, "-m", "testbed", "run", str(scenario), "--mode", mode,
                             "--live", "127.0.0.1:0", "--log", str(tmp_path / "run.mcap"),
-                            "--report", str(tmp_path / "report.json")] + (["--speed", "2"] if mode == "distributed" else []),
+                            "--report", str(tmp_path / "report.json")] + (["--speed", "10"] if mode == "distributed" else []),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     lines: list[str] = []
     try:

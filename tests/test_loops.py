@@ -28,6 +28,7 @@ from testbed.runners.distributed import (
 )
 from testbed.runners.regions import cell_of, cell_topic
 from testbed.runners.robot_process import RobotProcess, SimClock
+from testbed.transport import wire
 from testbed.transport.bus import decode, encode
 
 SMALL = small_scenario("small-loops", seed=4)
@@ -412,6 +413,26 @@ def test_the_robot_hears_only_others_near_it_and_forgets_them_when_silent(small,
     assert (x, y, vx, vy) == (2.5, 1.5, 0.1, 0.0) and sigma == pytest.approx(0.2)
     driven.run_for(1.5)
     assert driven.robot.latest == {}  # silent for NEIGHBOUR_STALE_S: no longer extrapolated
+
+
+def test_a_malformed_message_is_dropped_and_counted_and_the_robot_carries_on(small, plan, capsys):
+    wire.dropped.clear()
+    driven = Driven(small, plan, "wet0")
+    driven.feed()
+    driven.run_for(0.5)
+    # A bare /clock message where an envelope belongs, and an envelope on /clock (both seen as the
+    # transport's mistakes, never as this code's): each is dropped, and the robot goes on commanding.
+    driven.bus.publish("/robots/wet0/proximity", {"sim_s": 0.5, "speed": 1.0})
+    driven.bus.publish("/clock", Envelope(UwbFix(0.0, 1.0, 1.0, False, 0.0), 0.5, 0.01).to_json())
+    driven.bus.publish(UwbFix.topic("wet0"), {"msg": {"x": 1}})
+    before = len(driven.bus.sent("/robots/wet0/cmd_vel"))
+    driven.run_for(1.0)
+    assert dict(wire.dropped) == {"/robots/wet0/proximity": 1, "/clock": 1, "/robots/wet0/uwb": 1}
+    assert len(driven.bus.sent("/robots/wet0/cmd_vel")) >= before + 0.9 * small.testbed.control_hz
+    said = capsys.readouterr().err.splitlines()
+    assert len(said) == 3
+    assert any(line.startswith("wetbed: dropped a malformed message on /robots/wet0/proximity (KeyError: 'msg')")
+               for line in said), said
 
 
 def test_without_fixes_the_robot_ticks_but_sends_nothing_and_stops_on_stop(small, plan):

@@ -27,7 +27,7 @@ it was sent, applied or received.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
@@ -393,6 +393,16 @@ class Envelope(Generic[M]):
     def from_json(cls, data: Mapping[str, Any], payload: type[M]) -> Envelope[M]:
         """The envelope from a JSON object, its payload read as a `payload`."""
         return cls(payload.from_json(data["msg"]), data["sent_sim_s"], data["latency_s"], data["lost"])
+
+    @staticmethod
+    def reader(payload: type[M]) -> Callable[[Mapping[str, Any]], Envelope[M]]:
+        """A function reading an envelope whose payload is a `payload`."""
+        return lambda data: Envelope.from_json(data, payload)
+
+
+def clock_tick(data: Mapping[str, Any]) -> tuple[float, float]:
+    """A bare `/clock` message read as (simulated seconds, speed asked)."""
+    return float(data["sim_s"]), float(data["speed"])
 
 
 LOGGED: tuple[type[TypedMessage], ...] = (UwbFix, Estimate, CmdVel, HarvesterEnergy, HarvesterPower, HarvesterReport,

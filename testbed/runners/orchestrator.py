@@ -21,11 +21,13 @@ from planner.fleet_plan import FleetPlan, fleet_to_json
 from planner.plan import Plan, plan_to_json
 from testbed.config.roster import WET_ID, is_wet, robot_ids
 from testbed.config.scenario import Scenario
+from testbed.log.messages import clock_tick
 from testbed.log.report import RoundRecord, record_from_json
 from testbed.runners.distributed import PHYSICS, REPLAN, REPLANNED, process_config
 from testbed.runners.replanner import replan_json
 from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, AliveSet, Bus
 from testbed.transport.processes import Child, Supervisor
+from testbed.transport.wire import parsed
 
 # For processes this orchestrator spawns: each imports numpy, scipy and Zenoh (about a CPU second),
 # all at once on however few cores there are.
@@ -144,10 +146,10 @@ def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
         fault = None
         moved = time.monotonic()
         while not got_result.wait(0.1):
-            ticks = clock.drain()
+            ticks = parsed(clock.drain(), clock_tick)
             starter.poll(bool(ticks))
-            if ticks and ticks[-1][1]["sim_s"] != sim["s"]:
-                sim["s"], moved = ticks[-1][1]["sim_s"], time.monotonic()
+            if ticks and ticks[-1][1][0] != sim["s"]:
+                sim["s"], moved = ticks[-1][1][0], time.monotonic()
             if progress is not None:
                 progress(sim["s"])
             fault = _fault(alive, supervisor, pids) or _stalled(sim["s"], moved)

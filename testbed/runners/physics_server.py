@@ -39,6 +39,7 @@ from testbed.runners.distributed import (
 from testbed.sim.physics_round import PhysicsRound
 from testbed.sim.sensors import PROXIMITY_RANGE_M, Compass, Network, ProximitySensor, UwbSensor
 from testbed.transport.bus import BusLike, MailboxLike
+from testbed.transport.wire import parsed
 from testbed.viz.live import open_live
 
 # Pacing sleeps only when the world is at least this far (wall seconds) ahead of its schedule.
@@ -181,18 +182,16 @@ class PhysicsServer:
     def _collect(self) -> None:
         """Queue what arrived for delivery at its emulated arrival time."""
         last_sent = self.last_sent
-        for topic, data in self._command_box.drain():
+        for topic, command in parsed(self._command_box.drain(), Envelope.reader(CmdVel)):
             robot_id = topic.split("/")[2]
-            command = Envelope.from_json(data, CmdVel)
             sent = command.sent_sim_s
             last_sent[robot_id] = max(last_sent.get(robot_id, sent), sent)
             if not command.lost:
                 self.commands.put(command.arrive_s, (robot_id, command.msg))
-        for topic, data in self._estimate_box.drain():
-            estimate = Envelope.from_json(data, Estimate)
+        for topic, estimate in parsed(self._estimate_box.drain(), Envelope.reader(Estimate)):
             self.estimates.put(estimate.arrive_s, (topic.split("/")[2], estimate.msg))
-        for topic, data in self._event_box.drain():
-            self.events.put(self.sim_s, (topic.split("/")[2], AgentEventMessage.from_json(data)))
+        for topic, event in parsed(self._event_box.drain(), AgentEventMessage.from_json):
+            self.events.put(self.sim_s, (topic.split("/")[2], event))
         for _, data in self._replanned_box.drain():
             self.physics.replanned(self.scenario.plan_from_json(data["plan"]), data.get("robot", WET_ID))
 

@@ -41,6 +41,7 @@ from testbed.log.messages import (
     HarvesterReport,
     Proximity,
     UwbFix,
+    clock_tick,
 )
 from testbed.runners.distributed import (
     CLOCK_AHEAD_S,
@@ -63,6 +64,7 @@ from testbed.runners.regions import NearEstimates, cell_of, cell_topic
 from testbed.sim.clocks import Timer
 from testbed.sim.sensors import Network
 from testbed.transport.bus import BusLike, MailboxLike
+from testbed.transport.wire import parsed
 
 NO_CLOCK_WAIT_S = 0.005  # how long a robot that has heard no /clock yet waits before it looks again
 
@@ -201,24 +203,19 @@ class RobotProcess:
 
     def _collect(self) -> None:
         """Take what arrived: the latest simulated time, own fixes and others' estimates."""
-        ticks = self._clock_box.drain()
+        ticks = parsed(self._clock_box.drain(), clock_tick)
         if ticks:
-            latest = ticks[-1][1]
-            self.sim.heard(latest["sim_s"], latest["speed"])
-        for _, data in self._fix_box.drain():
-            fix = Envelope.from_json(data, UwbFix)
+            self.sim.heard(*ticks[-1][1])
+        for _, fix in parsed(self._fix_box.drain(), Envelope.reader(UwbFix)):
             self.fixes.put(fix.arrive_s, fix.msg)
-        for _, data in self._proximity_box.drain():
-            reading = Envelope.from_json(data, Proximity)
+        for _, reading in parsed(self._proximity_box.drain(), Envelope.reader(Proximity)):
             self.readings.put(reading.arrive_s, reading.msg)
-        for other, data in self.near.drain():
+        for other, estimate in parsed(self.near.drain(), Envelope.reader(Estimate)):
             if other != self.robot_id:
-                estimate = Envelope.from_json(data, Estimate)
                 self.others.put(estimate.arrive_s, (other, estimate.msg))
         if self._report_box is not None:
             # The physics server sends each report at its arrival: its latency and loss are already had.
-            for _, data in self._report_box.drain():
-                r = HarvesterReport.from_json(data)
+            for _, r in parsed(self._report_box.drain(), HarvesterReport.from_json):
                 self.reports.append(Report(r.harvester, r.energy_j, r.stamp_s))
 
     def _tick(self, now: float, local: float) -> None:

@@ -31,6 +31,7 @@ from typing import Any, Protocol, Self
 import zenoh
 
 from planner.errors import FaultError
+from testbed.transport import wire
 
 PREFIX = "wetbed"
 ORCHESTRATOR = "orchestrator"  # the liveliness name the orchestrator declares; children watch it
@@ -440,7 +441,11 @@ class Mailbox:
             sample = self.subscriber.try_recv()
             if sample is None:
                 break
-            out.append((topic_of(self.run, sample.key_expr), decode(sample.payload)))
+            topic = topic_of(self.run, sample.key_expr)
+            try:
+                out.append((topic, decode(sample.payload)))
+            except ValueError as exc:  # not JSON: dropped as a robot drops a corrupt packet
+                wire.drop(topic, sample.payload.to_bytes()[:200], exc)
         return out
 
 
