@@ -10,7 +10,9 @@ Asking for far more than the machine can give makes every robot process spin to 
 cores that starves Zenoh's own threads until leases expire. Beside each distributed run, where the time
 went: the cores the physics server, the robot processes together and this process (the orchestrator,
 with the Zenoh router) used over the round, from /proc, and the wall seconds outside the round (its
-processes' start-up, the zygote's forks included, and their stop: "up+down s").
+processes' start-up, the zygote's forks included, until simulated time first moves: "up s"; and their
+stop, from the last simulated time seen to the return: "down s"). `--physics-hz` grows the floors with
+cheaper physics (fewer, longer steps).
 
 Run from the repository root: .venv/bin/python -m benchmarks.distributed [--seeds 5] [--robots 5 10 20 40]
 """
@@ -150,35 +152,55 @@ class CoreUse:
         start = min(self.samples, key=lambda s: abs(s[0] - since))
         end = self.samples[-1]
         span = max(end[0] - start[0], 1e-9)
-        return tuple((b - a) / span for a, b in zip(start[1:], end[1:], strict=True))
+        physics, robots, orchestrator = ((b - a) / span for a, b in zip(start[1:], end[1:], strict=True))
+        return physics, robots, orchestrator
 
 
-def part2(base: dict, robots: list[int], sim_s: float, tmp: Path) -> None:
+class Phases:
+    """When a distributed round's simulated time first moved and when it was last seen (wall, monotonic):
+    its start-up ends at the first, its stop begins at the last."""
+
+    def __init__(self) -> None:
+        self.first: float | None = None
+        self.last: float | None = None
+
+    def __call__(self, sim_s: float) -> None:
+        if sim_s > 0.0:
+            now = time.monotonic()
+            self.first = now if self.first is None else self.first
+            self.last = now
+
+
+def part2(base: dict, robots: list[int], sim_s: float, tmp: Path, physics_hz: int | None = None,
+          asks: tuple[float, ...] = (10.0, 1.0)) -> None:
     """Real-time factor against the number of robot processes."""
     print(f"\n{'robots':>6} {'floor m':>7} {'centralized x':>13} {'asked':>5} {'distributed x':>13} "
-          f"{'completed':>9} {'wall s':>6} {'up+down s':>9} {'physics cores':>13} {'robot cores':>11} {'orchestrator':>12}")
+          f"{'completed':>9} {'wall s':>6} {'up s':>5} {'down s':>6} {'physics cores':>13} {'robot cores':>11} "
+          f"{'orchestrator':>12}")
     for count in robots:
         side = max(10.0, 10.0 * (count / 5) ** 0.5)
-        data = with_tables(base, noncooperative={"count": count}, testbed={"max_round_s": sim_s},
-                           area={"size_m": [side, side]})
+        testbed = {"max_round_s": sim_s} | ({"physics_hz": physics_hz} if physics_hz else {})
+        data = with_tables(base, noncooperative={"count": count}, testbed=testbed, area={"size_m": [side, side]})
         scenario = scenario_from_dict(data)
         plan = plan_scheme("joint", scenario.problem())
         central = run_centralized(scenario, plan, seed=1, log_path=None)
-        for asked in (10.0, 1.0):
+        for asked in asks:
             t0 = time.monotonic()
+            phases = Phases()
             with CoreUse() as use:
-                dist = run_distributed(scenario, plan, seed=1,
+                dist = run_distributed(scenario, plan, seed=1, progress=phases,
                                        log_path=str(tmp / f"scale-{count}-{asked:g}.mcap"), speed=asked)
                 ended = time.monotonic()
             wall = ended - t0
+            up = (phases.first or ended) - t0
+            down = ended - (phases.last or ended)
             # Over the round itself (its wall time counts from its start), not the processes' start-up.
             physics, robot, orchestrator = use.cores(ended - dist.wall_s)
             # The round ends at max_round_s by design; any other end is a fault of the run.
             ran = dist.fault is not None and "max_round_s" in dist.fault
-            print(f"{count:>6} {side:7.1f} {central.sim_s / central.wall_s:13.1f} {asked:5.0f} "
+            print(f"{count:>6} {side:7.1f} {central.sim_s / central.wall_s:13.2f} {asked:5.0f} "
                   f"{dist.sim_s / max(dist.wall_s, 1e-9):13.2f} {'yes' if ran else 'no':>9} {wall:6.1f} "
-                  f"{wall - dist.wall_s:9.1f} "
-                  f"{physics:13.2f} {robot:11.2f} {orchestrator:12.2f}"
+                  f"{up:5.1f} {down:6.1f} {physics:13.2f} {robot:11.2f} {orchestrator:12.2f}"
                   + ("" if ran else f"  ({dist.fault})"), flush=True)
 
 
@@ -189,6 +211,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--robots", type=int, nargs="*", default=[5, 10, 20, 40])
     parser.add_argument("--scale-sim-s", type=float, default=30.0, help="simulated seconds per scaling run")
+    parser.add_argument("--physics-hz", type=int, default=None,
+                        help="scaling: the floors' [testbed] physics_hz (default the scenario's)")
+    parser.add_argument("--asks", type=float, nargs="+", default=[10.0, 1.0],
+                        help="scaling: the speeds asked of distributed mode (default 10 and 1)")
     args = parser.parse_args()
     base = tomllib.loads(Path(args.scenario).read_text())
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, python {platform.python_version()}")
@@ -196,7 +222,7 @@ def main() -> None:
     if args.seeds:
         part1(base, args.seeds, tmp)
     if args.robots:
-        part2(base, args.robots, args.scale_sim_s, tmp)
+        part2(base, args.robots, args.scale_sim_s, tmp, args.physics_hz, tuple(args.asks))
 
 
 if __name__ == "__main__":

@@ -78,7 +78,7 @@ def parent_of(pid: int) -> int | None:
 
 
 def mid_round(robot_id: str, act: Callable[[int, AliveSet, dict], None]) -> tuple[threading.Thread, dict]:
-    """On a thread: once robot `robot_id` acts in the round (its first command), `act(pid, alive, outcome)`
+    """On a thread: once robot `robot_id` acts in the round (its first command not lost), `act(pid, alive, outcome)`
     (alive: the round's tokens; outcome: what the test reads afterwards)."""
     outcome: dict = {}
 
@@ -91,7 +91,8 @@ def mid_round(robot_id: str, act: Callable[[int, AliveSet, dict], None]) -> tupl
             with Bus.client(run_name, connect) as bus:
                 alive_set = AliveSet(bus)
                 acting = threading.Event()
-                bus.subscribe(f"/robots/{robot_id}/cmd_vel", lambda topic, msg: acting.set())
+                # A command the network lost is never applied (nor logged): wait for one it carried.
+                bus.subscribe(f"/robots/{robot_id}/cmd_vel", lambda topic, msg: None if msg["lost"] else acting.set())
                 assert acting.wait(FIND_S), f"{robot_id} never commanded"
                 act(pid, alive_set, outcome)
         except BaseException as exc:  # noqa: BLE001 -- raised again by the test after the round
