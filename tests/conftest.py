@@ -149,11 +149,11 @@ def publish_until(publish: Callable[[], None], heard: threading.Event | Callable
     return True
 
 
-def start_child(argv: list[str], stdin: int = subprocess.DEVNULL) -> subprocess.Popen:
+def start_child(argv: list[str], stdin: int = subprocess.DEVNULL, stderr: int | None = None) -> subprocess.Popen:
     """A helper process of the test itself (not under test), in its own session like a terminal's job,
     its stdout a text pipe to read with `read_line`."""
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=stdin, text=True, start_new_session=True,
-                            cwd=ROOT, preexec_fn=default_sigint)  # noqa: PLW1509
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=stdin, stderr=stderr, text=True,
+                            start_new_session=True, cwd=ROOT, preexec_fn=default_sigint)  # noqa: PLW1509
 
 
 def read_line(stream, timeout_s: float = 10.0) -> str:

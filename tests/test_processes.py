@@ -172,6 +172,24 @@ def test_exit_with_parent_when_the_parent_never_appears():
             reap(child)
 
 
+def test_a_process_whose_work_fails_because_it_is_leaving_exits_with_the_leavings_status_quietly():
+    # At 150 robots the physics server, leaving (its orchestrator starved past the grace), closed its
+    # log under its own loop, which then raised: a traceback, "a bug in wetbed" and exit status 1.
+    orchestrator = start_child(helper("parent.py", "router", "wpq"))
+    worker = None
+    try:
+        [listen] = json.loads(read_line(orchestrator.stdout))
+        worker = start_child(bus_child("work-parent", listen, "wpq", ORCHESTRATOR), stderr=subprocess.PIPE)
+        assert read_line(worker.stdout) == "connected"
+        assert read_line(worker.stdout) == "up"
+        os.kill(orchestrator.pid, signal.SIGKILL)
+        assert worker.wait(timeout=10) == PARENT_GONE_STATUS
+        said = worker.stderr.read()
+        assert "exiting: " in said and "Traceback" not in said, said
+    finally:
+        reap(*(p for p in (orchestrator, worker) if p is not None))
+
+
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP])
 def test_hand_started_agent_exits_when_the_orchestrator_dies_or_hangs(sig):
     """An agent not spawned by the orchestrator (no PDEATHSIG) still leaves, through the liveliness token."""

@@ -32,13 +32,12 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Generic, TypeVar
 
 import numpy as np
-import zenoh
 
 from testbed.config.scenario import Scenario, loads, scenario_text
 from testbed.log.report import record_to_json
 from testbed.sim.clocks import LocalClock, clock_seed
 from testbed.transport.bus import Bus
-from testbed.transport.processes import die_with_parent, exit_with_parent
+from testbed.transport.processes import die_with_parent, exit_with_parent, leaving_quietly
 
 if TYPE_CHECKING:  # imported for its type only: at run time only the physics server imports it (PyBullet)
     from testbed.sim.physics_round import PhysicsRound
@@ -150,7 +149,7 @@ class Inbox(Generic[T]):
 def physics_main(connect: str, run: str) -> int:
     """The physics server of one distributed round; returns the exit status."""
     die_with_parent()
-    with Bus.client(run, connect) as bus:
+    with Bus.client(run, connect) as bus, leaving_quietly():
         holder: dict[str, PhysicsRound] = {}
         exit_with_parent(bus, on_exit=lambda: holder["physics"].close() if "physics" in holder else None)
         # Only this process needs PyBullet.
@@ -162,19 +161,16 @@ def physics_main(connect: str, run: str) -> int:
         holder["physics"] = physics
         try:
             record = PhysicsServer(bus, scenario, physics, config).run()
-        except zenoh.ZError:
-            if not bus.closed:
-                raise
-            return 1  # the orchestrator is gone; the log is closed by exit_with_parent
         finally:
             physics.close()
         return 0 if send_result(bus, record_to_json(record)) else 1
+    return 1  # not reached: leaving_quietly ends the process when the orchestrator is gone
 
 
 def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
     """One robot's process; returns the exit status."""
     die_with_parent()
-    with Bus.client(run, connect) as bus:
+    with Bus.client(run, connect) as bus, leaving_quietly():
         exit_with_parent(bus)
         from testbed.runners.robot_process import RobotProcess  # it imports this module
 
@@ -186,10 +182,5 @@ def agent_main(role: str, robot_id: str, connect: str, run: str) -> int:
         if role != expected:
             print(f"wetbed agent: {robot_id} is a {expected} robot, not {role}", file=sys.stderr)
             return 2
-        try:
-            RobotProcess(bus, scenario, config, robot_id).run()
-        except zenoh.ZError:
-            if not bus.closed:
-                raise
-            # The session was closed under the loop: the orchestrator is gone and this process ends.
+        RobotProcess(bus, scenario, config, robot_id).run()
     return 0

@@ -30,7 +30,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -474,7 +474,25 @@ def _leave(bus: Bus, on_exit: Callable[[], None] | None, status: int, close_s: f
     _close_and_exit(bus, on_exit, status, reason)
 
 
+LEAVING = threading.Event()  # set once this process has begun to leave (exit_with_parent)
+
+
+@contextlib.contextmanager
+def leaving_quietly() -> Iterator[None]:
+    """Run a process's main work; once the process has begun to leave (its parent gone), whatever the
+    work then raises or returns is the leaving's doing (its log closed, its session closed under it):
+    the thread waits for the exit, with the leaving's status, instead of reporting it as a bug."""
+    try:
+        yield
+    except BaseException:
+        if not LEAVING.is_set():
+            raise
+    if LEAVING.is_set():
+        threading.Event().wait()  # os._exit comes from the leaving thread within its close_s
+
+
 def _close_and_exit(bus: Bus, on_exit: Callable[[], None] | None, status: int, reason: str) -> None:
+    LEAVING.set()
     try:
         sys.stderr.write(f"exiting: {reason}\n")
         sys.stderr.flush()

@@ -9,16 +9,19 @@ Modes:
   watch-parent NAME [APPEAR_S]   print "connected", exit_with_parent(bus, NAME), declare alive "kid",
                print "up", sleep
   watch-others NAME   the same, and print "gone OTHER" for each other token it sees go (before "kid")
+  work-parent NAME    watch-parent with a loop that drains a mailbox and uses a resource that leaving
+               closes (as the physics server's log), inside leaving_quietly; closing takes 0.5 s
 
 The children sleep where they are to stay up until the test ends them: that is their behaviour.
 """
 
 import json
 import sys
+import threading
 import time
 
 from testbed.transport.bus import Bus
-from testbed.transport.processes import exit_with_parent
+from testbed.transport.processes import exit_with_parent, leaving_quietly
 
 
 def _busy(bus: Bus) -> None:
@@ -27,6 +30,29 @@ def _busy(bus: Bus) -> None:
     bus.queryable("nothing", lambda path, request: {})
     bus.declare_alive("busy")
     print("up", flush=True)
+
+
+def _work(bus: Bus, parent: str) -> None:
+    resource = {"open": True}
+    noticed = threading.Event()
+
+    def close() -> None:  # as the physics server's log: the loop sees it closed while it closes
+        resource["open"] = False
+        noticed.wait(2.0)
+        time.sleep(0.5)
+
+    with leaving_quietly():
+        print("connected", flush=True)
+        exit_with_parent(bus, parent, appear_s=5.0, on_exit=close)
+        box = bus.mailbox("/**")
+        bus.declare_alive("kid")
+        print("up", flush=True)
+        while True:
+            box.drain()
+            if not resource["open"]:
+                noticed.set()
+                raise ValueError("the resource is closed")  # what the physics server's recorder raised
+            time.sleep(0.001)
 
 
 def _say(line: str) -> None:
@@ -61,6 +87,8 @@ def main() -> None:
             bus.declare_alive("kid")
             print("up", flush=True)
             time.sleep(60)
+        elif mode == "work-parent":
+            _work(bus, rest[0])
         else:
             raise SystemExit(f"unknown mode {mode!r}")
 
