@@ -9,10 +9,10 @@ the robots it meets on the way.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from agents.interface import Floor
@@ -76,12 +76,29 @@ class FloorPaths:
         self.cell_m = cell_m
         self.xs = np.arange(self.wall_m, w - self.wall_m + 1e-9, cell_m)
         self.ys = np.arange(self.wall_m, h - self.wall_m + 1e-9, cell_m)
+
+    # The grid and its graph are built on the first route that needs them: most robots' lines stay
+    # clear for a round, and a hundred robot processes building a 44 m floor's 2 x 10^5 nodes each
+    # took half their start-up.
+
+    @cached_property
+    def nodes(self) -> np.ndarray:
+        """(N, 2): the grid's nodes, x-major."""
         gx, gy = np.meshgrid(self.xs, self.ys, indexing="ij")
-        self.nodes = np.column_stack([gx.ravel(), gy.ravel()])
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
+    @cached_property
+    def free(self) -> np.ndarray:
+        """(N,): whether each node keeps the robot clear of every disc and polygon."""
         free = self._clear_of_discs().ravel()
         for polygon in self.polygons:
             free &= polygon.distance(self.nodes) >= self.wall_m
-        self.free = free
+        return free
+
+    @cached_property
+    def graph(self) -> csr_matrix:
+        """The free nodes' 8-neighbour graph, edge weights their lengths."""
+        free, cell_m = self.free, self.cell_m
         nx, ny = len(self.xs), len(self.ys)
         index = np.arange(nx * ny).reshape(nx, ny)
         rows, cols, weights = [], [], []
@@ -93,9 +110,9 @@ class FloorPaths:
             cols.append(b[ok])
             weights.append(np.full(int(ok.sum()), cell_m * math.hypot(dx, dy)))
         rows_a, cols_a, w_a = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
-        self.graph = coo_matrix((np.concatenate([w_a, w_a]), (np.concatenate([rows_a, cols_a]),
-                                                               np.concatenate([cols_a, rows_a]))),
-                                shape=(len(self.nodes), len(self.nodes))).tocsr()
+        return coo_matrix((np.concatenate([w_a, w_a]), (np.concatenate([rows_a, cols_a]),
+                                                       np.concatenate([cols_a, rows_a]))),
+                          shape=(len(self.nodes), len(self.nodes))).tocsr()
 
     def _clear_of_discs(self) -> np.ndarray:
         """(nx, ny): whether each grid node keeps its distance from every disc; each disc looks only at
@@ -134,9 +151,38 @@ class FloorPaths:
                    for p in self.polygons)
 
     def _nearest_free(self, p: np.ndarray) -> int:
+        """The free node nearest p (the lowest index among equals), looking at the nodes around p first."""
+        nx, ny = len(self.xs), len(self.ys)
+        i0, j0 = (int(round((p[k] - self.wall_m) / self.cell_m)) for k in (0, 1))
+        if 0 <= i0 < nx and 0 <= j0 < ny:
+            for r in (2, 8, 32):
+                i, j = np.arange(max(i0 - r, 0), min(i0 + r + 1, nx)), np.arange(max(j0 - r, 0), min(j0 + r + 1, ny))
+                index = (i[:, None] * ny + j[None, :]).ravel()  # ascending, as in the whole grid
+                d = np.linalg.norm(self.nodes[index] - p, axis=1)
+                d[~self.free[index]] = np.inf
+                k = int(np.argmin(d))
+                # p lies within half a cell of node (i0, j0): every node outside the box is farther.
+                if d[k] < (r + 0.5) * self.cell_m - 1e-9:
+                    return int(index[k])
         d = np.linalg.norm(self.nodes - p, axis=1)
         d[~self.free] = np.inf
         return int(np.argmin(d))
+
+    def _tree(self, start: int, goal: int) -> np.ndarray:
+        """Dijkstra's predecessors from `start`, far enough to hold the shortest path to `goal`.
+
+        A search bounded at a few times the straight distance settles only the nodes near the two
+        points (a large floor has 10^5); the bound is doubled until the goal is inside it, and lifted
+        once it would reach across the floor."""
+        straight = float(np.linalg.norm(self.nodes[goal] - self.nodes[start]))
+        across = float(np.hypot(*self.floor.size_m)) * 2.0
+        bound = 1.5 * straight + 2.0
+        while bound < across:
+            _, predecessors = dijkstra(self.graph, indices=start, return_predecessors=True, limit=bound)
+            if predecessors[goal] >= 0 or goal == start:
+                return predecessors
+            bound *= 2.0
+        return dijkstra(self.graph, indices=start, return_predecessors=True)[1]
 
     def route(self, a: Point, b: Point) -> list[Vec]:
         """Waypoints from a to b (b last) around the static discs; [b] when the line is clear or no path exists."""
@@ -145,7 +191,7 @@ class FloorPaths:
         if self.clear(pa, pb) or not self.free.any():
             return [end]
         start, goal = self._nearest_free(pa), self._nearest_free(pb)
-        _, predecessors = dijkstra(self.graph, indices=start, return_predecessors=True)
+        predecessors = self._tree(start, goal)
         if predecessors[goal] < 0 and goal != start:
             return [end]
         chain = [goal]
