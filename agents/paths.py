@@ -209,6 +209,13 @@ class FloorPaths:
         return taut
 
 
+@lru_cache(maxsize=16)
+def floor_paths(floor: Floor, robot_radius_m: float) -> FloorPaths:
+    """The paths of one floor for robots of one radius, shared by every robot of a process that drives
+    there (they hold only caches: the grid, its graph and the grown variants)."""
+    return FloorPaths(floor, robot_radius_m)
+
+
 class Pursuit:
     """Follows a route to a goal: the waypoint to head for now, re-routed when the goal changes or
     the waypoint drops out of sight (the robot was pushed off its path)."""

@@ -173,6 +173,22 @@ def test_paths_grown_by_the_static_margin_leave_a_gap_orca_would_not_pass():
     assert min(abs(y - 2.5) for _x, y in route[:-1]) > 0.3  # around a disc, not through the gap
 
 
+def test_paths_build_their_grid_for_the_first_route_that_needs_it_and_are_shared_per_floor():
+    from agents.interface import Disc, Floor
+    from agents.paths import FloorPaths, floor_paths
+
+    floor = Floor((5.0, 5.0), (Disc((2.5, 2.5), 0.3),))
+    paths = FloorPaths(floor, 0.2)
+    assert paths.route((0.5, 0.5), (4.5, 0.6)) == [(4.5, 0.6)]  # a clear line: no grid
+    assert "graph" not in vars(paths) and "free" not in vars(paths)
+    around = paths.route((0.5, 2.5), (4.5, 2.5))
+    assert len(around) > 1 and "graph" in vars(paths)
+    assert all(paths.clear(a, b) for a, b in itertools.pairwise([(0.5, 2.5), *around]))
+    # Every robot of one radius on one floor (equal by value) drives on the same paths object.
+    assert floor_paths(floor, 0.2) is floor_paths(Floor((5.0, 5.0), (Disc((2.5, 2.5), 0.3),)), 0.2)
+    assert floor_paths(floor, 0.2) is not floor_paths(floor, 0.25)
+
+
 def test_a_line_may_leave_a_disc_it_is_too_near_but_not_approach_it():
     from agents.interface import Disc, Floor
     from agents.paths import FloorPaths

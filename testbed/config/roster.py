@@ -11,7 +11,7 @@ import numpy as np
 from agents.interface import Agent, Disc, Floor
 from agents.noncooperative import NoncooperativeAgent, WanderConfig
 from agents.orca import OrcaParams
-from agents.paths import FloorPaths
+from agents.paths import floor_paths
 from agents.wet import WetAgent, WetConfig, dwell_roles, home_via, stops_from_plan
 from planner.errors import BadInputError
 from planner.plan import Plan
@@ -101,7 +101,7 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int,
         kwargs = {"stops": wet_stops(scenario, plan, shared=shared),
                   "start": tuple(home_of(scenario, robot_id)), "floor": floor, "config": config,
                   "responsibility": responsibility, "robot_id": robot_id,
-                  "seed": robot_seed(seed, robot_id), "paths": FloorPaths(floor, config.orca.radius_m),
+                  "seed": robot_seed(seed, robot_id), "paths": floor_paths(floor, config.orca.radius_m),
                   "home_via": home_via(plan)}
         if closed:
             kwargs |= {"charging": "closed-loop",
@@ -112,7 +112,7 @@ def agent_kwargs(scenario: Scenario, plan: Plan, robot_id: str, seed: int,
     wander = WanderConfig(behaviour=scenario.noncooperative.behaviour, orca=orca_params(scenario, robot_id),
                           control_period_s=period)
     return {"robot_id": robot_id, "floor": floor, "seed": robot_seed(seed, robot_id), "config": wander,
-            "paths": FloorPaths(floor, wander.orca.radius_m)}
+            "paths": floor_paths(floor, wander.orca.radius_m)}
 
 
 def agent_reference(scenario: Scenario, robot_id: str) -> str | None:
