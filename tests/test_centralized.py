@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 from conftest import small_scenario, wetbed
 
+from agents.interface import Command
 from planner.models import harvested_power_w, received_power_w
 from planner.plan import plan_to_json
 from planner.schemes import plan_scheme
 from testbed.config.scenario import scenario_from_dict, to_toml
 from testbed.log.reader import read_log
 from testbed.log.report import report
-from testbed.runners.centralized import run_centralized
+from testbed.runners.centralized import CentralizedRound, run_centralized
 from testbed.sim.world import beam_half_width_rad
 
 SMALL = small_scenario("small-testbed", seed=3)
@@ -103,6 +104,34 @@ def test_same_seed_same_report(small, plan, round_one):
         entry = report("s", "centralized", 3, [r])["rounds"][0]
         return {k: v for k, v in entry.items() if k not in ("wall_s", "realtime_factor", "log")}
     assert strip(again) == strip(record)
+
+
+def test_a_round_ticked_by_hand_with_a_robots_own_commands_is_the_same_round(small, plan, round_one):
+    # The tick API a learning environment drives: nc0 commanded from outside, by its own agent on what
+    # the round shows it, gives the round run_centralized runs.
+    record, _ = round_one
+    with CentralizedRound(small, plan, seed=small.seed) as by_hand:
+        while True:
+            seen = by_hand.observe()
+            assert by_hand.observe() is seen  # the same instant until the tick is taken
+            command = by_hand.agents["nc0"].step(seen["nc0"], by_hand.time_s)
+            if (done := by_hand.tick({"nc0": command})) is not None:
+                break
+
+    def strip(r):
+        entry = report("s", "centralized", 3, [r])["rounds"][0]
+        return {k: v for k, v in entry.items() if k not in ("wall_s", "realtime_factor", "log")}
+    assert strip(done) == strip(record)
+
+
+def test_a_robot_commanded_to_stand_stays_where_it_is(small, plan):
+    with CentralizedRound(small, plan, seed=small.seed) as round_:
+        start = round_.physics.world.pose("nc1")
+        for _ in range(30):
+            assert round_.tick({"nc1": Command(0.0, 0.0)}) is None
+        x, y, _ = round_.physics.world.pose("nc1")
+        assert math.hypot(x - start[0], y - start[1]) < 0.02
+        assert round_.time_s == pytest.approx(30 / small.testbed.control_hz)
 
 
 def test_a_round_past_its_time_limit_is_a_fault_with_a_readable_log(small, plan, tmp_path):
