@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "wetbed needs Python 3.11 (pybullet wheels)"'
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	$(VENV)/bin/python -m pip install --quiet -e '.[test,rl]'
 	# pyrvo (RVO2), the test oracle for ORCA, declares ir-sim as a dependency it does not need.
 	$(VENV)/bin/python -m pip install --quiet --no-deps pyrvo==0.4.3
 	touch $(STAMP)

@@ -25,6 +25,7 @@ ALLOWED = {
     "testbed.viz": {"planner", "agents", "testbed.config", "testbed.log"},
     "testbed.experiments": {"planner", "agents", "testbed.config", "testbed.log", "testbed.sim", "testbed.runners",
                             "testbed.viz"},
+    "testbed.env": {"planner", "agents", "testbed.config", "testbed.log", "testbed.runners"},
 }
 ALLOWED["testbed.checks"] = {"planner", "agents", "testbed.config"}
 ALLOWED["testbed.api"] = set(ALLOWED) - {"testbed.api"}
