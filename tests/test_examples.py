@@ -50,4 +50,14 @@ def test_read_log_runs_a_round_and_reads_it_back():
     assert "poses of wet0" in out and "satisfied 3/3" in out
 
 
-COVERED = ["plan_and_plot.py", "custom_scheme.py", "custom_agent.py", "read_log.py"]
+def test_random_search_trains_a_few_steps_and_draws_its_curve(tmp_path):
+    out = run(str(EXAMPLES / "train_random_search.py"), "--iterations", "2", "--directions", "1",
+              "--max-round-s", "3", "--out", str(tmp_path))
+    rows = (tmp_path / "curve.csv").read_text().splitlines()
+    assert rows[0] == "iteration,return" and len(rows) == 1 + 3  # the untrained policy and two iterations
+    returns = [float(r.split(",")[1]) for r in rows[1:]]
+    assert all(-3.5 <= r <= 100.0 for r in returns)  # minus 3 s at most, plus the share delivered
+    assert (tmp_path / "curve.png").stat().st_size > 0 and "iteration 2/2" in out
+
+
+COVERED = ["plan_and_plot.py", "custom_scheme.py", "custom_agent.py", "read_log.py", "train_random_search.py"]
