@@ -9,8 +9,8 @@ its start; with none, when the built-in WET agents are done. It is cut short (`t
 
 from __future__ import annotations
 
-import functools
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,17 +74,21 @@ class WetbedParallelEnv(ParallelEnv):
         self.round: CentralizedRound | None = None
         self.record: RoundRecord | None = None
         self._last: tuple[dict, dict] = ({}, {})
+        self._log_at = 0  # the entries of the world's collision log already rewarded
+        # One space object per agent, the same every call, as PettingZoo asks.
+        v, w = self.limits.max_speed_mps, self.limits.max_omega_rps
+        self._observation_spaces = {a: spaces.Box(-2.0, 2.0, shape=(self.layout.length,), dtype=np.float32)
+                                    for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(np.array([-v, -w], np.float32), np.array([v, w], np.float32),
+                                             dtype=np.float32) for a in self.possible_agents}
 
-    @functools.cache  # noqa: B019 -- one space object per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
         """The observation of `agent`: see testbed.env.observe.Layout for its fields."""
-        return spaces.Box(-2.0, 2.0, shape=(self.layout.length,), dtype=np.float32)
+        return self._observation_spaces[agent]
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         """A body twist: forward speed (m/s) and yaw rate (rad/s), within the robot's limits."""
-        v, w = self.limits.max_speed_mps, self.limits.max_omega_rps
-        return spaces.Box(np.array([-v, -w], np.float32), np.array([v, w], np.float32), dtype=np.float32)
+        return self._action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """A new round (the same seed, the same round); the learners' first observations."""
@@ -95,7 +99,7 @@ class WetbedParallelEnv(ParallelEnv):
         self.record = None
         self.agents = list(self.possible_agents)
         self._delivered = self._delivered_share(self._world().energy_j)
-        self._contacts = dict.fromkeys(self.agents, 0)
+        self._log_at = 0
         self._last = self._observations(), {a: self._info(a) for a in self.agents}
         return self._last
 
@@ -108,7 +112,8 @@ class WetbedParallelEnv(ParallelEnv):
         truncated = False
         if record is None:  # the world is still open: see it, then end the round if the mission is over
             delivered = self._delivered_share(self._world().energy_j)
-            rewards = {a: self._reward(a, dt, delivered - self._delivered) for a in self.agents}
+            contacts = self._new_contacts()
+            rewards = {a: self._reward(a, dt, delivered - self._delivered, contacts[a]) for a in self.agents}
             self._delivered = delivered
             self._last = self._observations(), {a: self._info(a) for a in self.agents}
             done = self._mission_done()
@@ -118,7 +123,7 @@ class WetbedParallelEnv(ParallelEnv):
                 record = round_.physics.finish(done, None if done else f"testbed.max_round_s = {limit:g} s reached")
         else:  # the round ended itself (its agents done, or a stall) and closed its world
             delivered = self._delivered_share(record.energy_j)
-            rewards = {a: self._reward(a, dt, delivered - self._delivered, contacts=False) for a in self.agents}
+            rewards = {a: self._reward(a, dt, delivered - self._delivered, 0) for a in self.agents}
             self._delivered = delivered
         self.record = record
         observations, infos = self._last
@@ -153,14 +158,21 @@ class WetbedParallelEnv(ParallelEnv):
     def _observations(self) -> dict[str, np.ndarray]:
         world = self._world()
         fraction = world.energy_j / self.requirement_j
+        poses = {i: world.pose(i) for i in world.robot_ids}
         out = {}
-        for a in self.possible_agents:
-            pose = world.pose(a)
-            others = [world.pose(o)[:2] for o in world.robot_ids if o != a]
+        for a in self.agents:
+            pose = poses[a]
+            others = [p[:2] for o, p in poses.items() if o != a]
             home = home_of(self.scenario, a) if is_wet(a) else pose[:2]
             speed = math.hypot(*world.velocity(a))
             out[a] = observation(self.layout, pose, speed, world.time_s, home, others, fraction)
-        return {a: out[a] for a in self.agents} if self.agents else out
+        return out
+
+    def _new_contacts(self) -> Counter[str]:
+        """How many contacts each body began since the last step (from the world's collision log)."""
+        log = self._world().collision_log
+        new, self._log_at = log[self._log_at:], len(log)
+        return Counter(name for _, one, other in new for name in (one, other))
 
     def _delivered_share(self, energy: np.ndarray) -> float:
         return float(np.minimum(energy, self.requirement_j).sum() / (self.requirement_j * len(energy)))
@@ -174,14 +186,10 @@ class WetbedParallelEnv(ParallelEnv):
         world = self._world()
         return all(math.dist(world.pose(a)[:2], home_of(self.scenario, a)) <= tolerance for a in wets)
 
-    def _reward(self, agent: str, dt: float, gained: float, contacts: bool = True) -> float:
+    def _reward(self, agent: str, dt: float, gained: float, contacts: int) -> float:
         c = self.reward_config
-        new = 0
-        if contacts:
-            seen = sum(1 for _, one, other in self._world().collision_log if agent in (one, other))
-            new, self._contacts[agent] = seen - self._contacts[agent], seen
         energy = c.energy * gained if is_wet(agent) else 0.0
-        return float(-c.time_per_s * dt + energy - c.collision * new)
+        return float(-c.time_per_s * dt + energy - c.collision * contacts)
 
     def _info(self, agent: str) -> dict:
         world = self._world()
