@@ -78,8 +78,8 @@ def parent_of(pid: int) -> int | None:
 
 
 def mid_round(robot_id: str, act: Callable[[int, AliveSet, dict], None]) -> tuple[threading.Thread, dict]:
-    """On a thread: once robot `robot_id` acts in the round (its first command not lost), `act(pid, alive, outcome)`
-    (alive: the round's tokens; outcome: what the test reads afterwards)."""
+    """On a thread: once robot `robot_id` acts in the round (a command of its own applied by the world),
+    `act(pid, alive, outcome)` (alive: the round's tokens; outcome: what the test reads afterwards)."""
     outcome: dict = {}
 
     def run() -> None:
@@ -90,10 +90,28 @@ def mid_round(robot_id: str, act: Callable[[int, AliveSet, dict], None]) -> tupl
             outcome["pid"] = pid
             with Bus.client(run_name, connect) as bus:
                 alive_set = AliveSet(bus)
-                acting = threading.Event()
-                # A command the network lost is never applied (nor logged): wait for one it carried.
-                bus.subscribe(f"/robots/{robot_id}/cmd_vel", lambda topic, msg: None if msg["lost"] else acting.set())
-                assert acting.wait(FIND_S), f"{robot_id} never commanded"
+                arrivals: list[float] = []
+                applied = threading.Condition()
+                world = {"sim_s": -1.0}
+
+                def on_command(topic: str, msg: dict) -> None:
+                    if not msg["lost"]:  # a lost command is never applied (nor logged)
+                        with applied:
+                            arrivals.append(msg["sent_sim_s"] + msg["latency_s"])
+                            applied.notify_all()
+
+                def on_clock(topic: str, msg: dict) -> None:
+                    with applied:
+                        world["sim_s"] = msg["sim_s"]
+                        applied.notify_all()
+
+                bus.subscribe(f"/robots/{robot_id}/cmd_vel", on_command)
+                bus.subscribe("/clock", on_clock)
+                # The world applies a command once its time passes the command's arrival; a world held
+                # for another robot may not get there for a while, so wait for it, not for the send.
+                with applied:
+                    assert applied.wait_for(lambda: arrivals and world["sim_s"] > arrivals[0] + 0.05, FIND_S), \
+                        f"{robot_id} never commanded, or the world never applied it"
                 act(pid, alive_set, outcome)
         except BaseException as exc:  # noqa: BLE001 -- raised again by the test after the round
             outcome["error"] = exc
