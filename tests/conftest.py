@@ -112,8 +112,7 @@ def small_scenario(name: str, *, seed: int | None = None, noncooperative: int = 
         "wet_robot": {"start": [0.5, 0.5]},
         "harvesters": {"positions": [[1.5, 2.0], [1.8, 2.3], [3.8, 3.9], [4.0, 3.5]]},
     })
-    if noncooperative:
-        data["noncooperative"] = {"count": noncooperative}
+    data["noncooperative"] = {"count": noncooperative}
     data["planner"] = {"search_kicks": 2}
     data.update(tables)
     return data

@@ -10,13 +10,14 @@ import pytest
 from conftest import small_scenario, wetbed
 
 from agents.interface import Floor, Observation, Report
-from agents.wet import Dwell, Stop, WetAgent, dwell_roles
+from agents.wet import Dwell, ReplanRequest, Stop, WetAgent, dwell_roles
 from planner.schemes import plan_scheme
 from testbed.config.scenario import Feedback, scenario_from_dict, to_toml
 from testbed.log.reader import read_log
 from testbed.log.replay import record_from_log
 from testbed.log.report import round_report
 from testbed.runners.centralized import run_centralized
+from testbed.runners.replanner import MAX_BOOST, Replanner, yield_ratio
 from testbed.sim.feedback import Reporter, quantise_down
 
 REQ = 0.02
@@ -113,6 +114,43 @@ def test_an_open_loop_dwell_ignores_reports():
     assert kinds(agent) == [("dwell_end", "beam 0")]
 
 
+def test_the_yield_shown_is_what_the_short_received_over_what_was_predicted_for_them():
+    predicted = np.array([0.02, 0.02, 0.01, 0.0])
+    before = np.array([0.0, 0.0, 0.004, 0.0])
+    reported = np.array([0.005, 0.03, 0.006, 0.0])  # harvester 1 is full: its yield says nothing
+    short = reported < REQ
+    assert yield_ratio(predicted, before, reported, short) == pytest.approx((0.005 + 0.002) / 0.03)
+    # Bounded: never more than the planner believes, never planning past MAX_BOOST times the need.
+    assert yield_ratio(predicted, before, predicted * 3, short) == 1.0
+    assert yield_ratio(predicted, before, before, short) == pytest.approx(1 / MAX_BOOST)
+    assert yield_ratio(predicted, before, reported, np.array([False, False, False, True])) == 1.0
+
+
+def test_a_replan_asks_for_the_missing_over_the_yield_shown_and_a_second_robot_is_sent_home(weak_world):
+    scenario = scenario_from_dict(dict(weak_world, wet_robot={"starts": [[0.5, 0.5], [4.5, 0.5]]}))
+    plan = plan_scheme("joint", scenario.problem(), seed=1)
+    replanner = Replanner(scenario, plan, seed=1)
+    # A quarter of what the plan predicted reached every harvester.
+    reported = tuple(plan.energy_j / 4)
+    got = replanner.answer(ReplanRequest((2.5, 2.5), reported), "wet1")
+    missing = REQ - np.array(reported)
+    assert got.yield_ratio == pytest.approx(0.25, rel=1e-6)
+    assert got.need_j == pytest.approx(missing / 0.25)
+    assert got.plan is not None and np.all(got.plan.energy_j >= got.need_j - 1e-9)
+    assert replanner.robot == "wet1" and replanner.count == 1
+    assert replanner.answer(ReplanRequest((1.0, 1.0), reported), "wet0").plan is None
+    # The next re-plan judges the yield against the new plan's prediction, from the reports then.
+    # Only harvester 0 still short, with half of what it missed received.
+    later = np.full(len(reported), REQ)
+    later[0] = reported[0] + missing[0] / 2
+    again = replanner.answer(ReplanRequest((2.0, 2.0), tuple(later)), "wet1")
+    assert again.yield_ratio == pytest.approx(max(missing[0] / 2 / got.plan.energy_j[0], 1 / MAX_BOOST))
+    assert again.plan is not None and replanner.count == 2
+    assert np.nonzero(again.need_j)[0].tolist() == [0]
+    # All full: no plan.
+    assert replanner.answer(ReplanRequest((2.0, 2.0), (REQ,) * len(reported)), "wet1").plan is None
+
+
 @pytest.fixture(scope="module")
 def weak_world():
     """The small scenario where the world's harvesters yield a quarter of what the planner believes."""
@@ -137,6 +175,8 @@ def test_closed_loop_satisfies_the_harvesters_open_loop_leaves_short(weak_world,
     plans = read.topic("/plan")
     assert len(plans) == record.replans + 1
     assert all("end" in data for _, data in plans[1:])
+    said = [m["message"] for _, m in read.topic("/events") if "re-plan" in m["message"]]
+    assert len(said) == record.replans and "yield shown" in said[0]
     reports = read.topic("/harvesters/report")
     lags = [t - data["stamp_s"] for t, data in reports]
     assert reports and min(lags) >= 0.05 - 1e-6 and max(lags) <= 0.05 + 0.1

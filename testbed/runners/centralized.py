@@ -13,16 +13,14 @@ from planner.fleet_plan import FleetPlan
 from planner.plan import Plan
 from testbed.config.roster import (
     WET_ID,
-    home_of,
     make_agent,
-    missing_j,
     shared_harvesters,
     wet_ids,
     wet_stops,
 )
 from testbed.config.scenario import Scenario
 from testbed.log.report import RoundRecord
-from testbed.runners.replanner import replan
+from testbed.runners.replanner import Replanner
 from testbed.sim.physics_round import PhysicsRound
 from testbed.viz.live import open_live
 
@@ -71,7 +69,7 @@ class CentralizedRound:
             physics.close()
             raise
         self.wets = {i: self.agents[i] for i in own}
-        self.replanning: list[str] = []  # the WET robot that takes the round's re-plans, once one has asked
+        self.replanner = Replanner(scenario, plan, seed)
         self.every = max(1, physics.world.physics_hz // scenario.testbed.control_hz)
         self._observed: dict[str, Observation] | None = None
 
@@ -113,7 +111,7 @@ class CentralizedRound:
         for i, wet in self.wets.items():
             if i not in commands:
                 physics.agent_events(wet.drain_events(), robot=i)
-                _answer_replan(self.scenario, physics, wet, i, self.seed, self.replanning)
+                _answer_replan(self.scenario, physics, wet, i, self.replanner)
         if (record := self._over(t, commands)) is not None:
             return record
         for _ in range(self.every):
@@ -135,17 +133,14 @@ class CentralizedRound:
         return None if stall is None else physics.finish(False, stall)
 
 
-def _answer_replan(scenario: Scenario, physics: PhysicsRound, wet: Agent, robot: str, seed: int,
-                   replanning: list[str]) -> None:
+def _answer_replan(scenario: Scenario, physics: PhysicsRound, wet: Agent, robot: str, replanner: Replanner) -> None:
     """Closed loop: the round's planner answers a WET robot's request for a new plan at once; simulated
-    time waits for it. In a fleet the first WET robot to ask takes every re-plan of the round (each
-    covers all that is missing); another that asks is told to go home, as the orchestrator does."""
+    time waits for it (Replanner: in a fleet the first robot to ask takes every re-plan)."""
     if (request := getattr(wet, "replan_request", None)) is None:
         return
-    busy = bool(replanning) and replanning != [robot]
-    new = None if busy else replan(scenario, request, seed + physics.replans + 1, home=home_of(scenario, robot))
-    if new is not None:
-        physics.replanned(new, robot)
-        replanning[:] = [robot]
-    wet.replanned(wet_stops(scenario, new, missing_j(scenario, request.energy_j))  # type: ignore[attr-defined]
-                  if new is not None else (), home_via(new) if new is not None else ())
+    got = replanner.answer(request, robot)
+    if got.plan is None:
+        wet.replanned((), ())  # type: ignore[attr-defined]
+        return
+    physics.replanned(got.plan, robot, got.yield_ratio)
+    wet.replanned(wet_stops(scenario, got.plan, got.need_j), home_via(got.plan))  # type: ignore[attr-defined]

@@ -19,12 +19,12 @@ import numpy as np
 from planner.errors import BadInputError, FaultError
 from planner.fleet_plan import FleetPlan, fleet_to_json
 from planner.plan import Plan, plan_to_json
-from testbed.config.roster import WET_ID, is_wet, robot_ids
+from testbed.config.roster import is_wet, robot_ids
 from testbed.config.scenario import Scenario
 from testbed.log.messages import clock_tick
 from testbed.log.report import RoundRecord, record_from_json
 from testbed.runners.distributed import PHYSICS, REPLAN, REPLANNED, process_config
-from testbed.runners.replanner import replan_json
+from testbed.runners.replanner import Replanner
 from testbed.transport.bus import ORCHESTRATOR, RECONNECT_GRACE_S, AliveSet, Bus
 from testbed.transport.processes import Child, Supervisor
 from testbed.transport.wire import parsed
@@ -96,20 +96,16 @@ def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
         bus.queryable("config/*", lambda path, request: config if path.split("/", 1)[1] in (PHYSICS, *ids)
                       else None)
         bus.queryable("result", on_result)
-        replans: dict = {"n": 0, "robot": None}
+        replanner = Replanner(scenario, plan, seed)
 
         def on_replan(path: str, request: dict | None) -> dict:
             # Closed loop: the round's planner, here; the physics server logs what the robot will drive.
-            # In a fleet the first WET robot to ask takes every re-plan of the round; another goes home.
-            robot = (request or {}).get("robot", WET_ID)
-            if replans["robot"] not in (None, robot):
+            if not request or "position" not in request or "energy_j" not in request:
                 return {"plan": None}
-            replans["n"] += 1
-            data = replan_json(scenario, request or {}, seed + replans["n"])
+            data, ratio = replanner.answer_json(request)
             if data is not None:
-                replans["robot"] = robot
-                bus.publish(REPLANNED, {"plan": data, "robot": robot})
-            return {"plan": data}
+                bus.publish(REPLANNED, {"plan": data, "robot": replanner.robot, "yield_ratio": ratio})
+            return {"plan": data, "yield_ratio": ratio}
 
         bus.queryable(REPLAN, on_replan)
         clock = bus.mailbox("/clock")

@@ -193,7 +193,8 @@ class PhysicsServer:
         for topic, event in parsed(self._event_box.drain(), AgentEventMessage.from_json):
             self.events.put(self.sim_s, (topic.split("/")[2], event))
         for _, data in self._replanned_box.drain():
-            self.physics.replanned(self.scenario.plan_from_json(data["plan"]), data.get("robot", WET_ID))
+            self.physics.replanned(self.scenario.plan_from_json(data["plan"]), data.get("robot", WET_ID),
+                                   float(data.get("yield_ratio", 1.0)))
 
     def _wait_for_robots(self, t: float) -> None:
         """Hold the world while a robot's latest command is more than MAX_ROBOT_LAG_S old."""

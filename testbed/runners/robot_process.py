@@ -316,8 +316,9 @@ class RobotProcess:
             self.agent.replanned((), ())  # type: ignore[attr-defined]
             return
         plan = self.scenario.plan_from_json(data)
-        self.agent.replanned(wet_stops(self.scenario, plan, missing_j(self.scenario, request.energy_j)),  # type: ignore[attr-defined]
-                             home_via(plan))
+        # The plan was made for the missing energy over the yield the harvesters have shown.
+        need = missing_j(self.scenario, request.energy_j) / float((reply or {}).get("yield_ratio", 1.0))
+        self.agent.replanned(wet_stops(self.scenario, plan, need), home_via(plan))  # type: ignore[attr-defined]
 
     def _sensed(self, local: float) -> tuple[tuple[float, float], ...]:
         """The latest proximity reading, carried to `local` by the robot's own commanded motion since."""

@@ -187,16 +187,18 @@ class PhysicsRound:
                 self.recorder.harvester_report(self.world.time_s, r.harvester, r.energy_j, r.stamp_s)
         return reports
 
-    def replanned(self, plan: Plan, robot: str = WET_ID) -> None:
-        """A new plan a WET robot drives next (closed-loop charging): logged, counted, watched."""
+    def replanned(self, plan: Plan, robot: str = WET_ID, yield_ratio: float = 1.0) -> None:
+        """A new plan a WET robot drives next (closed-loop charging): logged, counted, watched;
+        `yield_ratio`: the harvesters' yield over the planner's that it was made for."""
         self.replans += 1
         data = plan_to_json(plan, self.scenario.name)
         t = self.world.time_s
         self.stalls[robot].anchors += [(float(s["anchor"][0]), float(s["anchor"][1])) for s in data["stops"]]
         if self.recorder is not None:
             self.recorder.plan(t, data)
-            self.recorder.event(t, "INFO", f"re-plan {self.replans}: {len(data['stops'])} stops for what the "
-                                           f"harvesters still miss, {data['predicted']['total_s']:.1f} s expected")
+            self.recorder.event(t, "INFO", f"re-plan {self.replans} for {robot}: {len(data['stops'])} stops for what "
+                                           f"the harvesters still miss over their yield shown ({yield_ratio:.2f} of "
+                                           f"the planner's), {data['predicted']['total_s']:.1f} s expected")
 
     def observe_all(self) -> dict[str, Observation]:
         """Perfect state for every robot: its true pose and velocity, and every other robot's."""
