@@ -266,6 +266,32 @@ def test_a_lost_command_is_not_applied_but_counts_for_the_lag_gate(served, tmp_p
     assert stalled[0] + 0.01 <= applied[0][0] < stalled[0] + 0.01 + 1.5 * step
 
 
+def test_a_command_heard_while_the_world_holds_is_applied_and_logged_even_if_the_round_then_stops(served, tmp_path):
+    served.run_until(0.1)
+    served.command("nc1", sent=0.1, latency=0.01)
+    served.run_until(0.2)
+    served.command("nc0", sent=0.2, latency=0.01)
+    waits = []
+
+    def late_command_then_stop():
+        # nc1 is silent past the lag: the world holds. nc0's command sent at 0.55 comes in late (the
+        # world is already past its arrival); then the orchestrator stops the round.
+        if served.wall.sleeps[-1] == MIN_SLEEP_S:
+            waits.append(served.t)
+            if len(waits) == 3:
+                served.command("nc0", sent=0.55, latency=0.01, v=0.1)
+            if len(waits) == 6:
+                served.bus.publish("/ctl/stop", {"fault": "nc1 was unresponsive"})
+
+    served.wall.on_sleep = late_command_then_stop
+    while (record := served.server.step()) is None:
+        assert served.t < 2.0
+    assert not record.completed and len(set(waits)) == 1
+    applied = read_log(tmp_path / "served.mcap").typed(CmdVel.topic("nc0"), CmdVel)
+    assert [round(m.v_mps, 3) for _, m in applied] == [0.2, 0.1]
+    assert applied[-1][0] == pytest.approx(waits[0])
+
+
 def test_the_server_waits_for_a_lagging_robot_and_not_for_a_silent_one(served):
     hz = served.physics.world.physics_hz
     served.run_until(0.5)

@@ -123,10 +123,10 @@ class PhysicsServer:
         t = self.world.time_s
         self.sim_s = t
         self._collect()
+        self._apply_commands(t)
         self._wait_for_robots(t)
         if self.stop is not None:
             return self.physics.finish(False, self.stop)
-        self._apply_commands(t)
         self._record_estimates(t)
         if self._take_events(t):
             return self.physics.finish(True)
@@ -197,12 +197,16 @@ class PhysicsServer:
                                    float(data.get("yield_ratio", 1.0)))
 
     def _wait_for_robots(self, t: float) -> None:
-        """Hold the world while a robot's latest command is more than MAX_ROBOT_LAG_S old."""
+        """Hold the world while a robot's latest command is more than MAX_ROBOT_LAG_S old, applying what
+        arrives meanwhile."""
         # Only robots that have commanded at all gate the world: each starts once it hears /clock.
         repeated = self._monotonic()
         while self.last_sent and t - min(self.last_sent.values()) > MAX_ROBOT_LAG_S and self.stop is None:
             self._sleep(MIN_SLEEP_S)
             self._collect()
+            # What arrives while the world holds is applied (and logged) at once: a round stopped
+            # during the hold then keeps every command it received.
+            self._apply_commands(t)
             if self._monotonic() - repeated >= CLOCK_REPEAT_S:
                 repeated = self._monotonic()
                 self.bus.publish("/clock", {"sim_s": t, "speed": self._achieved})
