@@ -60,7 +60,7 @@ def _live_round(tmp_path: Path, mode: str) -> tuple[dict[str, list[dict]], subpr
     scenario.write_text(to_toml(small_scenario("live", noncooperative=1)))
     run = subprocess.Popen([sys.executable, "-m", "testbed", "run", str(scenario), "--mode", mode,
                             "--live", "127.0.0.1:0", "--log", str(tmp_path / "run.mcap"),
-                            "--report", str(tmp_path / "report.json")] + (["--speed", "10"] if mode == "distributed" else []),
+                            "--report", str(tmp_path / "report.json"), "--speed", "10"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     lines: list[str] = []
     try:
@@ -103,6 +103,8 @@ def test_a_client_decodes_poses_and_the_scene_while_the_round_runs(tmp_path, mod
         assert json.loads(channels[topic]["schema"]) == json.loads(schema_bytes(name))
     report = json.loads((tmp_path / "report.json").read_text())["rounds"][0]
     assert report["completed"] and all(report["satisfied"])
+    # Paced to be watched in both modes (centralized runs about 15 times real time unpaced here).
+    assert 0 < report["realtime_factor"] <= 10.5
 
 
 def test_a_taken_port_is_bad_input_before_anything_starts(tmp_path):

@@ -60,7 +60,8 @@ def configure(commands: Subparsers, name: str) -> argparse.ArgumentParser:
         formatter_class=RawDescriptionHelpFormatter,
         parents=[scenario_arg(), mode_arg(MODE_HELP), scheme_arg(SCHEME_HELP),
                  seed_arg("override the scenario's seed (planning and testbed)"),
-                 speed_arg("distributed mode: simulated time runs X times wall time (default 10)"),
+                 speed_arg("distributed mode, and centralized mode with --live (to be watched): simulated time "
+                           "runs X times wall time (default 10)"),
                  report_arg("write the report (wetbed.report/1 JSON)")])
     parser.add_argument("--external", metavar="ID,...", default="",
                         help="distributed mode: robots started by hand with `wetbed agent`")

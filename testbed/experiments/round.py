@@ -32,7 +32,8 @@ def execute_round(scenario: Scenario, plan: Plan | FleetPlan, *, mode: str, seed
                   round_no: int = 1, gui: bool = False, show_progress: bool = True, speed: float = 10.0,
                   external: Sequence[str] = (), listen: str | None = None, live: str | None = None) -> RoundRecord:
     """Run one round of the plan in the testbed and return what it measured; `live` (HOST:PORT): serve it
-    over Foxglove's WebSocket protocol while it runs, from the process that owns the physics."""
+    over Foxglove's WebSocket protocol while it runs, from the process that owns the physics (a
+    centralized round then paced at `speed` too, as a distributed one always is)."""
     check_agent_classes(scenario)  # a bad agent plug-in is bad input, before any process starts
     expected = plan.makespan_s if isinstance(plan, FleetPlan) else plan.total_s
     bar = ProgressBar(expected, label=f"round {round_no}") if show_progress else None
@@ -40,7 +41,8 @@ def execute_round(scenario: Scenario, plan: Plan | FleetPlan, *, mode: str, seed
     try:
         if mode == "centralized":
             record = run_centralized(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
-                                     run_meta=meta, gui=gui, progress=bar.update if bar else None, live=live)
+                                     run_meta=meta, gui=gui, progress=bar.update if bar else None, live=live,
+                                     speed=speed if live is not None else None)  # paced to be watched
         elif mode == "distributed":
             record = run_distributed(scenario, plan, seed=seed, round_no=round_no, log_path=log_path,
                                      run_meta=meta, speed=speed, external=external, listen=listen, live=live,

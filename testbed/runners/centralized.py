@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from typing import Self
@@ -28,14 +29,19 @@ from testbed.viz.live import open_live
 def run_centralized(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, round_no: int = 1,
                     log_path: str | None = None, run_meta: Mapping | None = None,
                     physics_hz: int | None = None, solver_iterations: int | None = None, gui: bool = False,
-                    progress: Callable[[float], None] | None = None, live: str | None = None) -> RoundRecord:
+                    progress: Callable[[float], None] | None = None, live: str | None = None,
+                    speed: float | None = None) -> RoundRecord:
     """Execute one round of a plan (a fleet's: every WET robot its tour) and measure it; `live`: serve it
-    over Foxglove's WebSocket protocol at HOST:PORT while it runs."""
+    over Foxglove's WebSocket protocol at HOST:PORT while it runs; `speed`: simulated time at most that
+    many times wall time (None: as fast as the machine goes)."""
     with CentralizedRound(scenario, plan, seed=seed, round_no=round_no, log_path=log_path, run_meta=run_meta,
                           physics_hz=physics_hz, solver_iterations=solver_iterations, gui=gui, live=live) as round_:
+        wall0 = time.monotonic()
         while (record := round_.tick()) is None:
             if progress is not None:
                 progress(round_.time_s)
+            if speed is not None and (ahead := round_.time_s / speed - (time.monotonic() - wall0)) > 0:
+                time.sleep(ahead)
         return record
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import sys
 import threading
+import time
 from typing import Any
 
 from planner.errors import BadInputError
@@ -13,6 +14,9 @@ from planner.errors import BadInputError
 DEFAULT = "127.0.0.1:8765"
 # Topics drawn once (the floor, the plan): kept and sent again to a client that subscribes later.
 LATCHED = ("/scene", "/plan")
+# ... and sent again every this many wall seconds: the SDK may call on_subscribe before the new
+# subscription receives messages, so a resend from there alone can miss it (1 in 5 tests under load).
+RESEND_S = 1.0
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -59,6 +63,7 @@ class LiveView:
         self._channels: dict[str, Any] = {}
         self._latched: dict[str, tuple[int, bytes]] = {}
         self._lock = threading.Lock()
+        self._resent = time.monotonic()
         self._server = foxglove.start_server(name=f"wetbed {name}", host=host, port=port, context=self._context,
                                              server_listener=_resender(self))
         self.host, self.port = host, self._server.port
@@ -81,10 +86,16 @@ class LiveView:
                 channel = self._channels[topic] = self._channel(topic, schema_name)
             if topic in LATCHED:
                 self._latched[topic] = (t_ns, data)
+            again = time.monotonic() - self._resent >= RESEND_S
+            if again:
+                self._resent = time.monotonic()
         channel.log(data, log_time=t_ns)
+        if again:
+            for latched in LATCHED:
+                self.resend(latched)
 
     def resend(self, topic: str) -> None:
-        """A latched topic's last message again (a client just subscribed to it)."""
+        """A latched topic's last message again (a client just subscribed to it, or RESEND_S passed)."""
         with self._lock:
             last, channel = self._latched.get(topic), self._channels.get(topic)
         if last is not None and channel is not None:
