@@ -96,15 +96,17 @@ def run_distributed(scenario: Scenario, plan: Plan | FleetPlan, *, seed: int, ro
         bus.queryable("config/*", lambda path, request: config if path.split("/", 1)[1] in (PHYSICS, *ids)
                       else None)
         bus.queryable("result", on_result)
-        replanner = Replanner(scenario, plan, seed)
+        replanner, replanning = Replanner(scenario, plan, seed), threading.Lock()
 
         def on_replan(path: str, request: dict | None) -> dict:
             # Closed loop: the round's planner, here; the physics server logs what the robot will drive.
+            # Zenoh may answer two robots' queries on two threads: one re-plan at a time.
             if not request or "position" not in request or "energy_j" not in request:
                 return {"plan": None}
-            data, ratio = replanner.answer_json(request)
-            if data is not None:
-                bus.publish(REPLANNED, {"plan": data, "robot": replanner.robot, "yield_ratio": ratio})
+            with replanning:
+                data, ratio = replanner.answer_json(request)
+                if data is not None:
+                    bus.publish(REPLANNED, {"plan": data, "robot": replanner.robot, "yield_ratio": ratio})
             return {"plan": data, "yield_ratio": ratio}
 
         bus.queryable(REPLAN, on_replan)
