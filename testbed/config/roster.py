@@ -178,6 +178,12 @@ def missing_j(scenario: Scenario, energy_j: Sequence[float]) -> np.ndarray:
     return np.maximum(need - np.asarray(energy_j, float), 0.0)
 
 
+def replan_need_j(scenario: Scenario, energy_j: Sequence[float], yield_ratio: float) -> np.ndarray:
+    """What a re-plan is made for: each harvester's missing energy over the yield the harvesters have
+    shown (testbed.runners.replanner.yield_ratio), scenario order."""
+    return missing_j(scenario, energy_j) / yield_ratio
+
+
 def make_agent(scenario: Scenario, plan: Plan, robot_id: str, seed: int, shared: Sequence[int] = ()) -> Agent:
     """The agent object for one robot: the same object in centralized and distributed mode."""
     return agent_class(scenario, robot_id)(**agent_kwargs(scenario, plan, robot_id, seed, shared))

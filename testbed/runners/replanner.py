@@ -18,7 +18,7 @@ from agents.wet import ReplanRequest
 from planner.fleet_plan import FleetPlan
 from planner.plan import Plan, make_plan, plan_to_json
 from planner.schemes import plan_scheme
-from testbed.config.roster import WET_ID, home_of, missing_j, wet_ids
+from testbed.config.roster import WET_ID, home_of, missing_j, replan_need_j, wet_ids
 from testbed.config.scenario import Scenario
 
 # A new plan never asks for more than this many times the missing energy (a harvester that showed
@@ -86,7 +86,7 @@ class Replanner:
             return Answer(None, missing)
         self.count += 1
         ratio = yield_ratio(self._predicted, self._before, reported, missing > 1e-12)
-        need = missing / ratio
+        need = replan_need_j(self.scenario, request.energy_j, ratio)
         home = home_of(self.scenario, robot) if robot in wet_ids(self.scenario) else None
         plan = replan(self.scenario, request, self.seed + self.count, home=home, need_j=need)
         if plan is not None:

@@ -26,8 +26,8 @@ from planner.plan import Plan
 from testbed.config.roster import (
     is_wet,
     make_agent,
-    missing_j,
     orca_params,
+    replan_need_j,
     shared_harvesters,
     wet_ids,
     wet_stops,
@@ -316,8 +316,7 @@ class RobotProcess:
             self.agent.replanned((), ())  # type: ignore[attr-defined]
             return
         plan = self.scenario.plan_from_json(data)
-        # The plan was made for the missing energy over the yield the harvesters have shown.
-        need = missing_j(self.scenario, request.energy_j) / float((reply or {}).get("yield_ratio", 1.0))
+        need = replan_need_j(self.scenario, request.energy_j, float((reply or {}).get("yield_ratio", 1.0)))
         self.agent.replanned(wet_stops(self.scenario, plan, need), home_via(plan))  # type: ignore[attr-defined]
 
     def _sensed(self, local: float) -> tuple[tuple[float, float], ...]:

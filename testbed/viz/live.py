@@ -86,9 +86,10 @@ class LiveView:
                 channel = self._channels[topic] = self._channel(topic, schema_name)
             if topic in LATCHED:
                 self._latched[topic] = (t_ns, data)
-            again = time.monotonic() - self._resent >= RESEND_S
+            now = time.monotonic()
+            again = now - self._resent >= RESEND_S
             if again:
-                self._resent = time.monotonic()
+                self._resent = now
         channel.log(data, log_time=t_ns)
         if again:
             for latched in LATCHED:
