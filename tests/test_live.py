@@ -22,6 +22,9 @@ from testbed.log.recorder import schema_bytes
 pytestmark = pytest.mark.e2e
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01  # the server's binary opcode for a message on a subscription
+# Centralized unpaced runs the test's round at about 19 x real time; paced at 4 it lasts about 12 s,
+# room for a client on a loaded machine to connect and subscribe while it runs.
+SPEED = {"centralized": 4.0, "distributed": 10.0}
 
 
 def watch(url: str, topics: tuple[str, ...], poses: int, timeout_s: float = 120.0) -> dict[str, list[dict]]:
@@ -60,7 +63,7 @@ def _live_round(tmp_path: Path, mode: str) -> tuple[dict[str, list[dict]], subpr
     scenario.write_text(to_toml(small_scenario("live", noncooperative=1)))
     run = subprocess.Popen([sys.executable, "-m", "testbed", "run", str(scenario), "--mode", mode,
                             "--live", "127.0.0.1:0", "--log", str(tmp_path / "run.mcap"),
-                            "--report", str(tmp_path / "report.json"), "--speed", "10"],
+                            "--report", str(tmp_path / "report.json"), "--speed", str(SPEED[mode])],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     lines: list[str] = []
     try:
@@ -104,7 +107,7 @@ def test_a_client_decodes_poses_and_the_scene_while_the_round_runs(tmp_path, mod
     report = json.loads((tmp_path / "report.json").read_text())["rounds"][0]
     assert report["completed"] and all(report["satisfied"])
     # Paced to be watched in both modes (centralized runs about 15 times real time unpaced here).
-    assert 0 < report["realtime_factor"] <= 10.5
+    assert 0 < report["realtime_factor"] <= SPEED[mode] * 1.05
 
 
 def test_a_taken_port_is_bad_input_before_anything_starts(tmp_path):
